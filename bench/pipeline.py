@@ -31,7 +31,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -42,20 +41,30 @@ from pathlib import Path
 from typing import Any
 
 import msgspec
+from radrv.runtime import keys
+from radrv.runtime.service import Log
+from radrv.runtime.supervise import Supervisor, serve_until_signal, wait_for_tokens
+from radrv.services.pipeline import PIPELINE, WORLD
 
-SERVICES = ("observer", "estimator", "verifier", "adapter", "controller")
+
+def _label(topic: tuple[str, str]) -> str:
+    """A topic as the services' counters name it."""
+    return "/".join(topic)
+
+
 # (publisher, topic, subscriber) of every pipeline link whose loss is counted
 LINKS = (
-    ("controller", "sensor/wrench", "observer"),
-    ("controller", "sensor/trajectory", "observer"),
-    ("controller", "controller/state", "observer"),
-    ("controller", "chat/utterance", "observer"),
-    ("observer", "observer/transition", "estimator"),
-    ("estimator", "estimator/estimate", "verifier"),
-    ("verifier", "verifier/verdict", "adapter"),
-    ("observer", "observer/event", "adapter"),
-    ("controller", "controller/state", "adapter"),
+    (WORLD, _label(keys.WRENCH), "observer"),
+    (WORLD, _label(keys.TRAJECTORY), "observer"),
+    (WORLD, _label(keys.CONTROLLER_STATE), "observer"),
+    (WORLD, _label(keys.UTTERANCE), "observer"),
+    ("observer", _label(keys.TRANSITION), "estimator"),
+    ("estimator", _label(keys.ESTIMATE), "verifier"),
+    ("verifier", _label(keys.VERDICT), "adapter"),
+    ("observer", _label(keys.EVENT), "adapter"),
+    (WORLD, _label(keys.CONTROLLER_STATE), "adapter"),
 )
+MEASURED = (keys.TRANSITION, keys.ESTIMATE, keys.VERDICT, keys.COMMAND)  # the sink's series, per robot
 RAW_HOPS = 5
 
 
@@ -71,12 +80,8 @@ def _session(endpoint: str) -> Any:
     return zenoh.open(zenoh_config("client", [endpoint]))
 
 
-def _wait_for_signal() -> None:
-    done = threading.Event()
-    for s in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(s, lambda *_: done.set())
-    while not done.wait(0.2):
-        pass
+def _quiet(*_args: Any, **_kw: Any) -> None:
+    pass
 
 
 # -- child roles --------------------------------------------------------------------------------
@@ -88,15 +93,17 @@ def role_relay(endpoint: str, key_in: str, key_out: str, every: str = "1") -> No
     import zenoh
 
     session = _session(endpoint)
-    pub = session.declare_publisher(key_out, congestion_control=zenoh.CongestionControl.BLOCK)
-    if every == "1":
-        session.declare_subscriber(key_in, lambda s: pub.put(s.payload.to_bytes()))
-    else:
-        counter = itertools.count()
-        k = int(every)
-        session.declare_subscriber(key_in, lambda s: next(counter) % k or pub.put(s.payload.to_bytes()))
-    _wait_for_signal()
-    session.close()
+
+    def start() -> None:
+        pub = session.declare_publisher(key_out, congestion_control=zenoh.CongestionControl.BLOCK)
+        if every == "1":
+            session.declare_subscriber(key_in, lambda s: pub.put(s.payload.to_bytes()))
+        else:
+            counter = itertools.count()
+            k = int(every)
+            session.declare_subscriber(key_in, lambda s: next(counter) % k or pub.put(s.payload.to_bytes()))
+
+    serve_until_signal(start, session.close, _quiet)
 
 
 def role_source(endpoint: str, key_out: str, rate: float, duration: float, robot: str) -> None:
@@ -143,9 +150,7 @@ def role_sink(endpoint: str, keys_json: str, out_path: str, epoch_ns: str = "0",
         return on_sample
 
     subs = [session.declare_subscriber(k, subscriber(name)) for k, name in wanted.items()]
-    _wait_for_signal()
-    for sub in subs:
-        sub.undeclare()
+    serve_until_signal(lambda: None, lambda: [sub.undeclare() for sub in subs], _quiet)
     session.close()
     with lock:
         Path(out_path).write_text(json.dumps(series))
@@ -153,36 +158,9 @@ def role_sink(endpoint: str, keys_json: str, out_path: str, epoch_ns: str = "0",
 
 # -- orchestration ------------------------------------------------------------------------------
 
-class Procs:
-    """Child processes of one phase, stopped by SIGTERM (SIGKILL after a grace period)."""
-
-    def __init__(self, log_dir: Path) -> None:
-        self.log_dir = log_dir
-        self.children: list[tuple[str, subprocess.Popen[bytes]]] = []
-
-    def start(self, label: str, cmd: list[str], stdout: int | None = None) -> subprocess.Popen[bytes]:
-        err = open(self.log_dir / f"{label}.log", "wb")  # noqa: SIM115 - the child owns it
-        proc = subprocess.Popen(cmd, stdout=stdout, stderr=err, stdin=subprocess.DEVNULL)
-        err.close()
-        self.children.append((label, proc))
-        return proc
-
-    def stop(self, labels: set[str] | None = None, grace_s: float = 10.0) -> None:
-        chosen = [(lbl, p) for lbl, p in self.children if labels is None or lbl in labels]
-        for _, proc in chosen:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + grace_s
-        for label, proc in chosen:
-            try:
-                proc.wait(max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                print(f"bench: {label} did not stop; killed", file=sys.stderr)
-                proc.kill()
-                proc.wait()
-
-    def dead(self) -> list[str]:
-        return [lbl for lbl, p in self.children if p.poll() is not None and p.returncode != 0]
+def supervisor(log_dir: Path, name: str) -> Supervisor:
+    """Child processes of one phase, their logs in ``log_dir``."""
+    return Supervisor(Log("bench", name, open(log_dir / f"bench-{name}.log", "w")), log_dir)
 
 
 def me(*args: str) -> list[str]:
@@ -209,39 +187,30 @@ def window(series: list[tuple[int, int]], lo_ns: int, hi_ns: int) -> list[int]:
 
 
 def wait_tokens(session: Any, tokens: list[str], timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        seen = {str(r.ok.key_expr) for r in session.liveliness().get("rad/*/alive/*", timeout=1.0) if r.ok}
-        if set(tokens) <= seen:
-            return
-        time.sleep(0.2)
-    raise SystemExit(f"bench: not alive after {timeout_s:g} s: {sorted(set(tokens) - seen)}")
+    missing = wait_for_tokens(session, keys.alive("*", "*"), tokens, timeout_s)
+    if missing:
+        raise SystemExit(f"bench: not alive after {timeout_s:g} s: {sorted(missing)}")
 
 
 def run_pipeline(endpoint: str, robots: list[str], args: argparse.Namespace, log_dir: Path,
                  on_start: Callable[[], None]) -> dict[str, Any]:
     from radrv.cli.up import Launch, service_command
-    from radrv.runtime import keys
     from radrv.runtime.service import query_state
 
-    procs = Procs(log_dir)
+    procs = supervisor(log_dir, "pipeline")
     sink_out = log_dir / "pipeline-sink.json"
-    keys_map = {}
-    for r in robots:
-        for stage, topic in (("observer", "transition"), ("estimator", "estimate"), ("verifier", "verdict"),
-                             ("adapter", "command")):
-            keys_map[f"rad/{r}/{stage}/{topic}"] = f"{r}:{topic}"
+    keys_map = {keys.key(r, topic): f"{r}:{topic[1]}" for r in robots for topic in MEASURED}
     launch = Launch(connect=endpoint, scenario=args.scenario, seed=1, speedup=args.speedup)
     procs.start("pipeline-sink", me("sink", endpoint, json.dumps(keys_map), str(sink_out),
                                     str(launch.epoch_ns), str(args.speedup)))
     session = _session(endpoint)
     # downstream first: every subscriber exists before its publisher starts, so counters from zero
     # compare exactly
-    for stage in (("adapter", "verifier"), ("estimator", "observer"), ("controller",)):
+    for stage in (("adapter", "verifier"), ("estimator", "observer"), (WORLD,)):
         for i, r in enumerate(robots):
             for svc in stage:
                 cmd = service_command(svc, r, launch, index=i)
-                if svc == "controller":
+                if svc == WORLD:
                     cmd += ["--rate", str(args.rate / args.speedup)]
                 procs.start(f"{svc}-{r}", cmd)
         wait_tokens(session, [keys.alive(r, svc) for r in robots for svc in stage], 120)
@@ -249,13 +218,13 @@ def run_pipeline(endpoint: str, robots: list[str], args: argparse.Namespace, log
     start_ns = time.time_ns()
     time.sleep(args.warmup + args.duration)
     end_ns = time.time_ns()
-    procs.stop({f"controller-{r}" for r in robots})  # the source stops; the pipeline drains
+    procs.stop(only={f"{WORLD}-{r}" for r in robots})  # the source stops; the pipeline drains
     time.sleep(2.0)
     counters = {(r, s): query_state(session, r, s, timeout_s=5.0)["counters"]
-                for r in robots for s in SERVICES[:4]}
+                for r in robots for s in PIPELINE}
     session.close()
     for r in robots:
-        counters[(r, "controller")] = _stopped_counters(log_dir / f"controller-{r}.log")
+        counters[(r, WORLD)] = _stopped_counters(log_dir / f"{WORLD}-{r}.log")
     procs.stop()
 
     def delta(r: str, svc: str, kind: str, topic: str) -> int:
@@ -273,7 +242,8 @@ def run_pipeline(endpoint: str, robots: list[str], args: argparse.Namespace, log
     series = json.loads(sink_out.read_text())
     lo = start_ns + int(args.warmup * 1e9)
     # every verdict stamp, measured or not: the pipeline's rate past the observer
-    per_verdict = sum(delta(r, "controller", "published", "sensor/wrench") for r in robots) / max(
+    wrenches = sum(delta(r, WORLD, "published", _label(keys.WRENCH)) for r in robots)
+    per_verdict = wrenches / max(
         1, len({s for r in robots for s, _ in series[f"{r}:verdict"]}))
     verdicts = [x for r in robots for x in window(series[f"{r}:verdict"], lo, end_ns)]
     # a command caused by a verdict carries its stamp (a state change's or a re-issue's do not)
@@ -281,7 +251,6 @@ def run_pipeline(endpoint: str, robots: list[str], args: argparse.Namespace, log
     for r in robots:
         caused = {s for s, _ in series[f"{r}:verdict"]}
         commands += window([(s, lat) for s, lat in series[f"{r}:command"] if s in caused], lo, end_ns)
-    wrenches = sum(delta(r, "controller", "published", "sensor/wrench") for r in robots)
     if wrenches < 0.9 * args.rate * len(robots) * (args.warmup + args.duration):
         print(f"bench: warning: only {wrenches} force samples: the controllers fell behind {args.rate:g} Hz",
               file=sys.stderr)
@@ -289,7 +258,7 @@ def run_pipeline(endpoint: str, robots: list[str], args: argparse.Namespace, log
               for t in ("transition", "estimate")}
     return {"verdict": percentiles(verdicts), "command": percentiles(commands), "lost": lost,
             "samples_per_verdict": per_verdict,
-            "messages": checked, "wrench": wrenches, "dead": procs.dead(), "stages": stages, "lossy": lossy}
+            "messages": checked, "wrench": wrenches, "dead": procs.failed(), "stages": stages, "lossy": lossy}
 
 
 def _stopped_counters(log: Path) -> dict[str, Any]:
@@ -304,7 +273,7 @@ class RawChain:
 
     def __init__(self, endpoint: str, robots: list[str], args: argparse.Namespace, log_dir: Path) -> None:
         self.endpoint, self.robots, self.args = endpoint, robots, args
-        self.procs = Procs(log_dir)
+        self.procs = supervisor(log_dir, "raw")
         self.sink_out = log_dir / "raw-sink.json"
         self.sources: list[subprocess.Popen[bytes]] = []
         self.start_ns = 0
@@ -347,7 +316,7 @@ class RawChain:
         sparse = window(series["sparse"], lo, time.time_ns())
         received = sum(len(series[f"{r}:hop5"]) for r in self.robots)
         return {"hop4": percentiles(hop4), "hop5": percentiles(hop5), "sparse": percentiles(sparse),
-                "lost": sent - received, "sent": sent, "dead": self.procs.dead()}
+                "lost": sent - received, "sent": sent, "dead": self.procs.failed()}
 
 
 def main() -> int:
@@ -374,8 +343,8 @@ def main() -> int:
     robots = [f"r{i + 1}" for i in range(args.robots)]
     endpoint = free_tcp_endpoint()
     log_dir = Path(tempfile.mkdtemp(prefix="radrv-bench-"))
-    router = subprocess.Popen([sys.executable, "-m", "radrv.cli", "router", "--listen", endpoint],
-                              stderr=open(log_dir / "router.log", "wb"))  # noqa: SIM115
+    router = supervisor(log_dir, "router")
+    router.start("router", [sys.executable, "-m", "radrv.cli", "router", "--listen", endpoint])
     time.sleep(1.0)
     try:
         print(f"bench: {args.robots} robot(s), {args.rate:g} Hz force samples (wall clock), world at "
@@ -390,8 +359,7 @@ def main() -> int:
             raw_chain.start_sources()
         raw = raw_chain.finish()
     finally:
-        router.send_signal(signal.SIGTERM)
-        router.wait(10)
+        router.stop(grace_s=10.0)
     p50v, p99v, nv = pipe["verdict"]
     p50c, p99c, nc = pipe["command"]
     r50_4, r99_4, n4 = raw["hop4"]

@@ -41,6 +41,7 @@ def fast_replay(path: Path, endpoint: str) -> float:
     """What ``radrv replay FILE --fast`` does after connecting; seconds until all were received."""
     import zenoh
     from radrv.record import replay
+    from radrv.runtime import keys
     from radrv.runtime.service import zenoh_config
 
     items, origin = replay.recording_source(path)
@@ -54,7 +55,7 @@ def fast_replay(path: Path, endpoint: str) -> float:
             done.set()
 
     sink = zenoh.open(zenoh_config("client", [endpoint]))
-    sub = sink.declare_subscriber("rad/**", on_sample)
+    sub = sink.declare_subscriber(keys.all_keys(), on_sample)
     try:
         with replay.ZenohPublisher([endpoint]) as pub:
             time.sleep(0.5)  # routing settles; not timed below
@@ -70,8 +71,9 @@ def fast_replay(path: Path, endpoint: str) -> float:
 
 def check(path: Path) -> int:
     from radrv.record.check import check_file
+    from radrv.services.pipeline import Pipeline
 
-    out = check_file(path)
+    out = check_file(path, Pipeline.for_recording)
     if out.difference is not None:
         raise SystemExit(out.difference.describe())
     return raw_read(path)
@@ -84,9 +86,9 @@ def main() -> int:
     parser.add_argument("--repeat", type=int, default=3, help="runs per measurement; the best counts")
     args = parser.parse_args()
 
-    from radrv.record.simulate import simulate
     from radrv.runtime.config import load_config
     from radrv.runtime.router import Router, free_tcp_endpoint
+    from radrv.services.sessions import simulate
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(args.file) if args.file else Path(tmp) / "session.mcap"

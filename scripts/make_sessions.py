@@ -19,8 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from radrv.record.metadata import with_overrides
-from radrv.record.simulate import SessionSummary, simulate
 from radrv.runtime.config import load_config
+from radrv.services.sessions import SessionSummary, simulate
 
 MAX_BYTES = 1_000_000
 SEED_TRIES = 40

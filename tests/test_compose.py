@@ -17,12 +17,14 @@ import pytest
 zenoh = pytest.importorskip("zenoh", reason="eclipse-zenoh is needed to run the compose services")
 yaml = pytest.importorskip("ruamel.yaml", reason="ruamel.yaml (a rosbags dependency) parses the compose file")
 
-from radrv.cli.up import PER_ROBOT_SERVICES, Supervisor, wait_alive  # noqa: E402
+from radrv.cli.up import PER_ROBOT_SERVICES, wait_alive  # noqa: E402
 from radrv.record.reader import Recording  # noqa: E402
 from radrv.runtime import keys  # noqa: E402
 from radrv.runtime.messages import Command, VerdictSet  # noqa: E402
 from radrv.runtime.router import Router, free_tcp_endpoint  # noqa: E402
 from radrv.runtime.service import Log, decode_sample, zenoh_config  # noqa: E402
+from radrv.runtime.supervise import Supervisor, wait_for_tokens  # noqa: E402
+from radrv.services.recorder.service import ready_token  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = ROOT / "docker-compose.yml"
@@ -83,7 +85,13 @@ def test_compose_commands_run_a_session_locally(tmp_path: Path, monkeypatch: pyt
         session.declare_subscriber(keys.all_keys(), inbox.put)
         supervisor = Supervisor(Log("test", "-", logs), tmp_path)
         try:
-            for name, svc in radrv_services().items():
+            services = radrv_services()
+            # the recorder first, as `radrv up --record` does: in compose it joins whenever it is up,
+            # and here it must hear the first verdicts
+            supervisor.start("recorder", local_command(services.pop("recorder"), endpoint, writable=tmp_path))
+            missing = wait_for_tokens(session, ready_token(), [ready_token()], 40, supervisor)
+            assert not missing, logs.getvalue()
+            for name, svc in services.items():
                 supervisor.start(name, local_command(svc, endpoint, writable=tmp_path))
             assert wait_alive(session, ["r1"], timeout_s=40, supervisor=supervisor), logs.getvalue()
             seen: set[type] = set()

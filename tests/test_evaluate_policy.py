@@ -7,18 +7,17 @@ import math
 
 import pytest
 from radrv.cli import main
-from radrv.cli.evaluate_policy import evaluate, mean_ci, verifier_factory
-from radrv.runtime.config import load_config
-from radrv.services.controller.scenario import load_scenario
+from radrv.cli.evaluate_policy import evaluate, mean_ci
+from radrv.runtime.config import Config, load_config
+from radrv.services.pipeline import Options, Pipeline
 
 KEYS = {"policy", "scenario", "sessions", "completion_rate", "abort_rate", "escalation_rate",
         "mean_duration_s"}
 
 
-@pytest.fixture(scope="module")
-def verifier():
-    """One set of compiled closed forms for every session of this module."""
-    return verifier_factory(load_config())
+def pipeline(policy: str, scenario: str, cfg: Config | None = None) -> Pipeline:
+    """What ``radrv evaluate`` runs: no Monte Carlo confidences (nobody reads them)."""
+    return Pipeline(cfg or load_config(), Options(policy=policy, scenario=scenario, confidences=False))
 
 
 def test_mean_ci_hand_computed() -> None:
@@ -50,23 +49,23 @@ def test_cli_table_and_errors(capsys) -> None:
     assert "not a shipped scenario" in capsys.readouterr().err
 
 
-def test_same_seed_same_result(verifier) -> None:
-    cfg = load_config()
-    sc = load_scenario("snag_prone")
-    first = evaluate(cfg, sc, "adaptive", 1, 3, 2, verifier)
-    assert first == evaluate(cfg, sc, "adaptive", 1, 3, 2, verifier)
-    assert first != evaluate(cfg, sc, "adaptive", 1, 4, 2, verifier)
+def test_same_seed_same_result() -> None:
+    adaptive = pipeline("adaptive", "snag_prone")
+    first = evaluate(adaptive, 1, 3, 2)
+    assert first == evaluate(adaptive, 1, 3, 2)
+    assert first == evaluate(pipeline("adaptive", "snag_prone"), 1, 3, 2)  # nothing kept between runs
+    assert first != evaluate(adaptive, 1, 4, 2)
 
 
 @pytest.mark.parametrize("scenario", ["snag_prone", "drifting"])
-def test_adaptive_lowers_abort_and_undetected_escalation_against_fixed(scenario: str, verifier) -> None:
+def test_adaptive_lowers_abort_and_undetected_escalation_against_fixed(scenario: str) -> None:
     import msgspec
 
     cfg = load_config()
     cfg = msgspec.structs.replace(cfg, simulation=msgspec.structs.replace(cfg.simulation, force_rate_hz=50.0))
-    sc = load_scenario(scenario)
-    fixed = evaluate(cfg, sc, "fixed", 8, 100, sc.episodes)
-    adaptive = evaluate(cfg, sc, "adaptive", 8, 100, sc.episodes, verifier)
+    episodes = pipeline("fixed", scenario).scenario.episodes
+    fixed = evaluate(pipeline("fixed", scenario, cfg), 8, 100, episodes)
+    adaptive = evaluate(pipeline("adaptive", scenario, cfg), 8, 100, episodes)
     # Abort: the intervals over sessions do not even overlap.
     assert adaptive["abort_rate_ci95"][1] < fixed["abort_rate_ci95"][0], (adaptive, fixed)
     assert adaptive["escalation_rate"] < fixed["escalation_rate"], (adaptive, fixed)
@@ -74,12 +73,12 @@ def test_adaptive_lowers_abort_and_undetected_escalation_against_fixed(scenario:
     assert adaptive["mean_duration_s"] > fixed["mean_duration_s"]
 
 
-def test_every_message_of_a_session_survives_the_wire(verifier) -> None:
+def test_every_message_of_a_session_survives_the_wire() -> None:
     import msgspec
-    from radrv.cli.evaluate_policy import build_loop
     from radrv.runtime.messages import TOPIC_TYPES, decode, encode
 
-    bus, _ = build_loop(load_config(), load_scenario("snag_prone"), "adaptive", 2, verifier, record=True)
+    loop = pipeline("adaptive", "snag_prone").closed_loop("eval", 2, record=True)
+    bus = loop.bus
     for k in range(50 * 120):  # two simulated minutes at 50 Hz
         bus.tick(k * 20_000_000)
     topics = {t for t, _ in bus.log}

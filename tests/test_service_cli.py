@@ -62,8 +62,10 @@ def test_router_serves_clients_and_stops_on_sigterm() -> None:
         b.close()
         router.send_signal(signal.SIGTERM)
         assert router.wait(timeout=10) == 0
-        events = [json.loads(line)["event"] for line in router.stderr.read().splitlines()]
-        assert events == ["started", "stopped"]
+        router_log = router.stderr.read()
+        events = [json.loads(line)["event"] for line in router_log.splitlines()]
+        # the signal may be noted while the router still opens (zenoh.open can return late)
+        assert sorted(events[:2]) == ["signal", "started"] and events[2:] == ["stopped"], router_log
     finally:
         if router.poll() is None:
             router.kill()

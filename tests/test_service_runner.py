@@ -21,14 +21,21 @@ from radrv.runtime.messages import (  # noqa: E402
     decode,
     encode,
 )
-from radrv.runtime.processor import Output, Topic  # noqa: E402
+from radrv.runtime.processor import Job, Output, Processor, Topic  # noqa: E402
 from radrv.runtime.router import free_tcp_endpoint  # noqa: E402
-from radrv.runtime.service import Log, ServiceRunner, describe_rejection, query_state, zenoh_config  # noqa: E402
+from radrv.runtime.service import (  # noqa: E402
+    Log,
+    ScaledClock,
+    ServiceRunner,
+    describe_rejection,
+    query_state,
+    zenoh_config,
+)
 
 ROBOT = "t1"
 
 
-class Tagger:
+class Tagger(Processor):
     """Turns each wrench into an event carrying its force x, so order and content can be checked."""
 
     name = "tagger"
@@ -148,7 +155,8 @@ def test_queryable_and_liveliness(endpoint: str, client: Any) -> None:
     assert wait_for(lambda: proc.seen == [7.0])
     state = query_state(client, ROBOT, "tagger")
     assert state == {"service": "tagger", "robot": ROBOT,
-                     "counters": {"handled": {"sensor/wrench": 1}, "rejected": {},
+                     "counters": {"received": {keys.key(ROBOT, keys.WRENCH): 1},
+                                  "handled": {"sensor/wrench": 1}, "rejected": {},
                                   "published": {"observer/event": 1}, "errors": 0, "ticks": 0},
                      "snapshot": {"seen": 1, "last": 7.0}}
     alive = [str(r.ok.key_expr) for r in client.liveliness().get(keys.alive(ROBOT, "*"), timeout=2)]
@@ -160,7 +168,12 @@ def test_queryable_and_liveliness(endpoint: str, client: Any) -> None:
 def test_ticks_periodically_with_the_runner_clock(endpoint: str) -> None:
     proc = Tagger(tick_period_s=0.02)
     fake_now = iter(range(10**9, 10**10, 10**6))
-    runner, _ = start(proc, endpoint, clock=lambda: next(fake_now))
+
+    class FakeClock(ScaledClock):
+        def __call__(self) -> int:
+            return next(fake_now)
+
+    runner, _ = start(proc, endpoint, clock=FakeClock())
     assert wait_for(lambda: len(proc.ticks) >= 5)
     runner.stop()
     assert proc.ticks[:3] == [10**9, 10**9 + 10**6, 10**9 + 2 * 10**6]
@@ -206,7 +219,7 @@ class SlowTagger(Tagger):
         self.waiting.append(msg)
         return out
 
-    def offload(self) -> list[Callable[[], list[Output]]]:
+    def offload(self) -> list[Job]:
         jobs, self.waiting = [lambda m=m: self.follow_up(m) for m in self.waiting], []
         return jobs
 
@@ -233,3 +246,85 @@ def test_offloaded_work_runs_off_the_worker_and_is_published_in_order(endpoint: 
     assert proc.threads == {"tagger-worker"} and proc.job_threads == {"tagger-offload"}
     assert runner.counters.errors == 1 and "offload_failed" in logs.getvalue()
     assert runner.counters.published["observer/event"] == 99
+
+
+class Merger(Processor):
+    """Two inputs, one history: the order in which force samples and controller states arrived."""
+
+    name = "merger"
+    inputs: tuple[Topic, ...] = (keys.WRENCH, keys.CONTROLLER_STATE)
+
+    def __init__(self) -> None:
+        self.order: list[int] = []
+
+    def handle(self, topic: Topic, msg: Any) -> list[Output]:
+        self.order.append(msg.stamp_ns)
+        return []
+
+
+def test_inputs_of_one_publisher_keep_their_order_across_subscriptions(endpoint: str, client: Any) -> None:
+    """One subscription per input key, yet samples of one publisher reach the processor in the order
+    they were sent (the observer needs force and controller state so); other keys never arrive."""
+    import random
+
+    from radrv.runtime.messages import ControllerState
+
+    proc = Merger()
+    runner, _ = start(proc, endpoint)
+    time.sleep(0.3)
+    block = zenoh.CongestionControl.BLOCK
+    pubs = {t: client.declare_publisher(keys.key(ROBOT, t), congestion_control=block)
+            for t in (keys.WRENCH, keys.CONTROLLER_STATE, keys.TRAJECTORY)}
+    rng = random.Random(4)
+    n, sent_inputs = 20_000, []
+    for i in range(n):
+        r = rng.random()
+        if r < 0.8:
+            zero = Vector3(0.0, 0.0, 0.0)
+            pubs[keys.WRENCH].put(encode(Wrench(robot=ROBOT, stamp_ns=i, force=zero, torque=zero)))
+            sent_inputs.append(i)
+        elif r < 0.9:
+            pubs[keys.CONTROLLER_STATE].put(encode(ControllerState(
+                robot=ROBOT, stamp_ns=i, mode="nominal", episode=0, speed_scale=1.0, force_limit_n=30.0)))
+            sent_inputs.append(i)
+        else:  # published by the same session, but not an input: never delivered to this service
+            pubs[keys.TRAJECTORY].put(b"{}")
+    assert wait_for(lambda: len(proc.order) == len(sent_inputs), timeout_s=30)
+    runner.stop()
+    assert proc.order == sent_inputs
+    assert set(runner.counters.received) == {keys.key(ROBOT, t) for t in proc.inputs}
+    assert sum(runner.counters.received.values()) == len(sent_inputs)
+
+
+class Remembering(Tagger):
+    """A tagger whose count of seen samples survives a restart."""
+
+    def restore(self, snapshot: dict[str, Any]) -> None:
+        self.seen = [float(x) for x in snapshot["all"]]
+
+    def snapshot(self) -> dict[str, Any]:
+        return {"all": self.seen}
+
+
+def test_a_state_file_is_restored_at_start_and_written_at_stop(endpoint: str, client: Any,
+                                                              tmp_path: Any) -> None:
+    from radrv.errors import RadrvError
+
+    path = tmp_path / "state.json"
+    first = Remembering()
+    runner, _ = start(first, endpoint, state_file=path)
+    time.sleep(0.3)
+    for x in (1.0, 2.0):
+        client.put(keys.key(ROBOT, keys.WRENCH), wrench(x))
+    assert wait_for(lambda: first.seen == [1.0, 2.0])
+    runner.stop()
+    assert json.loads(path.read_text()) == {"all": [1.0, 2.0]}
+    second = Remembering()
+    runner, _ = start(second, endpoint, state_file=path)
+    runner.stop()
+    assert second.seen == [1.0, 2.0]
+    path.write_text('{"none": 1}')
+    with pytest.raises(RadrvError, match=f"state file {path}: cannot restore the tagger's state: no 'all'"):
+        ServiceRunner(Remembering(), ROBOT, connect=[endpoint], state_file=path)
+    with pytest.raises(RadrvError, match="the tagger keeps no state to restore"):
+        ServiceRunner(Tagger(), ROBOT, connect=[endpoint], state_file=path)

@@ -16,10 +16,11 @@ import msgspec
 import pytest
 from radrv.cli import main
 from radrv.record.artifacts import unpack_artifacts
-from radrv.record.check import INPUT_TOPICS, build_pipeline, check_file, field_differences
+from radrv.record.check import INPUT_TOPICS, check_file, field_differences
 from radrv.record.metadata import recorded_config
 from radrv.record.reader import Recording
 from radrv.record.writer import LIVELINESS_STAGE
+from radrv.services.pipeline import PIPELINE, Options, Pipeline
 
 SESSIONS_DIR = Path(__file__).parent / "data" / "sessions"
 SESSIONS = sorted(SESSIONS_DIR.glob("*.mcap"))
@@ -53,7 +54,7 @@ def test_check_reproduces_the_session_exactly(path: Path, tmp_path: Path,
                                               monkeypatch: pytest.MonkeyPatch) -> None:
     """Bit for bit, with the artifacts the file carries: an empty compile cache stays empty."""
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    out = check_file(path)
+    out = check_file(path, Pipeline.for_recording)
     assert out.difference is None, out.difference.describe()
     assert out.compared > 100 and out.inputs > 1000 and out.rejected == 0
     assert not (tmp_path / "cache").exists()
@@ -154,7 +155,7 @@ def test_session_through_the_real_services_over_zenoh(path: Path, tmp_path: Path
     live recording itself (its ticks came from a wall clock)."""
     pytest.importorskip("zenoh", reason="eclipse-zenoh runs the services")
     from radrv.runtime.router import Router, free_tcp_endpoint
-    from radrv.runtime.service import Log, ServiceRunner
+    from radrv.runtime.service import Log, ScaledClock, ServiceRunner
     from radrv.services.recorder.service import RecorderService
 
     with Recording(path) as rec:
@@ -168,14 +169,16 @@ def test_session_through_the_real_services_over_zenoh(path: Path, tmp_path: Path
     logs = io.StringIO()
     start = [time.time_ns() + 10**12]  # the services' clock shows the recording's start until the replay
 
-    def clock() -> int:
-        return origin + max(0, int((time.time_ns() - start[0]) * LIVE_RATE))
+    class Clock(ScaledClock):
+        def __call__(self) -> int:
+            return origin + max(0, int((time.time_ns() - start[0]) * LIVE_RATE))
 
     with Router([endpoint]):
         recorder = RecorderService(str(live), ["rad/**"], metadata=meta, config=cfg, connect=[endpoint],
                                    log=Log("recorder", "-", logs))
-        runners = [ServiceRunner(p, robot, connect=[endpoint], clock=clock, log=Log(p.name, robot, logs))
-                   for p in build_pipeline(cfg, robot, artifacts).values()]
+        pipeline = Pipeline.for_recording(cfg, artifacts)
+        runners = [ServiceRunner(pipeline.processor(name, robot), robot, connect=[endpoint], clock=Clock(),
+                                 log=Log(name, robot, logs)) for name in PIPELINE]
         recorder.start()
         try:
             for r in runners:
@@ -210,7 +213,7 @@ def test_session_through_the_real_services_over_zenoh(path: Path, tmp_path: Path
     assert sorted(got) == sorted(want)
     for key in want:
         assert got[key] == want[key], f"{key}: {_first_mismatch(want[key], got[key])}"
-    out = check_file(live, artifacts=artifacts)
+    out = check_file(live, Pipeline.for_recording, artifacts=artifacts)
     assert out.difference is None, out.difference.describe()
 
 
@@ -246,7 +249,6 @@ def test_a_demo_recording_opens_shows_flat_schemas_and_reproduces_exactly(tmp_pa
 def _late_observer_session(path: Path, late_steps: int, with_liveliness: bool) -> None:
     """A simulated session whose observer starts ``late_steps`` force samples after the others,
     recorded with (or without) the liveliness records a live recorder would write."""
-    from radrv.record.simulate import build_controller
     from radrv.record.writer import Liveliness, SessionWriter
     from radrv.runtime import keys
     from radrv.runtime.config import load_config
@@ -254,9 +256,10 @@ def _late_observer_session(path: Path, late_steps: int, with_liveliness: bool) -
     from radrv.runtime.processor import LocalBus
 
     cfg = load_config(None)
-    pipeline = build_pipeline(cfg, "r1")
-    bus = LocalBus([build_controller(cfg, "r1", "snag_prone", 2), *(p for n, p in pipeline.items()
-                                                                      if n != "observer")], record=True)
+    built = Pipeline(cfg, Options(scenario="snag_prone", seed=2))
+    pipeline = {name: built.processor(name, "r1") for name in PIPELINE}
+    bus = LocalBus([built.controller("r1"), *(p for n, p in pipeline.items() if n != "observer")],
+                   record=True)
     writer = SessionWriter(str(path))
     writer.add_metadata({"config": {"json": msgspec.json.encode(cfg).decode()}})
     alive = msgspec.json.encode(Liveliness(True))
@@ -278,8 +281,8 @@ def test_check_delivers_to_a_service_only_while_it_was_alive(tmp_path: Path) -> 
     """A service that started late never saw the first samples: with the liveliness records the check
     reproduces that; without them, it feeds the observer everything and finds the difference."""
     _late_observer_session(tmp_path / "late.mcap", 300, with_liveliness=True)
-    out = check_file(tmp_path / "late.mcap")
+    out = check_file(tmp_path / "late.mcap", Pipeline.for_recording)
     assert out.difference is None, out.difference.describe()
     assert out.compared > 10
     _late_observer_session(tmp_path / "unknown.mcap", 300, with_liveliness=False)
-    assert check_file(tmp_path / "unknown.mcap").difference is not None
+    assert check_file(tmp_path / "unknown.mcap", Pipeline.for_recording).difference is not None

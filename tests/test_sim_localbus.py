@@ -1,24 +1,16 @@
-"""LocalBus.close: in-process runs end like live ones, every processor's optional close() called."""
+"""The Processor base and LocalBus: in-process runs end like live ones, every hook has a default."""
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-from typing import Any
-
 import pytest
-from radrv.runtime import keys
 from radrv.runtime.config import EstimatorSection
-from radrv.runtime.messages import Message, Transition
-from radrv.runtime.processor import LocalBus, Output, Topic
+from radrv.runtime.messages import Message
+from radrv.runtime.processor import LocalBus, Output, Processor, Topic
 from radrv.services.estimator.bayes import EstimatorLogic
-from radrv.services.estimator.service import PersistedEstimator
 
 
-class Quiet:
-    """A processor with nothing to do and no close()."""
-
-    inputs: tuple[Topic, ...] = ()
+class Quiet(Processor):
+    """A processor with nothing to do: every optional hook is the base's."""
 
     def __init__(self, name: str, closed: list[str], fails: bool = False) -> None:
         self.name = name
@@ -27,12 +19,6 @@ class Quiet:
 
     def handle(self, topic: Topic, msg: Message) -> list[Output]:
         return []
-
-    def tick(self, now_ns: int) -> list[Output]:
-        return []
-
-    def snapshot(self) -> dict[str, Any]:
-        return {}
 
 
 class Closing(Quiet):
@@ -52,14 +38,21 @@ def test_close_calls_each_processors_close_in_order_even_after_a_failure() -> No
     assert closed == ["a", "c"]
 
 
-def test_an_in_process_estimator_with_state_saves_its_beliefs_at_close(tmp_path: Path) -> None:
-    state = tmp_path / "beliefs.json"
-    est = PersistedEstimator(EstimatorLogic("r1", EstimatorSection()), state)
-    bus = LocalBus([est])
-    bus.publish([(keys.TRANSITION, Transition(robot="r1", stamp_ns=5, seq=0, src=5, dst=4,
-                                              src_name="requestHRI", dst_name="mitigationStrategy",
-                                              cause="cannot_help"))])
-    assert not state.exists()  # saved by its tick, which has not come yet ...
-    bus.close()  # ... or at stop
-    saved = json.loads(state.read_text())
-    assert saved["beliefs"]["s5"]["count"] == 1 and saved["beliefs"]["s5"]["sums"] == [1.0, 0.0]
+def test_the_base_declares_every_hook_with_a_default() -> None:
+    quiet = Quiet("q", [])
+    assert quiet.inputs == () and quiet.tick_period_s is None
+    assert quiet.tick(5) == [] and quiet.offload() == [] and quiet.snapshot() == {}
+    quiet.close()
+    with pytest.raises(ValueError, match="the q keeps no state to restore"):
+        quiet.restore({})
+    with pytest.raises(NotImplementedError):
+        Processor().handle(("a", "b"), None)  # type: ignore[arg-type]
+
+
+def test_run_ticks_on_the_grid_until_done_or_the_step_limit() -> None:
+    est = EstimatorLogic("r1", EstimatorSection())  # publishes the priors at its first tick
+    bus = LocalBus([est], record=True)
+    seen: list[int] = []
+    assert bus.run(2.5e6, lambda: len(seen) >= 3, 10, seen.append) == 3
+    assert seen == [0, 2_500_000, 5_000_000] and len(bus.log) == 1
+    assert bus.run(1e6, lambda: False, 4) == 4

@@ -10,10 +10,10 @@ from typing import Any
 import msgspec
 import pytest
 from radrv.runtime import keys
+from radrv.runtime.artifact_source import shipped, verifier_artifacts
 from radrv.runtime.config import load_config
 from radrv.runtime.messages import Estimate
-from radrv.services.verifier.logic import VerifierLogic, VerifierSettings
-from radrv.services.verifier.source import ArtifactEvaluator, shipped, verifier_artifacts
+from radrv.services.verifier.logic import ArtifactEvaluator, VerifierLogic, VerifierSettings
 
 POINT = {"P2": 0.2, "P3": 0.3, "P4": 0.6, "P5": 0.5, "P6": 0.4, "P7": 0.6, "P8": 0.3, "P9": 0.7, "p10": 0.5}
 

@@ -31,7 +31,7 @@ from radrv.runtime.messages import (
     Verdict,
     VerdictSet,
 )
-from radrv.runtime.processor import Output, Topic
+from radrv.runtime.processor import Output, Processor, Topic
 
 WHAT_IF_HRI = "mitigation_success_hri"
 WHAT_IF_AUTONOMOUS = "mitigation_success_autonomous"
@@ -83,7 +83,7 @@ def describe_tolerated(v: Verdict, margin: float, enter_margin: float) -> str:
             f"margin {margin:+.4g})")
 
 
-class AdapterLogic:
+class AdapterLogic(Processor):
     """Processor: VerdictSet, TaggedEvent and ControllerState in; Command out."""
 
     name = "adapter"

@@ -30,7 +30,7 @@ from radrv.runtime.messages import (
     Vector3,
     Wrench,
 )
-from radrv.runtime.processor import Output, Topic
+from radrv.runtime.processor import Output, Processor, Topic
 from radrv.services.controller.scenario import Scenario, load_scenario, model_params
 from radrv.services.controller.world import DressingWorld, SegmentPlan
 
@@ -53,7 +53,7 @@ class EpisodeRecord:
     reactions: list[str] = field(default_factory=list)
 
 
-class SimulatedController:
+class SimulatedController(Processor):
     """Processor: Command in; Wrench, TrajectoryProgress, ControllerState, Utterance out."""
 
     name = "controller"

@@ -19,7 +19,7 @@ from radrv.runtime import keys
 from radrv.runtime.config import EstimatorSection
 from radrv.runtime.messages import BranchPosterior, Estimate, Message, Transition
 from radrv.runtime.pdtmc_map import BRANCHES, PARAMS, branch_index, state_label
-from radrv.runtime.processor import Output, Topic
+from radrv.runtime.processor import Output, Processor, Topic
 
 
 class StateBelief:
@@ -63,7 +63,7 @@ def _state_priors(priors: dict[str, float], state: int) -> tuple[float, ...]:
     return tuple(priors[b.param] if b.param else max(0.0, 1.0 - sum(named)) for b in BRANCHES[state])
 
 
-class EstimatorLogic:
+class EstimatorLogic(Processor):
     """Processor: observed transitions in, an Estimate of every parameter out after each piece of evidence.
 
     The first tick publishes the priors (sequence 0) so the verifier has something to judge at once.

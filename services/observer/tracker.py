@@ -5,7 +5,7 @@ observable as a Transition (self-loops included: a segment done with no snag is 
 observer sees what a real one would: force samples, trajectory progress, the controller's published
 state and the chat; never the simulator's ground truth.
 
-Transitions and what makes them observable (the table in runtime-notes.md):
+Transitions and what makes them observable (docs/runtime.md has the same table):
   s0 -> s0 segment done with no event | s0 -> s1 snag suspected | s0 -> s2 pain, stop or hard limit
   s1 -> s1 segment done under monitoring | s1 -> s4 snag confirmed (force, or controller stops)
   s1 -> s2 pain, stop or hard limit | s0/s1 -> s3 trajectory complete
@@ -37,7 +37,7 @@ from radrv.runtime.messages import (
     Wrench,
 )
 from radrv.runtime.pdtmc_map import STATE_NAMES
-from radrv.runtime.processor import Output, Topic
+from radrv.runtime.processor import Output, Processor, Topic
 from radrv.services.observer.tagging import ForceTagger, classify
 
 DRESSING = (0, 1)
@@ -70,7 +70,7 @@ class AbstractStateTracker:
         return msg
 
 
-class ObserverLogic:
+class ObserverLogic(Processor):
     """Processor: Wrench, TrajectoryProgress, ControllerState, Utterance in; TaggedEvent, Transition out."""
 
     name = "observer"
@@ -200,9 +200,6 @@ class ObserverLogic:
             elif s == 9 and new_episode:
                 out.append(go(0, t, "new_episode"))
         return out
-
-    def tick(self, now_ns: int) -> list[Output]:
-        return []
 
     def snapshot(self) -> dict[str, Any]:
         tr = self.tracker

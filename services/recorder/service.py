@@ -19,7 +19,8 @@ from radrv.record.artifacts import attach_artifacts
 from radrv.record.writer import FLUSH_INTERVAL_S, Liveliness, QueuedWriter, SessionWriter
 from radrv.runtime import keys
 from radrv.runtime.config import Config
-from radrv.runtime.service import Log, open_session, serve_until_signal, session_mode
+from radrv.runtime.service import Log, open_session, session_mode
+from radrv.runtime.supervise import serve_until_signal
 
 SESSION_SCOPE = "_session"  # the robot chunk of once-per-session services' liveliness tokens
 

@@ -29,7 +29,7 @@ from __future__ import annotations
 import functools
 import math
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -37,7 +37,7 @@ import msgspec
 import numpy as np
 from radrv.runtime import keys
 from radrv.runtime.messages import Estimate, Message, Verdict, VerdictSet
-from radrv.runtime.processor import Output, Topic
+from radrv.runtime.processor import Job, Output, Processor, Topic
 
 DECISION_HRI = "P5"
 DECISION_AUTONOMOUS = "P6"
@@ -55,7 +55,7 @@ class PropertyInfo:
 
 
 class Evaluator(Protocol):
-    """What the verifier needs from a compiled artifact (see ``radrv.services.verifier.source``)."""
+    """What the verifier needs from a compiled artifact (``ArtifactEvaluator`` below)."""
 
     parameters: tuple[str, ...]
     properties: tuple[PropertyInfo, ...]
@@ -71,6 +71,34 @@ class Evaluator(Protocol):
     def gradient(self, point: Mapping[str, float]) -> dict[str, dict[str, float]]:
         """Per property, the partial derivative by each parameter at ``point``."""
         ...
+
+
+class StatisticsBackend(Protocol):
+    """Computes ``statistics`` elsewhere (a child process) and must be released."""
+
+    def __call__(self, msg: Estimate, point: dict[str, float]) -> Statistics: ...
+
+    def close(self) -> None: ...
+
+
+class ArtifactEvaluator:
+    """A compiled artifact (``radrv.param.artifact``) seen through the ``Evaluator`` protocol."""
+
+    def __init__(self, artifact: Any) -> None:
+        self.artifact = artifact
+        self.parameters: tuple[str, ...] = tuple(artifact.parameters)
+        self.properties: tuple[PropertyInfo, ...] = tuple(
+            PropertyInfo(p.key, p.text, p.bound[0] if p.bound else "", p.bound[1] if p.bound else None)
+            for p in artifact.properties)
+
+    def evaluate(self, point: Mapping[str, float]) -> dict[str, float]:
+        return self.artifact.evaluate(point)
+
+    def evaluate_many(self, points: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return self.artifact.evaluate_many(points)
+
+    def gradient(self, point: Mapping[str, float]) -> dict[str, dict[str, float]]:
+        return self.artifact.gradient(point)
 
 
 def holds(op: str, value: np.ndarray | float, bound: float) -> np.ndarray:
@@ -99,7 +127,7 @@ class VerifierSettings:
     defer_confidence: bool = True  # publish at once, confidences in a second set from the next tick
 
 
-class VerifierLogic:
+class VerifierLogic(Processor):
     """Estimate in, VerdictSet out; pure and deterministic.
 
     The Monte Carlo confidence costs milliseconds, the rest microseconds, so by default a VerdictSet
@@ -113,7 +141,10 @@ class VerifierLogic:
     inputs: tuple[Topic, ...] = (keys.ESTIMATE,)
 
     def __init__(self, evaluator: Evaluator, settings: VerifierSettings = VerifierSettings(), *,
-                 what_if: Evaluator | None = None, artifact_info: Mapping[str, Any] | None = None) -> None:
+                 what_if: Evaluator | None = None, artifact_info: Mapping[str, Any] | None = None,
+                 offloaded: bool = False) -> None:
+        """``offloaded``: the driver takes the pending statistics through ``offload()`` after every
+        input (the service runner does), so no tick is needed to finish them."""
         self.evaluator = evaluator
         self.settings = settings
         self.what_if_evaluator = what_if
@@ -125,9 +156,10 @@ class VerifierLogic:
                                  f"has {sorted(names)}")
             if set(what_if.parameters) - set(evaluator.parameters):
                 raise ValueError("the what-if artifact has parameters the main artifact lacks")
-        self.tick_period_s = DEFERRED_TICK_S if settings.defer_confidence else None
-        # where the deferred statistics are computed: here, or a child process (``verifier.offload``)
-        self.statistics_backend: Callable[[Estimate, dict[str, float]], Statistics] = self.statistics
+        self.tick_period_s = DEFERRED_TICK_S if settings.defer_confidence and not offloaded else None
+        # where the deferred statistics are computed: here (None), or a child process
+        # (``verifier.offload.ConfidenceProcess``)
+        self.statistics_backend: StatisticsBackend | None = None
         self.pending: deque[tuple[Estimate, dict[str, float], VerdictSet]] = deque()
         self.last: VerdictSet | None = None
         self.skipped: dict[str, str] = {}
@@ -164,7 +196,7 @@ class VerifierLogic:
             out += self._complete(*self.pending.popleft())
         return out
 
-    def offload(self) -> list[Callable[[], list[Output]]]:
+    def offload(self) -> list[Job]:
         """The pending confidences as jobs a driver may run off its input path, in this order (the
         service runner does, so a Monte Carlo run never delays the next estimate's verdicts); what
         is taken here, ``tick`` no longer does. Each job only reads its own estimate."""
@@ -173,16 +205,16 @@ class VerifierLogic:
         return jobs
 
     def _complete(self, msg: Estimate, point: dict[str, float], fast: VerdictSet) -> list[Output]:
-        done = self.with_confidence(fast, *self.statistics_backend(msg, point))
+        backend = self.statistics_backend or self.statistics
+        done = self.with_confidence(fast, *backend(msg, point))
         if self.last is None or self.last.estimate_seq <= done.estimate_seq:  # a newer fast set stays
             self.last = done
         return [(keys.VERDICT, done)]
 
     def close(self) -> None:
         """Release the confidence backend when it is a child process."""
-        close = getattr(self.statistics_backend, "close", None)
-        if close is not None:
-            close()
+        if self.statistics_backend is not None:
+            self.statistics_backend.close()
 
     def snapshot(self) -> dict[str, Any]:
         return {"artifact": self.artifact_info, "last": self.last, "skipped": self.skipped,

@@ -185,10 +185,12 @@ def run_session(opts: DemoOptions, out: IO[str] | None = None, live: bool = Fals
     (so ``episodes`` are over), on timeout, or when a child dies."""
     import zenoh
 
-    from radrv.cli.up import Launch, Supervisor, robot_ids, service_commands, start_session, wait_alive
+    from radrv.cli.up import Launch, robot_ids, start_session, wait_alive
     from radrv.runtime import keys
     from radrv.runtime.router import Router, free_tcp_endpoint
     from radrv.runtime.service import Log, zenoh_config
+    from radrv.runtime.supervise import Supervisor
+    from radrv.services.pipeline import WORLD
 
     endpoint = opts.listen or free_tcp_endpoint()
     robots = robot_ids(opts.robots)
@@ -223,8 +225,7 @@ def run_session(opts: DemoOptions, out: IO[str] | None = None, live: bool = Fals
                     shown = _draw(out, live_lines(watcher, opts.episodes, time.monotonic() - start), shown)
                     next_draw = time.monotonic() + LIVE_PERIOD_S
             # the world stops first; what it caused still flows through the pipeline and is shown
-            supervisor.stop(only=[label for label, _ in service_commands(robots, launch)
-                                  if label.startswith("controller")])
+            supervisor.stop(only=[f"{WORLD}[{r}]" for r in robots])
             drain_until = time.monotonic() + DRAIN_S
             while time.monotonic() < drain_until:
                 _fold(inbox, watcher, 0.05)

@@ -1,11 +1,10 @@
 """``radrv evaluate``: the closed loop in-process, many sessions, one policy; rates with 95% intervals.
 
 The same logic as the running services (controller + world, observer, estimator, verifier, adapter),
-driven by ``LocalBus`` in virtual time: no network, no clock, deterministic for a seed. Force samples
-default to 50 Hz here (100 Hz live) because the loop's cost is per sample and the thresholds' dwell
-times are several samples long at 50 Hz; ``--rate`` changes it. The verifier draws no Monte Carlo
-samples here (the policy does not use confidences). The ``fixed`` and ``none`` policies ignore
-verdicts, so their loops run without the verifier.
+built by ``radrv.services.pipeline`` and driven by its ``ClosedLoop`` in virtual time: no network, no clock,
+deterministic for a seed. Force samples default to 50 Hz here (100 Hz live) because the loop's cost
+is per sample and the thresholds' dwell times are several samples long at 50 Hz; ``--rate`` changes
+it. The verifier draws no Monte Carlo samples here (the policy does not use confidences).
 
 A session is ``--episodes`` dressing attempts (default: the scenario's) with one learner that starts
 from the priors; the rates are shares of attempts, their intervals taken over sessions (each
@@ -18,8 +17,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
+
+from radrv.services.pipeline import Pipeline
 
 POLICIES = ("adaptive", "fixed", "none")
 DEFAULT_RATE_HZ = 50.0
@@ -57,68 +58,14 @@ def mean_ci(samples: Sequence[float], clip: bool) -> tuple[float, list[float] | 
     return mean, [lo, hi]
 
 
-def build_loop(cfg: Any, scenario: Any, policy: str, seed: int, verifier: Callable[[], Any] | None,
-               record: bool = False) -> tuple[Any, Any]:
-    """(bus, controller): every service's logic for one robot on a LocalBus, data-flow order."""
-    import msgspec
-
-    from radrv.runtime.processor import LocalBus
-    from radrv.services.adapter.policy import AdapterLogic
-    from radrv.services.controller.lowlevel import SimulatedController
-    from radrv.services.estimator.bayes import EstimatorLogic
-    from radrv.services.observer.tracker import ObserverLogic
-
-    robot = "eval"
-    controller = SimulatedController(robot, cfg.simulation, scenario=scenario, seed=seed)
-    procs: list[Any] = [controller, ObserverLogic(robot, cfg.observer), EstimatorLogic(robot, cfg.estimator)]
-    if policy == "adaptive":
-        if verifier is None:
-            raise ValueError("the adaptive policy needs a verifier")
-        procs.append(verifier())
-    if policy != "none":
-        procs.append(AdapterLogic(robot, msgspec.structs.replace(cfg.adapter, policy=policy)))
-    return LocalBus(procs, record=record), controller
-
-
-def run_session(cfg: Any, scenario: Any, policy: str, seed: int, episodes: int,
-                verifier: Callable[[], Any] | None) -> list[Any]:
-    """One closed-loop session; returns the controller's records of its finished attempts."""
-    bus, controller = build_loop(cfg, scenario, policy, seed, verifier)
-    period_ns = 1e9 / cfg.simulation.force_rate_hz
-    # Generous cap: every attempt at compliant speed with long mitigations, plus home waits.
-    cap_s = episodes * (scenario.segments * scenario.segment_s / cfg.simulation.compliant_speed * 3
-                        + 10 * cfg.simulation.max_mitigation_s)
-    k = 0
-    while sum(r.end_s is not None for r in controller.records) < episodes and k * period_ns < cap_s * 1e9:
-        bus.tick(round(k * period_ns))
-        k += 1
-    return [r for r in controller.records if r.end_s is not None][:episodes]
-
-
-def verifier_factory(cfg: Any) -> Callable[[], Any]:
-    """Builds fresh verifiers on the artifacts of ``cfg`` (compiled once, cached)."""
-    import msgspec
-
-    from radrv.services.verifier.logic import VerifierLogic, settings_from
-    from radrv.services.verifier.source import ArtifactEvaluator, verifier_artifacts
-
-    main, what_if, info = verifier_artifacts(cfg.verifier, lambda *a, **k: None)
-    settings = msgspec.structs.replace(cfg.verifier, confidence_samples=0)
-    evaluator = ArtifactEvaluator(main)
-    what_if_ev = ArtifactEvaluator(what_if) if what_if is not None else None
-    return lambda: VerifierLogic(evaluator, settings_from(settings), what_if=what_if_ev, artifact_info=info)
-
-
-def evaluate(cfg: Any, scenario: Any, policy: str, sessions: int, seed: int, episodes: int,
-             verifier: Callable[[], Any] | None = None) -> dict[str, Any]:
-    """The summary ``--json`` prints; ``verifier`` (default: from ``cfg``) builds each session's verifier."""
-    if policy == "adaptive" and verifier is None:
-        verifier = verifier_factory(cfg)
+def evaluate(pipeline: Pipeline, sessions: int, seed: int, episodes: int) -> dict[str, Any]:
+    """The summary ``--json`` prints: ``sessions`` closed loops of ``pipeline``, world seeds
+    ``seed``, ``seed + 1``, ..."""
     per_session: dict[str, list[float]] = {"completion": [], "abort": [], "escalation": []}
     durations: list[float] = []
     unfinished = 0
     for i in range(sessions):
-        records = run_session(cfg, scenario, policy, seed + i, episodes, verifier)
+        records = pipeline.closed_loop("eval", seed + i).run(episodes)
         unfinished += episodes - len(records)
         if not records:
             continue
@@ -126,8 +73,10 @@ def evaluate(cfg: Any, scenario: Any, policy: str, sessions: int, seed: int, epi
         per_session["completion"].append(sum(r.outcome == "complete" for r in records) / n)
         per_session["abort"].append(sum(r.outcome == "abort" for r in records) / n)
         per_session["escalation"].append(sum(r.escalated for r in records) / n)
-        durations.append(sum(r.end_s - r.start_s for r in records) / n)
-    out: dict[str, Any] = {"policy": policy, "scenario": scenario.name, "sessions": sessions,
+        durations.append(sum(r.end_s - r.start_s for r in records if r.end_s is not None) / n)
+    cfg = pipeline.cfg
+    out: dict[str, Any] = {"policy": pipeline.options.policy or cfg.adapter.policy,
+                           "scenario": pipeline.scenario.name, "sessions": sessions,
                            "episodes_per_session": episodes, "force_rate_hz": cfg.simulation.force_rate_hz,
                            "seed": seed, "unfinished_episodes": unfinished}
     for key, name in (("completion", "completion_rate"), ("abort", "abort_rate"),
@@ -145,22 +94,18 @@ def _row(label: str, value: float, ci: list[float] | None, fmt: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    import msgspec
-
     from radrv.errors import RadrvError
     from radrv.runtime.config import load_config
-    from radrv.services.controller.scenario import load_scenario
+    from radrv.services.pipeline import Options
 
     if args.sessions < 1 or (args.episodes is not None and args.episodes < 1):
         raise RadrvError("--sessions and --episodes must be at least 1")
     if not args.rate > 0:
         raise RadrvError("--rate must be positive")
-    cfg = load_config(args.config)
-    cfg = msgspec.structs.replace(cfg, simulation=msgspec.structs.replace(cfg.simulation,
-                                                                        force_rate_hz=args.rate))
-    scenario = load_scenario(args.scenario)
-    episodes = args.episodes or scenario.episodes
-    summary = evaluate(cfg, scenario, args.policy, args.sessions, args.seed, episodes)
+    pipeline = Pipeline(load_config(args.config), Options(policy=args.policy, confidences=False,
+                                                          scenario=args.scenario, rate_hz=args.rate))
+    episodes = args.episodes or pipeline.scenario.episodes
+    summary = evaluate(pipeline, args.sessions, args.seed, episodes)
     if args.json:
         print(json.dumps(summary))
         return 0

@@ -55,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
         raise RadrvError("--rate must be positive")
     if args.check:
         from radrv.record.check import check_recording
+        from radrv.services.pipeline import Pipeline
 
         publishing = [flag for flag, used in (
             ("--rate", args.rate != 1.0), ("--fast", args.fast), ("--loop", args.loop),
@@ -66,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         if publishing:
             raise RadrvError(f"--check runs the whole recording in-process: {', '.join(publishing)} "
                              "only apply when publishing")
-        return check_recording(args.file, args.config)
+        return check_recording(args.file, Pipeline.for_recording, args.config)
     if args.config:
         raise RadrvError("--config is only used with --check")
     source, origin, skipped = _source(args)

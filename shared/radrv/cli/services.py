@@ -1,21 +1,14 @@
 """``radrv observer|estimator|verifier|adapter|controller|router``: one long-running process each.
 
-A service's wiring lives in ``radrv.services.<name>.service``: ``build(config, robot, args)`` returns
-its Processor, and an optional ``add_arguments(parser)`` adds its own flags. This module adds the
-common flags and hands the processor to the generic ``ServiceRunner``.
+The processor comes from ``radrv.services.pipeline`` (built as for every other driver, with ``live`` set), the
+process around it is the generic ``ServiceRunner``. This module only turns flags into options.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
-from types import ModuleType
 
 SERVICES = ("observer", "estimator", "verifier", "adapter", "controller")
-
-
-def _wiring(name: str) -> ModuleType:
-    return importlib.import_module(f"radrv.services.{name}.service")
 
 
 def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
@@ -33,12 +26,28 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         help="run simulated time this many times faster than wall time (default 1)")
     parser.add_argument("--epoch-ns", type=int, default=None, metavar="NS",
                         help="common origin of sped-up clocks (radrv up passes one to every service)")
-    wiring = _wiring(name)
-    if hasattr(wiring, "add_arguments"):
-        wiring.add_arguments(parser)
+    # every service's namespace has every option; each service adds the flags that set its own
+    parser.set_defaults(policy=None, scenario=None, seed=None, rate=None, state=None, artifact=None)
+    if name == "adapter":
+        parser.add_argument("--policy", choices=("adaptive", "fixed", "none"),
+                            help="adaptation policy (default: [adapter] policy)")
+    elif name == "controller":
+        parser.add_argument("--scenario",
+                            help="shipped scenario or TOML file (default: [simulation] scenario)")
+        parser.add_argument("--seed", type=int, help="world seed (default: [simulation] seed)")
+        parser.add_argument("--rate", type=float, metavar="HZ",
+                            help="force samples per simulated second (default: [simulation] force_rate_hz)")
+    elif name == "estimator":
+        parser.add_argument("--state", metavar="FILE.json",
+                            help="keep the beliefs in this file across restarts (restored when it exists)")
+    elif name == "verifier":
+        parser.add_argument("--artifact", metavar="FILE",
+                            help="compiled artifact to load (overrides [verifier] artifact)")
 
 
 def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
     from radrv.errors import RadrvError
     from radrv.runtime.config import load_config
 
@@ -49,15 +58,21 @@ def run(args: argparse.Namespace) -> int:
         return _run_router(listen or cfg.zenoh.router_listen, connect)
     from radrv.runtime import keys
     from radrv.runtime.service import Log, ScaledClock, ServiceRunner
+    from radrv.services.pipeline import Options, Pipeline
 
     try:
         keys.check_robot_id(args.robot)
         clock = ScaledClock(args.speedup, args.epoch_ns)
     except ValueError as err:
         raise RadrvError(str(err)) from err
-    processor = _wiring(args.command).build(cfg, args.robot, args)
-    runner = ServiceRunner(processor, args.robot, connect=connect, listen=listen, clock=clock,
-                           log=Log(args.command, args.robot))
+    if args.rate is not None and args.rate <= 0:
+        raise RadrvError("--rate must be positive")
+    log = Log(args.command, args.robot)
+    options = Options(live=True, policy=args.policy, artifact=args.artifact, scenario=args.scenario,
+                      seed=args.seed, rate_hz=args.rate)
+    processor = Pipeline(cfg, options, log).processor(args.command, args.robot)
+    runner = ServiceRunner(processor, args.robot, connect=connect, listen=listen, clock=clock, log=log,
+                           state_file=Path(args.state) if args.state else None)
     try:
         return runner.run_until_signal()
     except ConnectionError as err:
@@ -65,23 +80,24 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_router(listen: list[str], connect: list[str]) -> int:
-    import signal
-    import threading
-
     from radrv.errors import RadrvError
     from radrv.runtime.router import Router
     from radrv.runtime.service import Log
+    from radrv.runtime.supervise import serve_until_signal
 
     log = Log("router", "-")
-    stop = threading.Event()
-    for s in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(s, lambda *_: stop.set())
+    router = Router(listen, connect)
+
+    def start() -> None:
+        router.open()
+        log("info", "started", listen=listen, connect=connect)
+
+    def stop() -> None:
+        if router.session is not None:
+            router.close()
+            log("info", "stopped")
+
     try:
-        with Router(listen, connect):
-            log("info", "started", listen=listen, connect=connect)
-            while not stop.wait(0.5):
-                pass
+        return serve_until_signal(start, stop, log)
     except ConnectionError as err:
         raise RadrvError(str(err)) from err
-    log("info", "stopped")
-    return 0

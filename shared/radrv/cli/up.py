@@ -2,26 +2,24 @@
 
 The process list is built in one place, ``service_commands``; a service that runs once per session
 rather than per robot (the recorder, ``--record``) is passed to it as a session service. Children
-run in their own process group so the supervisor decides the shutdown order: services get SIGTERM
-(SIGKILL after a grace period), then the router closes.
+run in their own process group so the supervisor (``radrv.runtime.supervise``) decides the shutdown
+order: services get SIGTERM (SIGKILL after a grace period), then the router closes.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
-import signal
-import subprocess
 import sys
-import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
-PER_ROBOT_SERVICES = ("controller", "observer", "estimator", "verifier", "adapter")
-STOP_GRACE_S = 5.0
+from radrv.runtime.supervise import Supervisor, wait_for_tokens
+from radrv.services.pipeline import PIPELINE, SERVICES, WORLD
+
+PER_ROBOT_SERVICES = SERVICES
 # A once-per-session service: (subcommand, extra arguments), e.g. ("record", ("-o", "s.mcap")).
 SessionService = tuple[str, tuple[str, ...]]
 
@@ -50,7 +48,7 @@ def service_command(service: str, robot: str | None, launch: Launch, extra: Sequ
         cmd += ["--robot", robot, "--speedup", repr(launch.speedup), "--epoch-ns", str(launch.epoch_ns)]
     if launch.config:
         cmd += ["--config", launch.config]
-    if service == "controller":
+    if service == WORLD:
         if launch.scenario:
             cmd += ["--scenario", launch.scenario]
         if launch.seed is not None:
@@ -69,80 +67,13 @@ def service_commands(robots: Sequence[str], launch: Launch,
     return out
 
 
-class Supervisor:
-    """Starts, watches and stops a set of child processes; says so when one dies."""
-
-    def __init__(self, log: Any, log_dir: Path | None = None) -> None:
-        self.log = log
-        self.log_dir = log_dir
-        self.children: dict[str, subprocess.Popen[bytes]] = {}
-        self._files: list[IO[bytes]] = []
-        self._reported: set[str] = set()
-
-    def start(self, label: str, cmd: list[str]) -> None:
-        stderr: IO[bytes] | None = None
-        if self.log_dir is not None:
-            stderr = open(self.log_dir / f"{label.replace('[', '-').rstrip(']')}.log", "wb")  # noqa: SIM115
-            self._files.append(stderr)
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-        self.children[label] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=stderr, stderr=stderr,
-                                                start_new_session=True, env=env)
-        self.log("info", "child_started", child=label, pid=self.children[label].pid)
-
-    def check(self) -> list[str]:
-        """Labels of children that exited since the last check (each logged once)."""
-        dead = []
-        for label, proc in self.children.items():
-            rc = proc.poll()
-            if rc is not None and label not in self._reported:
-                self._reported.add(label)
-                dead.append(label)
-                self.log("error", "child_exited", child=label, pid=proc.pid, returncode=rc)
-        return dead
-
-    def alive(self) -> int:
-        return sum(1 for p in self.children.values() if p.poll() is None)
-
-    def stop(self, grace_s: float = STOP_GRACE_S, only: Sequence[str] | None = None) -> dict[str, int | None]:
-        """SIGTERM to all (or the ``only`` labels), SIGKILL to those still there after ``grace_s``;
-        returns the exit codes."""
-        chosen = {label: p for label, p in self.children.items() if only is None or label in only}
-        for proc in chosen.values():
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + grace_s
-        for label, proc in chosen.items():
-            try:
-                proc.wait(max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                self.log("warning", "child_killed", child=label, pid=proc.pid)
-                proc.kill()
-                proc.wait()
-        self._reported.update(chosen)  # stopped on purpose: not a death to report
-        if only is None:
-            for f in self._files:
-                f.close()
-        codes = {label: p.returncode for label, p in chosen.items()}
-        self.log("info", "children_stopped", returncodes=codes)
-        return codes
-
-
 def wait_alive(session: Any, robots: Sequence[str], timeout_s: float = 30.0,
                supervisor: Supervisor | None = None) -> bool:
     """Block until every per-robot service holds its liveliness token (or a child died)."""
     from radrv.runtime import keys
 
     wanted = {keys.alive(r, s) for r in robots for s in PER_ROBOT_SERVICES}
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        seen = {str(r.ok.key_expr) for r in session.liveliness().get(keys.alive("*", "*"), timeout=1.0)
-                if r.ok is not None}
-        if wanted <= seen:
-            return True
-        if supervisor is not None and supervisor.check():
-            return False
-        time.sleep(0.2)
-    return False
+    return not wait_for_tokens(session, keys.alive("*", "*"), wanted, timeout_s, supervisor)
 
 
 def start_session(supervisor: Supervisor, session: Any, robots: Sequence[str], launch: Launch,
@@ -154,21 +85,17 @@ def start_session(supervisor: Supervisor, session: Any, robots: Sequence[str], l
     from radrv.services.recorder.service import ready_token
 
     commands = dict(service_commands(robots, launch, session_services))
-    pipeline = [s for s in PER_ROBOT_SERVICES if s != "controller"]
     stages = [
         ([name for name, _ in session_services], {ready_token(name) for name, _ in session_services}),
-        ([f"{s}[{r}]" for r in robots for s in pipeline],
-         {keys.alive(r, s) for r in robots for s in pipeline}),
-        ([f"controller[{r}]" for r in robots], set()),
+        ([f"{s}[{r}]" for r in robots for s in PIPELINE],
+         {keys.alive(r, s) for r in robots for s in PIPELINE}),
+        ([f"{WORLD}[{r}]" for r in robots], set()),
     ]
     for labels, tokens in stages:
         for label in labels:
             supervisor.start(label, commands[label])
-        deadline = time.monotonic() + timeout_s
-        while tokens and time.monotonic() < deadline and not supervisor.check():
-            tokens -= {str(r.ok.key_expr) for r in session.liveliness().get(keys.alive("*", "*"), timeout=1.0)
-                       if r.ok is not None}
-            time.sleep(0.05)
+        if tokens:
+            wait_for_tokens(session, keys.alive("*", "*"), tokens, timeout_s, supervisor)
 
 
 def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
@@ -194,9 +121,11 @@ def client_endpoint(listen: str) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from radrv.errors import RadrvError
+    from radrv.runtime import keys
     from radrv.runtime.config import load_config
     from radrv.runtime.router import Router
     from radrv.runtime.service import Log
+    from radrv.runtime.supervise import serve_until_signal
 
     if args.robots < 1:
         raise RadrvError("--robots must be at least 1")
@@ -209,26 +138,27 @@ def run(args: argparse.Namespace) -> int:
     log_dir = Path(args.log_dir) if args.log_dir else None
     if log_dir:
         log_dir.mkdir(parents=True, exist_ok=True)
-    stop = threading.Event()
-    for s in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(s, lambda signum, _f: (log("info", "signal", signal=signal.Signals(signum).name),
-                                             stop.set()))
     try:
         router = Router(listen).open()
     except ConnectionError as err:
         raise RadrvError(str(err)) from err
     supervisor = Supervisor(log, log_dir)
-    try:
-        extra: list[SessionService] = [("record", ("-o", args.record))] if args.record else []
+    extra: list[SessionService] = [("record", ("-o", args.record))] if args.record else []
+
+    def start() -> None:
         start_session(supervisor, router.session, robots, launch, extra)
         if wait_alive(router.session, robots, supervisor=supervisor):
-            log("info", "ready", robots=robots, router=listen, watch="rad/**")
-        while not stop.wait(0.5):
-            supervisor.check()
-            if supervisor.alive() == 0:
-                log("error", "all_children_exited")
-                return 1
-    finally:
+            log("info", "ready", robots=robots, router=listen, watch=keys.all_keys())
+
+    def healthy() -> bool:
+        supervisor.check()
+        if supervisor.alive() == 0:
+            log("error", "all_children_exited")
+            return False
+        return True
+
+    def stop() -> None:
         supervisor.stop()
         router.close()
-    return 0
+
+    return serve_until_signal(start, stop, log, healthy)

@@ -12,31 +12,28 @@ from pathlib import Path
 
 import zstandard
 
+from radrv.errors import RadrvError
 from radrv.record.reader import Recording
 from radrv.record.writer import SessionWriter
+from radrv.runtime.artifact_source import ARTIFACT_SUFFIX, cached_path, properties_by_role
 from radrv.runtime.config import Config
 
 PREFIX = "verifier/"
-SUFFIX = ".artifact.json"
+SUFFIX = ARTIFACT_SUFFIX
 MEDIA_TYPE = "application/zstd"
 ROLES = ("requirements", "what_if")
 
 
 def artifact_paths(config: Config) -> dict[str, Path]:
     """The artifact file a verifier with ``config`` uses for each role, where it exists now."""
-    from radrv.services.verifier.source import cache_dir, settings_from, shipped
-
     section = config.verifier
-    props = {"requirements": section.properties or str(shipped("rad_snag.pctl"))}
-    if section.what_if_properties != "none":
-        props["what_if"] = section.what_if_properties or str(shipped("rad_snag_whatif.pctl"))
     found: dict[str, Path] = {}
     if section.artifact and Path(section.artifact).is_file():
         found["requirements"] = Path(section.artifact)
-    for role, p in props.items():
+    for role, props in properties_by_role(section).items():
         try:
-            path = cache_dir(section) / f"{settings_from(section, p).key()}{SUFFIX}"
-        except Exception:  # a broken model or properties path: the verifier reports it, nothing to attach
+            path = cached_path(section, props)
+        except (RadrvError, OSError):  # a broken model or properties path: the verifier says so
             continue
         if path.is_file():
             found.setdefault(role, path)

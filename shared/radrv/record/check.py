@@ -16,34 +16,45 @@ output is exactly the recorded message becomes the processor. Work a processor o
 ``offload()``, run by the live runner off the input path) publishes in hand-over order but at any
 point between immediate outputs, and is matched so. With the services' liveliness in the recording,
 a service only hears what was recorded while it was alive.
+
+The processors come from a ``Composer`` the caller hands over (the services' ``pipeline`` module):
+this library re-runs the services' logic without knowing the services.
 """
 
 from __future__ import annotations
 
-import argparse
 import copy
-import importlib
 import math
 import types
 from collections import deque
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import msgspec
 
-from radrv.errors import RadrvError
 from radrv.record.metadata import override_file, recorded_config
 from radrv.record.reader import Recording
 from radrv.record.writer import LIVELINESS_STAGE, Liveliness
 from radrv.runtime import keys
 from radrv.runtime.config import Config
 from radrv.runtime.messages import TOPIC_TYPES, Message, decode
-from radrv.runtime.processor import Output, Processor, Topic
+from radrv.runtime.processor import Job, Output, Processor, Topic
 
 INPUT_TOPICS: tuple[Topic, ...] = (keys.WRENCH, keys.TRAJECTORY, keys.UTTERANCE, keys.CONTROLLER_STATE)
-PIPELINE = ("observer", "estimator", "verifier", "adapter")  # each publishes under its own stage name
+
+
+class Composer(Protocol):
+    """Builds the services' processors as the live services run them."""
+
+    names: tuple[str, ...]  # the services re-run, in data-flow order; each publishes under its own stage
+
+    def processor(self, name: str, robot: str) -> Processor: ...
+
+
+# A recording's configuration and artifacts (by role) -> the composer of its services
+Compose = Callable[[Config, Mapping[str, Path]], Composer]
 
 
 @dataclass
@@ -110,10 +121,10 @@ class _Service:
         self.proc = proc
         self.alive = True  # receives inputs (False until its liveliness token, when those are recorded)
         self.was_alive = False
-        self.ticks = getattr(proc, "tick_period_s", None) is not None
+        self.ticks = proc.tick_period_s is not None
         self.queued: deque[tuple[Topic, Message]] = deque()
         self.pending: dict[Topic, deque[Message]] = {}  # published at once by handle or tick
-        self.jobs: deque[Callable[[], list[Output]]] = deque()  # offloaded work, in hand-over order
+        self.jobs: deque[Job] = deque()  # offloaded work, in hand-over order
         self.done: dict[Topic, deque[Message]] = {}  # what jobs run so far published
 
     @staticmethod
@@ -128,9 +139,7 @@ class _Service:
         """What the processor published, then (like the runner) the work it offloads, if any."""
         for topic, msg in outputs:
             self.pending.setdefault(topic, deque()).append(msg)
-        offload = getattr(self.proc, "offload", None)
-        if offload is not None:
-            self.jobs.extend(offload())
+        self.jobs.extend(self.proc.offload())
 
     def _tick_makes(self, topic: Topic, recorded: Message) -> bool:
         """A tick at the recorded stamp publishes exactly the recorded message: adopt that history."""
@@ -204,45 +213,6 @@ def _peek(outputs: dict[Topic, deque[Message]], topic: Topic) -> Message | None:
     return queue[0] if queue else None
 
 
-def build_processor(name: str, cfg: Config, robot: str,
-                    artifacts: dict[str, Path] | None = None) -> Processor:
-    """One service's logic as ``radrv <name>`` builds it; with ``artifacts`` (by role, from a
-    recording) the verifier evaluates exactly those."""
-    if name == "verifier" and artifacts:
-        return _pinned_verifier(cfg, artifacts)
-    wiring = importlib.import_module(f"radrv.services.{name}.service")
-    parser = argparse.ArgumentParser()
-    if hasattr(wiring, "add_arguments"):
-        wiring.add_arguments(parser)
-    return wiring.build(cfg, robot, parser.parse_args([]))
-
-
-def build_pipeline(cfg: Config, robot: str, artifacts: dict[str, Path] | None = None) -> dict[str, Processor]:
-    """The processors ``radrv up`` runs for ``robot``, in data-flow order."""
-    return {name: build_processor(name, cfg, robot, artifacts) for name in PIPELINE}
-
-
-def _pinned_verifier(cfg: Config, artifacts: dict[str, Path]) -> Processor:
-    """The verifier the wiring builds, but on given artifacts instead of the configured model's."""
-    from radrv import load_artifact
-    from radrv.services.verifier.logic import VerifierLogic, settings_from
-    from radrv.services.verifier.source import ArtifactEvaluator
-
-    loaded = {}
-    for role, path in artifacts.items():
-        try:
-            loaded[role] = ArtifactEvaluator(load_artifact(str(path)))
-        except RadrvError as err:
-            raise RadrvError(f"the recording's {role} artifact cannot be read by this radrv "
-                             f"({err.message}); record the session again (tests/data/sessions: "
-                             "scripts/make_sessions.py)") from err
-    if "requirements" not in loaded:
-        raise RadrvError("the recording carries a what-if artifact but no requirements artifact")
-    info = {role: {"source": "recording", "path": str(path)} for role, path in artifacts.items()}
-    return VerifierLogic(loaded["requirements"], settings_from(cfg.verifier), what_if=loaded.get("what_if"),
-                         artifact_info=info)
-
-
 class Checker:
     """Feeds recorded messages in log-time order; stops at the first difference.
 
@@ -251,11 +221,10 @@ class Checker:
     service that comes back is a fresh process: what a live service missed, the check misses too.
     """
 
-    def __init__(self, cfg: Config, origin_ns: int = 0, artifacts: dict[str, Path] | None = None,
-                 tracked: frozenset[str] = frozenset()) -> None:
-        self.cfg = cfg
+    def __init__(self, composer: Composer, origin_ns: int = 0, tracked: frozenset[str] = frozenset()) -> None:
+        self.composer = composer
+        self.names = composer.names
         self.origin_ns = origin_ns
-        self.artifacts = artifacts
         self.tracked = tracked  # liveliness keys present in the recording
         self.outcome = Outcome()
         self._robots: dict[str, dict[str, _Service]] = {}
@@ -265,8 +234,8 @@ class Checker:
         services = self._robots.get(robot)
         if services is None:
             services = {}
-            for name in PIPELINE:
-                svc = _Service(build_processor(name, self.cfg, robot, self.artifacts))
+            for name in self.names:
+                svc = _Service(self.composer.processor(name, robot))
                 svc.alive = keys.alive(robot, name) not in self.tracked
                 services[name] = svc
             self._robots[robot] = services
@@ -283,7 +252,7 @@ class Checker:
         if token.before and not svc.was_alive:
             self.outcome.joined.append(f"{service}[{robot}]")
         if alive and not svc.alive and svc.was_alive:  # a restart: a new process, fresh state
-            svc = services[service] = _Service(build_processor(service, self.cfg, robot, self.artifacts))
+            svc = services[service] = _Service(self.composer.processor(service, robot))
             svc.was_alive = True
         svc.alive = alive
         svc.was_alive = svc.was_alive or alive
@@ -296,11 +265,11 @@ class Checker:
         except ValueError:
             self.outcome.ignored += 1
             return True
-        if topic[0] == LIVELINESS_STAGE and topic[1] in PIPELINE:
+        if topic[0] == LIVELINESS_STAGE and topic[1] in self.names:
             self._liveliness(robot, topic[1], payload)
             return True
         cls = TOPIC_TYPES.get(topic)
-        if cls is None or (topic not in INPUT_TOPICS and topic[0] not in PIPELINE):
+        if cls is None or (topic not in INPUT_TOPICS and topic[0] not in self.names):
             self.outcome.ignored += 1
             return True
         try:
@@ -379,10 +348,11 @@ def check_config(rec: Recording, override: str | Path | None) -> Config:
     return cfg if override is None else override_file(cfg, override)
 
 
-def check_file(path: str | Path, override: str | Path | None = None,
+def check_file(path: str | Path, compose: Compose, override: str | Path | None = None,
                artifacts: dict[str, Path] | None = None) -> Outcome:
     """Check a recording with its own configuration (``override`` on top) and its own artifacts
-    (or ``artifacts``, by role; without either, the configured model's)."""
+    (or ``artifacts``, by role; without either, the configured model's), re-running the services
+    ``compose`` builds for them."""
     import tempfile
 
     from radrv.record.artifacts import unpack_artifacts
@@ -393,16 +363,16 @@ def check_file(path: str | Path, override: str | Path | None = None,
         pinned = artifacts if artifacts is not None else unpack_artifacts(rec, Path(tmp))
         tracked = frozenset(c.topic for c in rec.summary.channels.values()
                             if c.topic.split("/")[2:3] == [LIVELINESS_STAGE])
-        checker = Checker(cfg, stats.message_start_time if stats else 0, pinned, tracked)
+        checker = Checker(compose(cfg, pinned), stats.message_start_time if stats else 0, tracked)
         for _schema, channel, message in rec.messages():
             if not checker.feed(channel.topic, message.data, message.log_time):
                 break
         return checker.finish()
 
 
-def check_recording(path: str | Path, override: str | Path | None = None) -> int:
+def check_recording(path: str | Path, compose: Compose, override: str | Path | None = None) -> int:
     """The CLI's ``--check``: one report, exit status 1 on a difference."""
-    out = check_file(path, override)
+    out = check_file(path, compose, override)
     summary = (f"{out.inputs} inputs, {out.compared} outputs compared ({out.ticks} from ticks), "
                f"{out.rejected} rejected inputs, {out.ignored} other messages")
     if out.joined:

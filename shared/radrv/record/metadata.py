@@ -55,10 +55,10 @@ def model_metadata(config: Config) -> Records:
     itself: the model hash is the one stored in artifacts, the compile key names the cached artifact)."""
     from radrv.param.compile import model_hash
     from radrv.prism.parser import load_model
-    from radrv.services.verifier.source import settings_from, shipped
+    from radrv.runtime.artifact_source import properties_by_role, settings_from
 
     section = config.verifier
-    props = section.properties or str(shipped("rad_snag.pctl"))
+    props = properties_by_role(section)["requirements"]
     try:
         settings = settings_from(section, props)
         model = load_model(str(settings.model))

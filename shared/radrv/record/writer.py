@@ -25,7 +25,7 @@ FLUSH_INTERVAL_S = 0.5  # well inside the promised "at most the last second lost
 CHUNK_SIZE = 1 << 20
 
 
-LIVELINESS_STAGE = "alive"  # rad/<robot>/alive/<service>: recorded as Liveliness messages
+LIVELINESS_STAGE = keys.ALIVE  # rad/<robot>/alive/<service>: recorded as Liveliness messages
 
 
 class Liveliness(msgspec.Struct, frozen=True):

@@ -21,6 +21,8 @@ TRANSITION = ("observer", "transition")
 ESTIMATE = ("estimator", "estimate")
 VERDICT = ("verifier", "verdict")
 COMMAND = ("adapter", "command")
+ALIVE = "alive"  # the stage chunk of liveliness tokens
+STATE = "state"  # the stage chunk of state queryables
 
 
 def check_robot_id(robot: str) -> str:
@@ -39,12 +41,12 @@ def key(robot: str, topic: tuple[str, str]) -> str:
 
 def alive(robot: str, service: str) -> str:
     """Liveliness token of a running service."""
-    return f"{ROOT}/{robot}/alive/{service}"
+    return f"{ROOT}/{robot}/{ALIVE}/{service}"
 
 
 def state(robot: str, service: str) -> str:
     """Queryable that answers a service's current state."""
-    return f"{ROOT}/{robot}/state/{service}"
+    return f"{ROOT}/{robot}/{STATE}/{service}"
 
 
 def all_keys(robot: str = "*") -> str:

@@ -6,7 +6,7 @@ Each carries a schema version ``v``, the robot id and ``stamp_ns``: the time of 
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import msgspec
 
@@ -194,12 +194,22 @@ def _register() -> None:
 _register()
 
 _encoder = msgspec.json.Encoder()
+_decoders: dict[type[Message], msgspec.json.Decoder[Any]] = {}
 
 
 def encode(msg: Message) -> bytes:
     return _encoder.encode(msg)
 
 
+def decoder(cls: type[Message]) -> msgspec.json.Decoder[Any]:
+    """The one typed decoder of a message type (built once: a Decoder compiles its type's checks)."""
+    dec = _decoders.get(cls)
+    if dec is None:
+        dec = _decoders[cls] = msgspec.json.Decoder(cls)
+    return dec
+
+
 def decode(data: bytes, cls: type[Message]) -> Message:
     """Decode and validate; raises msgspec.ValidationError/DecodeError naming the field (``$.force.x``)."""
-    return msgspec.json.decode(data, type=cls)
+    msg: Message = decoder(cls).decode(data)
+    return msg

@@ -1,58 +1,74 @@
-"""The shape every service's logic has, so one piece of logic runs live, in replay and in tests.
+"""The shape every service's logic has, so one piece of logic runs live, in-process and in tests.
 
-A ``Processor`` is pure: it consumes decoded messages of its input topics and returns the messages to
-publish, with no Zenoh, clock or I/O inside. The Zenoh wiring (``radrv.runtime.service``) and the
-in-process ``LocalBus`` below are the only two drivers.
+A ``Processor`` consumes decoded messages of its input topics and returns the messages to publish;
+it opens no Zenoh session and reads no clock (time comes in with the messages and with ``tick``).
+Its drivers are the Zenoh service runner (``radrv.runtime.service``), the in-process ``LocalBus``
+below (``radrv evaluate``, the session generator, tests) and ``replay --check``
+(``radrv.record.check``). Every hook a driver may call is declared here with its default, so drivers
+call methods instead of probing for attributes.
 """
 
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Iterable, Sequence
-from typing import Any, Protocol
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
 
 from radrv.runtime.messages import Message
 
 Topic = tuple[str, str]
 Output = tuple[Topic, Message]
+Job = Callable[[], list[Output]]
 
 
-class Processor(Protocol):
-    """What every driver needs. Drivers also look for optional members (``getattr``), not declared
-    here because a processor without them is still a Processor:
+class Processor:
+    """Base of every service's logic: ``handle`` is required, the other hooks have defaults.
 
-    - ``tick_period_s: float | None``: call ``tick`` this often, in the processor's clock time (a
-      sped-up clock ticks more often in wall time); absent or None: the service runner never ticks
-      it. ``LocalBus`` ticks every processor at each of its own ``tick`` calls instead: the
-      caller's time grid stands in for every period.
-    - ``close() -> None``: called once when the driver stops, after the last input (the service
-      runner at stop, ``LocalBus.close``); e.g. the estimator with ``--state`` saves its beliefs,
-      the verifier releases its confidence process.
-    - ``offload() -> list[Callable[[], list[Output]]]``: work taken out of ``tick`` (the verifier's
-      Monte Carlo) that the service runner runs on a helper thread, publishing the results in
-      order. ``LocalBus`` never calls it, so ``tick`` does that work inline.
+    - ``tick_period_s``: call ``tick`` this often, in the processor's clock time (a sped-up clock
+      ticks more often in wall time); ``None``: the service runner never ticks it. ``LocalBus``
+      ticks every processor at each of its own ``tick`` calls instead: the caller's time grid
+      stands in for every period.
+    - ``offload()``: work taken out of ``handle``/``tick`` (the verifier's Monte Carlo) that the
+      service runner runs on a helper thread, publishing the results in hand-over order; what it
+      takes, ``tick`` no longer does. ``LocalBus`` never calls it, so ``tick`` does that work inline.
+    - ``snapshot()``/``restore()``: the state the service's queryable answers, and (for a processor
+      whose state is worth keeping across a restart, the estimator) the way back from it.
+    - ``close()``: called once when the driver stops, after the last input; e.g. the verifier
+      releases its confidence process.
     """
 
     name: str  # service name: "observer", "estimator", ...
-    inputs: tuple[Topic, ...]  # topics it subscribes to (for its own robot)
+    inputs: tuple[Topic, ...] = ()  # topics it subscribes to (for its own robot)
+    tick_period_s: float | None = None
 
     def handle(self, topic: Topic, msg: Message) -> list[Output]:
         """React to one input message; return what to publish, in order."""
-        ...
+        raise NotImplementedError
 
     def tick(self, now_ns: int) -> list[Output]:
-        """Advance time (timeouts, periodic samples); return what to publish. Most return []."""
-        ...
+        """Advance time (timeouts, periodic samples); return what to publish."""
+        return []
+
+    def offload(self) -> list[Job]:
+        """Pending slow work, as jobs a driver may run off its input path, in this order."""
+        return []
 
     def snapshot(self) -> dict[str, Any]:
         """Current state, answered by the service's queryable (JSON-serialisable)."""
-        ...
+        return {}
+
+    def restore(self, snapshot: dict[str, Any]) -> None:
+        """Resume from an earlier ``snapshot()``; a processor without lasting state refuses."""
+        raise ValueError(f"the {self.name} keeps no state to restore")
+
+    def close(self) -> None:
+        """Release what the processor holds; called once, after the last input."""
 
 
 class LocalBus:
     """Deterministic in-process delivery: FIFO, subscribers in registration order, no threads.
 
-    ``evaluate`` and ``replay --check`` run the services' logic through it; it records every
+    ``evaluate`` and the session generator run the services' logic through it; it records every
     message so a run can be compared with a recording.
     """
 
@@ -76,18 +92,29 @@ class LocalBus:
         for proc in self.processors:
             self.publish(proc.tick(now_ns))
 
+    def run(self, period_ns: float, done: Callable[[], bool], max_steps: int,
+            on_step: Callable[[int], None] | None = None) -> int:
+        """The in-process session loop: tick at ``k * period_ns`` for k = 0, 1, ... until ``done()``
+        or ``max_steps`` ticks; ``on_step(now_ns)`` after each (e.g. to write ``log`` out). Returns
+        the number of ticks."""
+        k = 0
+        while k < max_steps and not done():
+            now = round(k * period_ns)
+            self.tick(now)
+            if on_step is not None:
+                on_step(now)
+            k += 1
+        return k
+
     def close(self) -> None:
-        """Call every processor's optional ``close()`` in order, as the service runner does at stop.
+        """Call every processor's ``close()`` in order, as the service runner does at stop.
 
         One failing does not keep the others from closing; the first error is raised afterwards.
         """
         first: Exception | None = None
         for proc in self.processors:
-            close = getattr(proc, "close", None)
-            if close is None:
-                continue
             try:
-                close()
+                proc.close()
             except Exception as err:  # re-raised below, once the rest are closed
                 first = first or err
         if first is not None:

@@ -1,37 +1,44 @@
 """The one Zenoh driver of every service: a ``Processor`` becomes a running, observable process.
 
-Zenoh callbacks only enqueue (they never block Zenoh's threads); one worker thread decodes, calls the
-processor, publishes its outputs and answers state queries, so a processor never sees two messages
-at once and handles them in arrival order. Slow work a processor can hand over (``offload()``, the
-verifier's Monte Carlo) runs on a helper thread, its results published by the worker in order, so it
-never holds up the next input. Bad messages are logged with key, field and reason,
-counted, and dropped: a service never dies of its input.
+One subscription per input key, so a service receives only what it consumes. The callbacks run
+directly on Zenoh's receiving thread (not each on a Python thread of its own, Zenoh's default), count
+the sample and only enqueue it: samples of one publisher reach one queue in the order they were sent
+(Zenoh keeps the order on each link), which the observer needs for force and controller state. One
+worker thread decodes, calls the processor, publishes its outputs and answers state queries, so a
+processor never sees two messages at once and handles them in arrival order. Slow work a processor
+hands over (``offload()``, the verifier's Monte Carlo) runs on a helper thread, its results published
+by the worker in order, so it never holds up the next input. Bad messages are logged with key, field
+and reason, counted, and dropped: a service never dies of its input. With a state file the
+processor's snapshot is restored at start, saved at most once a second after new outputs, and at stop.
 """
 
 from __future__ import annotations
 
 import gc
 import json
+import os
 import queue
 import re
-import signal
 import sys
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from types import FrameType
+from pathlib import Path
 from typing import IO, Any
 
 import msgspec
 
+from radrv.errors import RadrvError
 from radrv.runtime import keys
 from radrv.runtime.messages import ENCODING, TOPIC_TYPES, Message, decode, encode
 from radrv.runtime.processor import Output, Processor, Topic
+from radrv.runtime.supervise import serve_until_signal
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 _QUEUE_POLL_S = 0.2  # worker wake-up when idle: bounds the delay of a stop request
+SAVE_PERIOD_S = 1.0  # a state file is written at most this often (and at stop)
 
 
 class Log:
@@ -123,6 +130,7 @@ class ScaledClock:
 
 @dataclass
 class Counters:
+    received: Counter[str] = field(default_factory=Counter)  # per key, in the callback, before any check
     handled: Counter[str] = field(default_factory=Counter)
     rejected: Counter[str] = field(default_factory=Counter)
     published: Counter[str] = field(default_factory=Counter)
@@ -130,8 +138,9 @@ class Counters:
     ticks: int = 0
 
     def as_dict(self) -> dict[str, Any]:
-        return {"handled": dict(self.handled), "rejected": dict(self.rejected),
-                "published": dict(self.published), "errors": self.errors, "ticks": self.ticks}
+        return {"received": dict(self.received), "handled": dict(self.handled),
+                "rejected": dict(self.rejected), "published": dict(self.published),
+                "errors": self.errors, "ticks": self.ticks}
 
 
 _STOP = object()
@@ -140,9 +149,9 @@ _STOP = object()
 class ServiceRunner:
     """Runs one processor for one robot on a Zenoh session until ``stop()``.
 
-    ``tick_period_s`` (or the processor's own ``tick_period_s`` attribute) makes the worker call
-    ``processor.tick(clock())`` that often in clock time (a sped-up clock ticks more often in wall
-    time); ``None`` means never.
+    The worker calls ``processor.tick(clock())`` every ``processor.tick_period_s`` of clock time (a
+    sped-up clock ticks more often in wall time); ``None`` means never. ``state_file``: the
+    processor's state survives a restart there (its ``restore`` must accept its ``snapshot``).
     """
 
     def __init__(
@@ -152,29 +161,41 @@ class ServiceRunner:
         *,
         connect: Sequence[str] = (),
         listen: Sequence[str] = (),
-        clock: Callable[[], int] = time.time_ns,
-        tick_period_s: float | None = None,
+        clock: ScaledClock | None = None,
         log: Log | None = None,
+        state_file: Path | None = None,
     ) -> None:
         self.processor = processor
         self.robot = keys.check_robot_id(robot)
         self.mode, self.connect = session_mode(connect, listen)
         self.listen = list(listen)
-        self.clock = clock
-        period = tick_period_s if tick_period_s is not None else getattr(processor, "tick_period_s", None)
+        self.clock = clock or ScaledClock()
+        period = processor.tick_period_s
         # a processor's period is in its own (possibly sped-up) time; the worker waits in wall time
-        self.tick_period_s = period / getattr(clock, "speedup", 1.0) if period else None
+        self.tick_period_s = period / self.clock.speedup if period else None
         self.log = log or Log(processor.name, robot)
         self.counters = Counters()
+        self.state_file = state_file
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self._publishers: dict[str, Any] = {}
         self._declared: list[Any] = []
         self._session: Any = None
         self._worker: threading.Thread | None = None
         self._stopping = threading.Event()
-        self._jobs: queue.SimpleQueue[Any] | None = None  # offloaded work, when the processor has some
+        self._jobs: queue.SimpleQueue[Any] = queue.SimpleQueue()  # offloaded work
         self._helper: threading.Thread | None = None
-        self._wanted: frozenset[str] = frozenset()  # the input keys, filtered in the callback
+        self._received_lock = threading.Lock()  # callbacks of several links may run at once
+        self._dirty = False  # outputs since the state file was last written
+        self._saved_at = time.monotonic()
+        if state_file is not None and state_file.exists():
+            try:
+                processor.restore(json.loads(state_file.read_text()))
+            except KeyError as err:
+                raise RadrvError(f"state file {state_file}: cannot restore the {processor.name}'s state: "
+                                 f"no {err}") from err
+            except (OSError, ValueError, TypeError) as err:
+                raise RadrvError(f"state file {state_file}: cannot restore the {processor.name}'s state: "
+                                 f"{err}") from err
 
     # -- lifecycle -------------------------------------------------------------------------------
 
@@ -185,25 +206,24 @@ class ServiceRunner:
         # lives as long as the service: out of the collector's sight, a full collection walks only
         # what the running service allocates (measured 13 ms -> 0 ms in the verifier)
         gc.freeze()
-        self._session = open_session(self.mode, self.connect, self.listen)
         name = self.processor.name
         for topic in self.processor.inputs:
             if topic not in TOPIC_TYPES:
                 raise ValueError(f"{name}: input {topic} is not a topic of the wire contract")
-        # One subscription: Zenoh keeps the order of one subscriber's samples, not across several
-        # (force and controller state must reach the observer in the order they were sent).
-        inputs = self.processor.inputs
-        self._wanted = frozenset(keys.key(self.robot, t) for t in inputs)
-        if inputs:
-            key_expr = keys.key(self.robot, inputs[0]) if len(inputs) == 1 else keys.all_keys(self.robot)
-            self._declared.append(self._session.declare_subscriber(key_expr, self._on_sample))
+        import zenoh
+
+        self._session = open_session(self.mode, self.connect, self.listen)
+        # Direct callbacks (``indirect=False``): Zenoh's default runs each subscriber's callback on a
+        # Python thread of its own, and two subscribers' samples then reach the queue in any order;
+        # on the receiving thread they keep the order of the link.
+        for topic in self.processor.inputs:
+            handler = zenoh.handlers.Callback(self._on_sample, indirect=False)
+            self._declared.append(self._session.declare_subscriber(keys.key(self.robot, topic), handler))
         self._declared.append(self._session.declare_queryable(keys.state(self.robot, name),
                                                               self._on_query))
         self._declared.append(self._session.liveliness().declare_token(keys.alive(self.robot, name)))
-        if hasattr(self.processor, "offload"):
-            self._jobs = queue.SimpleQueue()
-            self._helper = threading.Thread(target=self._run_jobs, name=f"{name}-offload", daemon=True)
-            self._helper.start()
+        self._helper = threading.Thread(target=self._run_jobs, name=f"{name}-offload", daemon=True)
+        self._helper.start()
         self._worker = threading.Thread(target=self._work, name=f"{name}-worker", daemon=True)
         self._worker.start()
         self.log("info", "started", mode=self.mode, connect=self.connect, listen=self.listen,
@@ -217,15 +237,15 @@ class ServiceRunner:
         self._queue.put(_STOP)
         if self._worker is not None:
             self._worker.join(timeout_s)
-        if self._jobs is not None and self._helper is not None:
+        if self._helper is not None:
             self._jobs.put(_STOP)  # the job in hand finishes; later ones are dropped with the worker
             self._helper.join(timeout_s)
-        close = getattr(self.processor, "close", None)
-        if close is not None:  # e.g. a processor that persists its state
-            try:
-                close()
-            except Exception as err:
-                self.log("error", "close_failed", error=f"{type(err).__name__}: {err}")
+        if self.state_file is not None:
+            self._save()
+        try:
+            self.processor.close()
+        except Exception as err:
+            self.log("error", "close_failed", error=f"{type(err).__name__}: {err}")
         for entity in reversed(self._declared):
             entity.undeclare()
         for pub in self._publishers.values():
@@ -250,8 +270,9 @@ class ServiceRunner:
 
     def _on_sample(self, sample: Any) -> None:
         key_expr = str(sample.key_expr)
-        if key_expr in self._wanted:
-            self._queue.put(("sample", key_expr, sample.payload.to_bytes()))
+        with self._received_lock:
+            self.counters.received[key_expr] += 1
+        self._queue.put(("sample", key_expr, sample.payload.to_bytes()))
 
     def _on_query(self, query: Any) -> None:
         self._queue.put(("query", query))
@@ -274,6 +295,9 @@ class ServiceRunner:
                 return
             if item is not None:
                 self._dispatch(item)
+            if self.state_file is not None and self._dirty and \
+                    time.monotonic() - self._saved_at >= SAVE_PERIOD_S:
+                self._save()
             if next_tick is None or period_ns is None:
                 continue
             now = time.monotonic_ns()
@@ -307,13 +331,10 @@ class ServiceRunner:
         """Hand the processor's offloadable work (e.g. the verifier's Monte Carlo) to the helper
         thread, so the worker stays free for inputs; results come back through the worker's queue
         and are published in the order the work was handed over."""
-        if self._jobs is None:
-            return
-        for job in self.processor.offload():  # type: ignore[attr-defined]
+        for job in self.processor.offload():
             self._jobs.put(job)
 
     def _run_jobs(self) -> None:
-        assert self._jobs is not None
         while (job := self._jobs.get()) is not _STOP:
             try:
                 self._queue.put(("done", job()))
@@ -368,7 +389,23 @@ class ServiceRunner:
         self._offload()
         return ticked_at
 
+    def _save(self) -> None:
+        """Write the processor's snapshot atomically (a crash mid-write leaves the previous one); a
+        failure is logged and counted, the service goes on."""
+        assert self.state_file is not None
+        self._saved_at = time.monotonic()
+        tmp = self.state_file.with_suffix(f".{os.getpid()}.tmp")
+        try:
+            tmp.write_text(json.dumps(self.processor.snapshot(), default=_json_default))
+            tmp.replace(self.state_file)
+        except (OSError, TypeError, ValueError) as err:
+            self.counters.errors += 1
+            self.log("error", "save_failed", path=str(self.state_file), error=f"{type(err).__name__}: {err}")
+            return
+        self._dirty = False
+
     def publish(self, outputs: list[Output]) -> None:
+        self._dirty = self._dirty or bool(outputs)
         for topic, msg in outputs:
             self._publisher(topic).put(encode(msg))
             self.counters.published["/".join(topic)] += 1
@@ -427,26 +464,3 @@ def decode_sample(sample: Any) -> tuple[str, tuple[str, str], Message] | None:
         return robot, topic, decode(sample.payload.to_bytes(), TOPIC_TYPES[topic])
     except (ValueError, KeyError, msgspec.ValidationError, msgspec.DecodeError):
         return None
-
-
-def serve_until_signal(start: Callable[[], None], stop: Callable[[], None], log: Log,
-                       healthy: Callable[[], bool] = lambda: True) -> int:
-    """``start()``, then wait for SIGINT/SIGTERM (exit 0) or until ``healthy()`` fails (exit 1);
-    ``stop()`` always, and the previous signal handlers restored. Every service's main loop."""
-    done = threading.Event()
-
-    def on_signal(signum: int, _frame: FrameType | None) -> None:
-        log("info", "signal", signal=signal.Signals(signum).name)
-        done.set()
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        start()
-        while not done.wait(0.5):
-            if not healthy():
-                return 1
-    finally:
-        stop()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-    return 0

@@ -1,5 +1,8 @@
 """Where the verifier's closed forms come from: a given artifact, the cache, or a fresh compile.
 
+The verifier, the recorder (which attaches the artifacts) and a recording's metadata all find them
+here, by the [verifier] configuration section.
+
 Compiling the paper's model takes seconds, evaluating it microseconds, so the artifact is compiled
 once and cached under a key that covers everything it depends on (model text, properties text,
 parameters, constants). A given artifact is trusted only if its model hash matches the configured
@@ -11,16 +14,18 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 from fractions import Fraction
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from radrv.errors import RadrvError
-from radrv.services.verifier.logic import PropertyInfo
+from radrv.runtime.config import VerifierSection
+from radrv.runtime.pdtmc_map import PARAMS
+
+ARTIFACT_SUFFIX = ".artifact.json"
 
 
 @dataclass(frozen=True)
@@ -49,10 +54,8 @@ def _constant(value: int | float) -> int | Fraction:
     return value if isinstance(value, int) else Fraction(str(value))
 
 
-def settings_from(section: Any, properties: str) -> CompileSettings:
+def settings_from(section: VerifierSection, properties: str) -> CompileSettings:
     """Compile inputs from the [verifier] section, for one properties file."""
-    from radrv.runtime.pdtmc_map import PARAMS
-
     model = Path(section.model) if section.model else shipped("rad_snag.pm")
     for what, path in (("model", model), ("properties", Path(properties))):
         if not path.is_file():
@@ -62,7 +65,7 @@ def settings_from(section: Any, properties: str) -> CompileSettings:
     return CompileSettings(model, Path(properties), params, constants)
 
 
-def cache_dir(section: Any) -> Path:
+def cache_dir(section: VerifierSection) -> Path:
     if section.cache_dir:
         return Path(section.cache_dir)
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
@@ -83,7 +86,7 @@ def obtain(settings: CompileSettings, cache: Path, log: Callable[..., None],
             return artifact, {"source": "artifact", "path": given, "model_hash": expected}
         log("warning", "artifact_stale", path=given, artifact_hash=artifact.data.model_hash,
             model_hash=expected, action="recompiling the configured model")
-    path = cache / f"{settings.key()}.artifact.json"
+    path = cache / f"{settings.key()}{ARTIFACT_SUFFIX}"
     if path.is_file():
         try:
             return load_artifact(path), {"source": "cache", "path": str(path), "model_hash": expected}
@@ -104,33 +107,26 @@ def obtain(settings: CompileSettings, cache: Path, log: Callable[..., None],
     return artifact, {"source": "compiled", "path": str(path), "model_hash": expected}
 
 
-def verifier_artifacts(section: Any, log: Callable[..., None]) -> tuple[Any, Any | None, dict[str, Any]]:
+def properties_by_role(section: VerifierSection) -> dict[str, str]:
+    """The properties file of each artifact the verifier uses: the requirements, and the what-if
+    choices unless disabled (``what_if_properties = "none"``)."""
+    roles = {"requirements": section.properties or str(shipped("rad_snag.pctl"))}
+    if section.what_if_properties != "none":
+        roles["what_if"] = section.what_if_properties or str(shipped("rad_snag_whatif.pctl"))
+    return roles
+
+
+def cached_path(section: VerifierSection, properties: str) -> Path:
+    """Where the cache keeps the artifact of ``properties`` under this configuration."""
+    return cache_dir(section) / f"{settings_from(section, properties).key()}{ARTIFACT_SUFFIX}"
+
+
+def verifier_artifacts(section: VerifierSection,
+                       log: Callable[..., None]) -> tuple[Any, Any | None, dict[str, Any]]:
     """The requirements artifact, the what-if artifact (None when disabled) and where they came from."""
     cache = cache_dir(section)
-    props = section.properties or str(shipped("rad_snag.pctl"))
-    main, info = obtain(settings_from(section, props), cache, log, section.artifact)
-    if section.what_if_properties == "none":
-        return main, None, {"requirements": info}
-    what_if_props = section.what_if_properties or str(shipped("rad_snag_whatif.pctl"))
-    what_if, what_if_info = obtain(settings_from(section, what_if_props), cache, log)
-    return main, what_if, {"requirements": info, "what_if": what_if_info}
-
-
-class ArtifactEvaluator:
-    """A compiled artifact seen through the verifier's ``Evaluator`` protocol."""
-
-    def __init__(self, artifact: Any) -> None:
-        self.artifact = artifact
-        self.parameters: tuple[str, ...] = tuple(artifact.parameters)
-        self.properties: tuple[PropertyInfo, ...] = tuple(
-            PropertyInfo(p.key, p.text, p.bound[0] if p.bound else "", p.bound[1] if p.bound else None)
-            for p in artifact.properties)
-
-    def evaluate(self, point: Mapping[str, float]) -> dict[str, float]:
-        return self.artifact.evaluate(point)
-
-    def evaluate_many(self, points: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-        return self.artifact.evaluate_many(points)
-
-    def gradient(self, point: Mapping[str, float]) -> dict[str, dict[str, float]]:
-        return self.artifact.gradient(point)
+    found, info = {}, {}
+    for role, props in properties_by_role(section).items():
+        given = section.artifact if role == "requirements" else ""
+        found[role], info[role] = obtain(settings_from(section, props), cache, log, given)
+    return found["requirements"], found.get("what_if"), info

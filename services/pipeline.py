@@ -1,0 +1,203 @@
+"""The composition root: every processor of a robot is built here, and nowhere else.
+
+From the configuration and a few typed ``Options``, ``Pipeline`` builds the simulated world and the
+four services (observer, estimator, verifier, adapter) for any robot, the same way for every
+driver: the live services (``radrv <service>``), ``radrv evaluate``, ``radrv replay --check``, the
+session generator and the tests. ``ClosedLoop`` is the one in-process session loop over them.
+
+It is the one module that imports every service (no service imports another), above them and
+below ``radrv.cli``; the library (``radrv.prism``, ``check``, ``param``, ``runtime``, ``record``)
+never imports the services: what it needs of them (``replay --check`` re-runs the pipeline) it is
+handed by a caller, from here. ``tests/test_layers.py`` holds that.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
+
+import msgspec
+from radrv.errors import RadrvError
+from radrv.runtime.config import Config
+from radrv.runtime.processor import LocalBus, Processor
+
+if TYPE_CHECKING:
+    from radrv.services.controller.lowlevel import EpisodeRecord, SimulatedController
+    from radrv.services.controller.scenario import Scenario
+
+WORLD = "controller"  # the simulated low-level controller and dressing world (a robot bridge on hardware)
+PIPELINE = ("observer", "estimator", "verifier", "adapter")  # each publishes under its own stage name
+SERVICES = (WORLD, *PIPELINE)  # data-flow order, the world first
+Policy = Literal["adaptive", "fixed", "none"]
+LogFn = Callable[..., None]
+
+
+def _quiet(*_args: Any, **_kw: Any) -> None:
+    pass
+
+
+@dataclass(frozen=True)
+class Options:
+    """What a driver sets beyond the configuration; ``None`` keeps the configured value."""
+
+    policy: Policy | None = None  # the adapter's policy instead of [adapter] policy
+    artifact: str | None = None  # the verifier's requirements artifact instead of [verifier] artifact
+    pinned: Mapping[str, Path] | None = None  # artifacts by role the verifier evaluates as they are
+    confidences: bool = True  # False: the verifier draws no Monte Carlo samples (nobody reads them)
+    live: bool = False  # run by the service runner: the verifier's statistics go to a forked child
+    scenario: str | Scenario | None = None  # the world's scenario instead of [simulation] scenario
+    seed: int | None = None  # the world's seed instead of [simulation] seed
+    rate_hz: float | None = None  # force samples per simulated second instead of [simulation]'s
+
+
+class Pipeline:
+    """Builds processors for any robot; the verifier's artifacts are loaded once and shared."""
+
+    names = PIPELINE  # what ``replay --check`` re-runs
+
+    def __init__(self, cfg: Config, options: Options = Options(), log: LogFn = _quiet) -> None:
+        if options.rate_hz is not None:
+            if not options.rate_hz > 0:
+                raise RadrvError("the force sample rate must be positive")
+            cfg = msgspec.structs.replace(cfg, simulation=msgspec.structs.replace(
+                cfg.simulation, force_rate_hz=options.rate_hz))
+        self.cfg = cfg
+        self.options = options
+        self.log = log
+
+    @classmethod
+    def for_recording(cls, cfg: Config, pinned: Mapping[str, Path]) -> Pipeline:
+        """The pipeline of a recording: its configuration, its own artifacts (by role) if it has any."""
+        return cls(cfg, Options(pinned=pinned or None))
+
+    def processor(self, name: str, robot: str) -> Processor:
+        build = {WORLD: self.controller, "observer": self.observer, "estimator": self.estimator,
+                 "verifier": self.verifier, "adapter": self.adapter}.get(name)
+        if build is None:
+            raise ValueError(f"no service {name!r} (known: {', '.join(SERVICES)})")
+        return build(robot)
+
+    def processors(self, robot: str) -> list[Processor]:
+        """The world and every service of ``robot``, in data-flow order."""
+        return [self.processor(name, robot) for name in SERVICES]
+
+    def closed_loop(self, robot: str, seed: int | None = None, record: bool = False) -> ClosedLoop:
+        """The whole loop of one robot in-process; ``seed`` overrides the world's."""
+        world = self.controller(robot, seed)
+        return ClosedLoop(world, [world, *(self.processor(n, robot) for n in PIPELINE)], record)
+
+    # -- one builder per service ----------------------------------------------------------------
+
+    def controller(self, robot: str, seed: int | None = None) -> SimulatedController:
+        from radrv.services.controller.lowlevel import SimulatedController
+
+        return SimulatedController(robot, self.cfg.simulation, scenario=self.scenario,
+                                   seed=seed if seed is not None else self.options.seed)
+
+    @functools.cached_property
+    def scenario(self) -> Scenario:
+        from radrv.services.controller.scenario import Scenario, load_scenario
+
+        given = self.options.scenario
+        return given if isinstance(given, Scenario) else load_scenario(given or self.cfg.simulation.scenario)
+
+    def observer(self, robot: str) -> Processor:
+        from radrv.services.observer.tracker import ObserverLogic
+
+        return ObserverLogic(robot, self.cfg.observer)
+
+    def estimator(self, robot: str) -> Processor:
+        from radrv.services.estimator.bayes import EstimatorLogic
+
+        return EstimatorLogic(robot, self.cfg.estimator)
+
+    def adapter(self, robot: str) -> Processor:
+        from radrv.services.adapter.policy import AdapterLogic
+
+        section = self.cfg.adapter
+        if self.options.policy is not None:
+            section = msgspec.structs.replace(section, policy=self.options.policy)
+        return AdapterLogic(robot, section)
+
+    def verifier(self, robot: str) -> Processor:
+        from radrv.services.verifier.logic import VerifierLogic, settings_from
+
+        section = self.cfg.verifier
+        if not self.options.confidences:
+            section = msgspec.structs.replace(section, confidence_samples=0)
+        main, what_if, info = self._evaluators
+        live = self.options.live
+        logic = VerifierLogic(main, settings_from(section), what_if=what_if, artifact_info=info,
+                              offloaded=live)
+        logic.warm_up()
+        if live and logic.settings.defer_confidence:
+            from radrv.services.verifier.offload import ConfidenceProcess
+
+            # forked now, warmed up and before the runner opens its Zenoh session
+            logic.statistics_backend = ConfidenceProcess(logic)
+        return logic
+
+    @functools.cached_property
+    def _evaluators(self) -> tuple[Any, Any | None, dict[str, Any]]:
+        """(requirements, what-if or None, where they came from), loaded or compiled once."""
+        from radrv import load_artifact
+        from radrv.runtime.artifact_source import verifier_artifacts
+        from radrv.services.verifier.logic import ArtifactEvaluator
+
+        pinned = self.options.pinned
+        if pinned:
+            loaded = {}
+            for role, path in pinned.items():
+                try:
+                    loaded[role] = load_artifact(str(path))
+                except RadrvError as err:
+                    raise RadrvError(f"the recording's {role} artifact cannot be read by this radrv "
+                                     f"({err.message}); record the session again (tests/data/sessions: "
+                                     "scripts/make_sessions.py)") from err
+            if "requirements" not in loaded:
+                raise RadrvError("the recording carries a what-if artifact but no requirements artifact")
+            main, what_if = loaded["requirements"], loaded.get("what_if")
+            info: dict[str, Any] = {role: {"source": "recording", "path": str(path)}
+                                    for role, path in pinned.items()}
+        else:
+            section = self.cfg.verifier
+            if self.options.artifact:
+                section = msgspec.structs.replace(section, artifact=self.options.artifact)
+            main, what_if, info = verifier_artifacts(section, self.log)
+        return ArtifactEvaluator(main), ArtifactEvaluator(what_if) if what_if is not None else None, info
+
+
+class ClosedLoop:
+    """One robot's world and services on a ``LocalBus`` in virtual time, ticked at the world's force
+    sample period: no network, no clock, the same messages for the same configuration and seed."""
+
+    def __init__(self, world: SimulatedController, processors: list[Processor], record: bool) -> None:
+        self.world = world
+        self.bus = LocalBus(processors, record=record)
+        self.period_ns = 1e9 * (world.tick_period_s or 0.0)
+        self.steps = 0
+
+    def finished(self) -> list[EpisodeRecord]:
+        """The world's records of the dressing attempts that are over (arrived at home)."""
+        return [r for r in self.world.records if r.end_s is not None]
+
+    def run(self, episodes: int, on_step: Callable[[int], None] | None = None) -> list[EpisodeRecord]:
+        """Tick until ``episodes`` attempts are over, or a generous time cap (every attempt at
+        compliant speed with long mitigations, plus home waits); the records of those that finished.
+        ``on_step(now_ns)`` after every tick (the session generator writes ``bus.log`` out there)."""
+        sim, scenario = self.world.cfg, self.world.scenario
+        cap_s = episodes * (scenario.segments * scenario.segment_s / sim.compliant_speed * 3
+                            + 10 * sim.max_mitigation_s)
+        max_steps = math.ceil(cap_s * 1e9 / self.period_ns)
+        done = lambda: len(self.finished()) >= episodes  # noqa: E731
+        self.steps = self.bus.run(self.period_ns, done, max_steps, on_step)
+        return self.finished()[:episodes]
+
+    @property
+    def seconds(self) -> float:
+        """Virtual time run so far."""
+        return self.steps * self.period_ns / 1e9

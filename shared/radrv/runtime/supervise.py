@@ -1,0 +1,136 @@
+"""Process control, written once: the signal-wait loop of every long-running process, supervised
+child processes, and waiting for liveliness tokens.
+
+Used by the services, ``radrv up``, ``radrv demo`` and the benchmarks.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import threading
+import time
+from collections.abc import Callable, Collection, Sequence
+from pathlib import Path
+from types import FrameType
+from typing import IO, Any
+
+STOP_GRACE_S = 5.0
+_POLL_S = 0.5
+
+LogFn = Callable[..., None]
+
+
+def serve_until_signal(start: Callable[[], None], stop: Callable[[], None], log: LogFn,
+                       healthy: Callable[[], bool] = lambda: True) -> int:
+    """``start()``, then wait for SIGINT/SIGTERM (exit 0) or until ``healthy()`` fails (exit 1);
+    ``stop()`` always, and the previous signal handlers restored."""
+    done = threading.Event()
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        log("info", "signal", signal=signal.Signals(signum).name)
+        done.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        start()
+        while not done.wait(_POLL_S):
+            if not healthy():
+                return 1
+    finally:
+        stop()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    return 0
+
+
+class Supervisor:
+    """Starts, watches and stops a set of child processes; says so when one dies.
+
+    Children run in their own process group, so a Ctrl-C reaches only the supervisor, which decides
+    the shutdown order. With ``log_dir`` each child's stderr (and stdout, unless asked for) goes to
+    ``<label>.log`` there.
+    """
+
+    def __init__(self, log: LogFn, log_dir: Path | None = None) -> None:
+        self.log = log
+        self.log_dir = log_dir
+        self.children: dict[str, subprocess.Popen[bytes]] = {}
+        self._files: list[IO[bytes]] = []
+        self._reported: set[str] = set()
+
+    def start(self, label: str, cmd: list[str], stdout: int | None = None) -> subprocess.Popen[bytes]:
+        """Start ``cmd`` as ``label``; ``stdout=subprocess.PIPE`` to read what it prints."""
+        err: IO[bytes] | None = None
+        if self.log_dir is not None:
+            err = open(self.log_dir / f"{label.replace('[', '-').rstrip(']')}.log", "wb")  # noqa: SIM115
+            self._files.append(err)
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=stdout if stdout is not None else err,
+                                stderr=err, start_new_session=True, env=env)
+        self.children[label] = proc
+        self.log("info", "child_started", child=label, pid=proc.pid)
+        return proc
+
+    def check(self) -> list[str]:
+        """Labels of children that exited since the last check (each logged once)."""
+        dead = []
+        for label, proc in self.children.items():
+            rc = proc.poll()
+            if rc is not None and label not in self._reported:
+                self._reported.add(label)
+                dead.append(label)
+                self.log("error", "child_exited", child=label, pid=proc.pid, returncode=rc)
+        return dead
+
+    def alive(self) -> int:
+        return sum(1 for p in self.children.values() if p.poll() is None)
+
+    def failed(self) -> list[str]:
+        """Children that exited with a non-zero status (killed ones included)."""
+        return [label for label, p in self.children.items() if p.poll() not in (None, 0)]
+
+    def stop(self, grace_s: float = STOP_GRACE_S,
+             only: Collection[str] | None = None) -> dict[str, int | None]:
+        """SIGTERM to all (or the ``only`` labels), SIGKILL to those still there after ``grace_s``;
+        returns the exit codes."""
+        chosen = {label: p for label, p in self.children.items() if only is None or label in only}
+        for proc in chosen.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + grace_s
+        for label, proc in chosen.items():
+            try:
+                proc.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                self.log("warning", "child_killed", child=label, pid=proc.pid)
+                proc.kill()
+                proc.wait()
+        self._reported.update(chosen)  # stopped on purpose: not a death to report
+        if only is None:
+            for f in self._files:
+                f.close()
+        codes = {label: p.returncode for label, p in chosen.items()}
+        self.log("info", "children_stopped", returncodes=codes)
+        return codes
+
+
+def live_tokens(session: Any, key_expr: str, timeout_s: float = 1.0) -> set[str]:
+    """The liveliness tokens under ``key_expr`` right now."""
+    return {str(r.ok.key_expr) for r in session.liveliness().get(key_expr, timeout=timeout_s)
+            if r.ok is not None}
+
+
+def wait_for_tokens(session: Any, key_expr: str, tokens: Sequence[str] | set[str], timeout_s: float,
+                    supervisor: Supervisor | None = None) -> set[str]:
+    """Block until every token of ``tokens`` is alive under ``key_expr``, ``timeout_s`` passed, or
+    (with a supervisor) a child died; returns the tokens still missing (empty: all there)."""
+    missing = set(tokens)
+    deadline = time.monotonic() + timeout_s
+    while missing and time.monotonic() < deadline:
+        missing -= live_tokens(session, key_expr)
+        if not missing or (supervisor is not None and supervisor.check()):
+            break
+        time.sleep(0.05)
+    return missing
