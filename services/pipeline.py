@@ -26,8 +26,12 @@ from radrv.runtime.config import Config
 from radrv.runtime.processor import LocalBus, Processor
 
 if TYPE_CHECKING:
+    from radrv.services.adapter.policy import AdapterLogic
     from radrv.services.controller.lowlevel import EpisodeRecord, SimulatedController
     from radrv.services.controller.scenario import Scenario
+    from radrv.services.estimator.bayes import EstimatorLogic
+    from radrv.services.observer.tracker import ObserverLogic
+    from radrv.services.verifier.logic import VerifierLogic
 
 WORLD = "controller"  # the simulated low-level controller and dressing world (a robot bridge on hardware)
 PIPELINE = ("observer", "estimator", "verifier", "adapter")  # each publishes under its own stage name
@@ -105,17 +109,17 @@ class Pipeline:
         given = self.options.scenario
         return given if isinstance(given, Scenario) else load_scenario(given or self.cfg.simulation.scenario)
 
-    def observer(self, robot: str) -> Processor:
+    def observer(self, robot: str) -> ObserverLogic:
         from radrv.services.observer.tracker import ObserverLogic
 
         return ObserverLogic(robot, self.cfg.observer)
 
-    def estimator(self, robot: str) -> Processor:
+    def estimator(self, robot: str) -> EstimatorLogic:
         from radrv.services.estimator.bayes import EstimatorLogic
 
         return EstimatorLogic(robot, self.cfg.estimator)
 
-    def adapter(self, robot: str) -> Processor:
+    def adapter(self, robot: str) -> AdapterLogic:
         from radrv.services.adapter.policy import AdapterLogic
 
         section = self.cfg.adapter
@@ -123,7 +127,7 @@ class Pipeline:
             section = msgspec.structs.replace(section, policy=self.options.policy)
         return AdapterLogic(robot, section)
 
-    def verifier(self, robot: str) -> Processor:
+    def verifier(self, robot: str) -> VerifierLogic:
         from radrv.services.verifier.logic import VerifierLogic, settings_from
 
         section = self.cfg.verifier

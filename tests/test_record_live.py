@@ -180,7 +180,7 @@ def test_ros2_bag_replays_into_radrv_messages(tmp_path: Path, endpoint: str, cli
     assert run.returncode == 0, run.stderr
     got = sink.wait_for(7)
     assert [k for k, _ in got].count("rad/r2/sensor/wrench") == 5
-    said = [decode(p, Utterance) for k, p in got if k == "rad/r2/chat/utterance"]
+    said = [decode(p, Utterance) for k, p in got if k == keys.key("r2", keys.UTTERANCE)]
     assert [u.text for u in said] == ["ouch that hurts", "done"]
 
 

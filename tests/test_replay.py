@@ -78,7 +78,7 @@ def test_key_matching_agrees_with_zenoh(pattern: str) -> None:
 # -- ROS 2 bags ------------------------------------------------------------------------------------
 
 MAP = ('"/ft_sensor/wrench" = {key = "sensor/wrench", type = "geometry_msgs/msg/WrenchStamped"}\n'
-       '"/chatbot/text" = {key = "chat/utterance", type = "std_msgs/msg/String"}\n')
+       '"/chatbot/text" = {key = "sensor/utterance", type = "std_msgs/msg/String"}\n')
 
 
 def make_ros2_bag(path: Path) -> None:

@@ -249,10 +249,11 @@ def test_offloaded_work_runs_off_the_worker_and_is_published_in_order(endpoint: 
 
 
 class Merger(Processor):
-    """Two inputs, one history: the order in which force samples and controller states arrived."""
+    """The observer's inputs, one history: the order in which force samples and controller states
+    arrived."""
 
     name = "merger"
-    inputs: tuple[Topic, ...] = (keys.WRENCH, keys.CONTROLLER_STATE)
+    inputs: tuple[Topic, ...] = (keys.WRENCH, keys.TRAJECTORY, keys.UTTERANCE, keys.CONTROLLER_STATE)
 
     def __init__(self) -> None:
         self.order: list[int] = []
@@ -263,8 +264,8 @@ class Merger(Processor):
 
 
 def test_inputs_of_one_publisher_keep_their_order_across_subscriptions(endpoint: str, client: Any) -> None:
-    """One subscription per input key, yet samples of one publisher reach the processor in the order
-    they were sent (the observer needs force and controller state so); other keys never arrive."""
+    """Samples of one publisher on the observer's inputs reach the processor in the order they were
+    sent (it needs force and controller state so); other keys never arrive."""
     import random
 
     from radrv.runtime.messages import ControllerState
@@ -274,7 +275,7 @@ def test_inputs_of_one_publisher_keep_their_order_across_subscriptions(endpoint:
     time.sleep(0.3)
     block = zenoh.CongestionControl.BLOCK
     pubs = {t: client.declare_publisher(keys.key(ROBOT, t), congestion_control=block)
-            for t in (keys.WRENCH, keys.CONTROLLER_STATE, keys.TRAJECTORY)}
+            for t in (keys.WRENCH, keys.CONTROLLER_STATE, keys.EVENT)}
     rng = random.Random(4)
     n, sent_inputs = 20_000, []
     for i in range(n):
@@ -288,11 +289,11 @@ def test_inputs_of_one_publisher_keep_their_order_across_subscriptions(endpoint:
                 robot=ROBOT, stamp_ns=i, mode="nominal", episode=0, speed_scale=1.0, force_limit_n=30.0)))
             sent_inputs.append(i)
         else:  # published by the same session, but not an input: never delivered to this service
-            pubs[keys.TRAJECTORY].put(b"{}")
+            pubs[keys.EVENT].put(b"{}")
     assert wait_for(lambda: len(proc.order) == len(sent_inputs), timeout_s=30)
     runner.stop()
     assert proc.order == sent_inputs
-    assert set(runner.counters.received) == {keys.key(ROBOT, t) for t in proc.inputs}
+    assert set(runner.counters.received) == {keys.key(ROBOT, t) for t in (keys.WRENCH, keys.CONTROLLER_STATE)}
     assert sum(runner.counters.received.values()) == len(sent_inputs)
 
 

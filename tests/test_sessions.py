@@ -20,6 +20,7 @@ from radrv.record.check import INPUT_TOPICS, check_file, field_differences
 from radrv.record.metadata import recorded_config
 from radrv.record.reader import Recording
 from radrv.record.writer import LIVELINESS_STAGE
+from radrv.runtime import keys
 from radrv.services.pipeline import PIPELINE, Options, Pipeline
 
 SESSIONS_DIR = Path(__file__).parent / "data" / "sessions"
@@ -250,7 +251,6 @@ def _late_observer_session(path: Path, late_steps: int, with_liveliness: bool) -
     """A simulated session whose observer starts ``late_steps`` force samples after the others,
     recorded with (or without) the liveliness records a live recorder would write."""
     from radrv.record.writer import Liveliness, SessionWriter
-    from radrv.runtime import keys
     from radrv.runtime.config import load_config
     from radrv.runtime.messages import encode
     from radrv.runtime.processor import LocalBus
@@ -286,3 +286,21 @@ def test_check_delivers_to_a_service_only_while_it_was_alive(tmp_path: Path) -> 
     assert out.compared > 10
     _late_observer_session(tmp_path / "unknown.mcap", 300, with_liveliness=False)
     assert check_file(tmp_path / "unknown.mcap", Pipeline.for_recording).difference is not None
+
+
+def test_a_recording_with_the_keys_of_an_earlier_version_still_checks_and_replays() -> None:
+    """``chat/utterance`` and ``controller/state`` became ``sensor/utterance`` and ``sensor/controller``
+    (all the observer's inputs under one stage); a recording made before still reproduces exactly,
+    and replays under the current names."""
+    from radrv.record.replay import recording_source
+
+    legacy = Path(__file__).parent / "data" / "legacy" / "snag_hri-keys-v0.mcap"
+    with Recording(legacy) as rec:
+        recorded = {c.topic for c in rec.summary.channels.values()}
+    assert {"rad/r1/chat/utterance", "rad/r1/controller/state"} <= recorded
+    out = check_file(legacy, Pipeline.for_recording)
+    assert out.difference is None and out.compared > 100 and out.ignored == 0, out
+    items, _origin = recording_source(legacy)
+    replayed = {item.key for item in items()}
+    assert {keys.key("r1", keys.UTTERANCE), keys.key("r1", keys.CONTROLLER_STATE)} <= replayed
+    assert not {"rad/r1/chat/utterance", "rad/r1/controller/state"} & replayed

@@ -13,15 +13,14 @@ from typing import Any
 import msgspec
 import pytest
 from radrv.runtime import keys
-from radrv.runtime.config import AdapterSection, EstimatorSection, ObserverSection, SimulationSection
+from radrv.runtime.config import load_config
 from radrv.runtime.messages import Message, Transition, Utterance
-from radrv.runtime.processor import LocalBus, Output, Topic
-from radrv.services.adapter.policy import AdapterLogic
-from radrv.services.controller.lowlevel import SimulatedController
+from radrv.runtime.processor import LocalBus, Output, Processor, Topic
 from radrv.services.controller.scenario import load_scenario
 from radrv.services.controller.world import HriAnswer
 from radrv.services.estimator.bayes import EstimatorLogic
 from radrv.services.observer.tracker import ObserverLogic
+from radrv.services.pipeline import Options, Pipeline
 
 CHAT_LATENCY_NS = 250_000_000
 RATE_HZ = 50.0
@@ -30,7 +29,7 @@ C0 = 1.0
 Z = 3.5  # binomial standard errors allowed: a false alarm has probability < 0.05 %
 
 
-class LateChat:
+class LateChat(Processor):
     """The observer with every utterance delivered CHAT_LATENCY_NS after it was said, in order."""
 
     def __init__(self, inner: ObserverLogic) -> None:
@@ -62,7 +61,13 @@ def run() -> tuple[float, list[HriAnswer], list[Transition], EstimatorLogic]:
     # user's behaviour is snag_prone's.
     truth = msgspec.structs.replace(base.truth, snag=1.0, detectable=1.0, monitor_stay=0.0, confirm=1.0)
     scenario = msgspec.structs.replace(base, truth=truth, speed_exponent=0.0, drift=[])
-    ctl = SimulatedController("r1", SimulationSection(force_rate_hz=RATE_HZ), scenario, seed=5)
+    cfg = load_config()
+    cfg = msgspec.structs.replace(
+        cfg, estimator=msgspec.structs.replace(cfg.estimator, alpha=1.0, c0=C0),
+        # Without a verifier the adapter asks the user at every stop, and again at once after a failure.
+        adapter=msgspec.structs.replace(cfg.adapter, default_mitigation="hri"))
+    pipeline = Pipeline(cfg, Options(scenario=scenario, seed=5, rate_hz=RATE_HZ))
+    ctl = pipeline.controller("r1")
     answers: list[HriAnswer] = []
     draw = ctl.world.hri_answer
 
@@ -71,10 +76,8 @@ def run() -> tuple[float, list[HriAnswer], list[Transition], EstimatorLogic]:
         return answers[-1]
 
     ctl.world.hri_answer = recorded  # type: ignore[method-assign]
-    est = EstimatorLogic("r1", EstimatorSection(alpha=1.0, c0=C0))
-    # Without a verifier the adapter asks the user at every stop, and again at once after a failure.
-    adapter = AdapterLogic("r1", AdapterSection(default_mitigation="hri"))
-    bus = LocalBus([ctl, LateChat(ObserverLogic("r1", ObserverSection())), est, adapter], record=True)
+    est = pipeline.estimator("r1")
+    bus = LocalBus([ctl, LateChat(pipeline.observer("r1")), est, pipeline.adapter("r1")], record=True)
     period_ns = round(1e9 / RATE_HZ)
     for k in range(round(SIMULATED_S * RATE_HZ) + 1):
         bus.tick(k * period_ns)
@@ -98,6 +101,6 @@ def test_p8_estimate_within_binomial_tolerance_of_the_truth(run) -> None:
     assert k == len(outcomes)
     # estimate = c0/(c0+k) p0 + k/(c0+k) f, with f the observed share of failures: the prior's pull
     # plus Z standard errors of f around p bound its distance to p.
-    p0 = EstimatorSection().priors["P8"]
+    p0 = load_config().estimator.priors["P8"]
     tolerance = C0 / (C0 + k) * abs(p0 - p) + k / (C0 + k) * Z * math.sqrt(p * (1 - p) / k)
     assert abs(est.params()["P8"] - p) <= tolerance, (est.params()["P8"], p, tolerance, k)

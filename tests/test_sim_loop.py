@@ -10,20 +10,20 @@ from typing import Any
 import msgspec
 import pytest
 from radrv.runtime import keys
-from radrv.runtime.config import EstimatorSection, ObserverSection, SimulationSection
+from radrv.runtime.config import Config, load_config
 from radrv.runtime.messages import Command, ControllerState, Message
-from radrv.runtime.processor import LocalBus, Output
+from radrv.runtime.processor import LocalBus, Output, Processor
 from radrv.services.controller.lowlevel import SimulatedController
-from radrv.services.controller.scenario import load_scenario
+from radrv.services.controller.scenario import Scenario, load_scenario
 from radrv.services.estimator.bayes import EstimatorLogic
-from radrv.services.observer.tracker import ObserverLogic
+from radrv.services.pipeline import Options, Pipeline
 
 # The model's edges (Appendix A), plus s5 -> s8: the controller's own abort of a snag not freed in time.
 EDGES = {0: {0, 1, 2, 3}, 1: {1, 2, 3, 4}, 2: {8}, 3: {9}, 4: {5, 6, 8}, 5: {4, 7, 8}, 6: {6, 7, 8},
          7: {0}, 8: {9}, 9: {0, 9}}
 
 
-class Alternating:
+class Alternating(Processor):
     """A stand-in adapter: always continue at nominal speed, HRI and autonomous recovery by turns."""
 
     name = "test-adapter"
@@ -49,16 +49,24 @@ class Alternating:
     def tick(self, now_ns: int) -> list[Output]:
         return self._cmd("continue", now_ns) if now_ns - self.last >= 400_000_000 else []
 
-    def snapshot(self) -> dict[str, Any]:
-        return {}
+
+def with_estimator(**fields: Any) -> Config:
+    """The shipped configuration with other estimator settings."""
+    cfg = load_config()
+    return msgspec.structs.replace(cfg, estimator=msgspec.structs.replace(cfg.estimator, **fields))
+
+
+def built(cfg: Config, scenario: Scenario, seed: int) -> Pipeline:
+    """The pipeline's builders at 50 Hz force samples, on ``scenario``."""
+    return Pipeline(cfg, Options(scenario=scenario, seed=seed, rate_hz=50.0))
 
 
 @pytest.fixture(scope="module")
 def session() -> tuple[SimulatedController, EstimatorLogic, list[Output]]:
-    scenario = msgspec.structs.replace(load_scenario("snag_prone"), drift=[])
-    ctl = SimulatedController("r1", SimulationSection(force_rate_hz=50.0), scenario, seed=21)
-    est = EstimatorLogic("r1", EstimatorSection(alpha=1.0, c0=1.0))
-    bus = LocalBus([Alternating(), ctl, ObserverLogic("r1", ObserverSection()), est], record=True)
+    pipeline = built(with_estimator(alpha=1.0, c0=1.0), msgspec.structs.replace(load_scenario("snag_prone"),
+                                                                                 drift=[]), seed=21)
+    ctl, est = pipeline.controller("r1"), pipeline.estimator("r1")
+    bus = LocalBus([Alternating(), ctl, pipeline.observer("r1"), est], record=True)
     for k in range(50 * 3000 + 1):  # 3000 simulated seconds
         bus.tick(k * 20_000_000)
     return ctl, est, bus.log
@@ -104,10 +112,10 @@ def test_estimates_converge_to_the_hidden_truth(session) -> None:
 def test_ageing_follows_a_drift_that_plain_counting_averages_away() -> None:
     base = load_scenario("drifting")
     scenario = msgspec.structs.replace(base, drift=[msgspec.structs.replace(base.drift[0], at_episode=30)])
-    ctl = SimulatedController("r1", SimulationSection(force_rate_hz=50.0), scenario, seed=8)
-    aged = EstimatorLogic("r1", EstimatorSection(alpha=1.05, c0=1.0))
-    plain = EstimatorLogic("r1", EstimatorSection(alpha=1.0, c0=1.0))
-    bus = LocalBus([Alternating(), ctl, ObserverLogic("r1", ObserverSection()), aged, plain])
+    pipeline = built(with_estimator(alpha=1.05, c0=1.0), scenario, seed=8)
+    ctl, aged = pipeline.controller("r1"), pipeline.estimator("r1")
+    plain = built(with_estimator(alpha=1.0, c0=1.0), scenario, seed=8).estimator("r1")
+    bus = LocalBus([Alternating(), ctl, pipeline.observer("r1"), aged, plain])
     errors: dict[str, list[float]] = {"aged": [], "plain": []}
     k, seen, drift_at = 0, 0, None
     while ctl.episode < 55:

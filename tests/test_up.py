@@ -19,6 +19,11 @@ from radrv.cli.up import PER_ROBOT_SERVICES, Launch, service_commands  # noqa: E
 from radrv.runtime import keys  # noqa: E402
 from radrv.runtime.router import free_tcp_endpoint  # noqa: E402
 from radrv.runtime.service import query_state, zenoh_config  # noqa: E402
+from radrv.services.adapter.policy import AdapterLogic  # noqa: E402
+from radrv.services.controller.lowlevel import SimulatedController  # noqa: E402
+from radrv.services.estimator.bayes import EstimatorLogic  # noqa: E402
+from radrv.services.observer.tracker import ObserverLogic  # noqa: E402
+from radrv.services.verifier.logic import VerifierLogic  # noqa: E402
 
 
 def test_one_process_per_service_and_robot_with_shared_clock_and_seeds() -> None:
@@ -89,10 +94,19 @@ def test_up_runs_all_reports_a_dead_child_and_stops(tmp_path: Path, monkeypatch:
         for r in ("r1", "r2"):
             log = records(tmp_path / "logs" / f"observer-{r}.log")
             assert log[-1]["event"] == "stopped" and log[-1]["handled"]["sensor/wrench"] > 0
+        inputs = {"observer": ObserverLogic.inputs, "estimator": EstimatorLogic.inputs,
+                  "verifier": VerifierLogic.inputs, "adapter": AdapterLogic.inputs,
+                  "controller": SimulatedController.inputs}
+        wrench = keys.key("r1", keys.WRENCH)
         for log_file in (tmp_path / "logs").glob("*.log"):
             final = records(log_file)[-1]
             if final["event"] == "stopped":  # our own services never send what the wire contract rejects
                 assert final["rejected"] == {} and final["errors"] == 0, (log_file.name, final)
+                # ... and each receives only what it consumes: no force sample reaches the adapter
+                service, robot = log_file.stem.split("-")
+                consumed = {keys.key(robot, t) for t in inputs[service]}
+                assert set(final["received"]) <= consumed, (log_file.name, final["received"])
+                assert (final["received"].get(wrench, 0) > 0) == (log_file.stem == "observer-r1"), final
     finally:
         if up.poll() is None:
             up.kill()

@@ -260,6 +260,7 @@ class Checker:
     def feed(self, key: str, payload: bytes, log_time_ns: int) -> bool:
         """Take one recorded message; False once a difference is found."""
         self._index += 1
+        key = keys.current(key)
         try:
             robot, topic = keys.parse(key)
         except ValueError:

@@ -88,7 +88,7 @@ def recording_source(path: str | Path) -> tuple[Source, int]:
             for schema, channel, message in rec.messages():
                 if schema is not None and schema.name == LIVELINESS_SCHEMA:
                     continue  # who was alive when: a fact about the recorded session, not a message
-                yield Item(message.log_time, channel.topic, message.data)
+                yield Item(message.log_time, keys.current(channel.topic), message.data)
 
     return items, first
 

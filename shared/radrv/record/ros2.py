@@ -3,7 +3,7 @@
 A topic-mapping file (TOML) says which ROS topic feeds which radrv topic and what its ROS type is::
 
     "/ft_sensor/wrench" = {key = "sensor/wrench", type = "geometry_msgs/msg/WrenchStamped"}
-    "/chatbot/text" = {key = "chat/utterance", type = "std_msgs/msg/String"}
+    "/chatbot/text" = {key = "sensor/utterance", type = "std_msgs/msg/String"}
 
 CDR is decoded with ``rosbags``' typestore of ROS 2 Humble types; each decoded message becomes the
 radrv Struct of its key, stamped with its header stamp when it has one and its log time otherwise.
@@ -103,7 +103,7 @@ def load_mapping(path: str | Path) -> dict[str, Mapping]:
             raise RadrvError(f"topic {ros_topic!r}: expected {{key = 'stage/topic', type = 'pkg/msg/Type'}}",
                              pos)
         stage, _, name = str(entry["key"]).partition("/")
-        topic = (stage, name)
+        topic = keys.RENAMED.get((stage, name), (stage, name))  # an older map's names still work
         if topic not in TOPIC_TYPES:
             known = ", ".join("/".join(t) for t in TOPIC_TYPES)
             raise RadrvError(f"topic {ros_topic!r}: key {entry['key']!r} is not a radrv topic ({known})", pos)

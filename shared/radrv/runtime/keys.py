@@ -1,26 +1,34 @@
 """The one key scheme: every Zenoh key expression of radrv is built here (``rad/<robot>/<stage>/<topic>``).
 
 No leading slash; stages in data-flow order, so ``rad/*/verifier/verdict`` or ``rad/r1/**`` select
-what a user expects.
+what a user expects. ``sensor`` is the robot's side (the low-level controller or its bridge, and the
+chatbot): everything the observer senses, under one stage so that one subscription receives it in
+the order it was sent.
 """
 
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 
 ROOT = "rad"
 _ROBOT_ID = re.compile(r"^[A-Za-z0-9_\-]+$")
 
+Topic = tuple[str, str]
+
 # (stage, topic) of every data key, with who publishes it; documented in the README's key table.
 WRENCH = ("sensor", "wrench")
 TRAJECTORY = ("sensor", "trajectory")
-UTTERANCE = ("chat", "utterance")
-CONTROLLER_STATE = ("controller", "state")
+UTTERANCE = ("sensor", "utterance")
+CONTROLLER_STATE = ("sensor", "controller")
 EVENT = ("observer", "event")
 TRANSITION = ("observer", "transition")
 ESTIMATE = ("estimator", "estimate")
 VERDICT = ("verifier", "verdict")
 COMMAND = ("adapter", "command")
+TOPICS = (WRENCH, TRAJECTORY, UTTERANCE, CONTROLLER_STATE, EVENT, TRANSITION, ESTIMATE, VERDICT, COMMAND)
+# Keys of earlier versions, read from older recordings under their current names.
+RENAMED: dict[Topic, Topic] = {("chat", "utterance"): UTTERANCE, ("controller", "state"): CONTROLLER_STATE}
 ALIVE = "alive"  # the stage chunk of liveliness tokens
 STATE = "state"  # the stage chunk of state queryables
 
@@ -53,7 +61,31 @@ def all_keys(robot: str = "*") -> str:
     return f"{ROOT}/{robot}/**"
 
 
-def parse(key_expr: str) -> tuple[str, tuple[str, str]]:
+def subscriptions(robot: str, inputs: Sequence[Topic]) -> list[str]:
+    """Key expressions that deliver exactly ``inputs``: a stage's wildcard (``rad/r1/sensor/*``) where
+    every topic of that stage is an input, since one subscription keeps the order its samples were
+    sent in (Zenoh delivers each subscription's samples on a thread of its own); else each input's
+    own key."""
+    out: list[str] = []
+    for stage in dict.fromkeys(s for s, _ in inputs):
+        wanted = [t for t in inputs if t[0] == stage]
+        if len(wanted) > 1 and set(wanted) == {t for t in TOPICS if t[0] == stage}:
+            out.append(f"{ROOT}/{robot}/{stage}/*")
+        else:
+            out.extend(key(robot, t) for t in wanted)
+    return out
+
+
+def current(key_expr: str) -> str:
+    """``key_expr`` with a renamed topic (an older recording's) under its current name."""
+    parts = key_expr.split("/")
+    if len(parts) == 4 and parts[0] == ROOT and (parts[2], parts[3]) in RENAMED:
+        stage, topic = RENAMED[(parts[2], parts[3])]
+        return f"{ROOT}/{parts[1]}/{stage}/{topic}"
+    return key_expr
+
+
+def parse(key_expr: str) -> tuple[str, Topic]:
     """Split a concrete data key into (robot, (stage, topic)); raises ValueError for foreign keys."""
     parts = key_expr.split("/")
     if len(parts) != 4 or parts[0] != ROOT:

@@ -1,16 +1,15 @@
 """The one Zenoh driver of every service: a ``Processor`` becomes a running, observable process.
 
-One subscription per input key, so a service receives only what it consumes. The callbacks run
-directly on Zenoh's receiving thread (not each on a Python thread of its own, Zenoh's default), count
-the sample and only enqueue it: samples of one publisher reach one queue in the order they were sent
-(Zenoh keeps the order on each link), which the observer needs for force and controller state. One
-worker thread decodes, calls the processor, publishes its outputs and answers state queries, so a
-processor never sees two messages at once and handles them in arrival order. Slow work a processor
-hands over (``offload()``, the verifier's Monte Carlo) runs on a helper thread, its results published
-by the worker in order, so it never holds up the next input. Bad messages are logged with key, field
-and reason, counted, and dropped: a service never dies of its input. With a state file the
-processor's snapshot is restored at start, saved at most once a second after new outputs, and at stop.
-"""
+Subscriptions deliver exactly the processor's inputs (``keys.subscriptions``), so a service receives
+only what it consumes; inputs under one stage come through one subscription, whose samples keep the
+order they were sent in (the observer needs force and controller state so). The callbacks count the
+sample and only enqueue it (they never block Zenoh's threads). One worker thread decodes, calls the
+processor, publishes its outputs and answers state queries, so a processor never sees two messages
+at once and handles them in arrival order. Slow work a processor hands over (``offload()``, the
+verifier's Monte Carlo) runs on a helper thread, its results published by the worker in order, so it
+never holds up the next input. Bad messages are logged with key, field and reason, counted, and
+dropped: a service never dies of its input. With a state file the processor's snapshot is restored
+at start, saved at most once a second after new outputs, and at stop."""
 
 from __future__ import annotations
 
@@ -210,15 +209,12 @@ class ServiceRunner:
         for topic in self.processor.inputs:
             if topic not in TOPIC_TYPES:
                 raise ValueError(f"{name}: input {topic} is not a topic of the wire contract")
-        import zenoh
-
         self._session = open_session(self.mode, self.connect, self.listen)
-        # Direct callbacks (``indirect=False``): Zenoh's default runs each subscriber's callback on a
-        # Python thread of its own, and two subscribers' samples then reach the queue in any order;
-        # on the receiving thread they keep the order of the link.
-        for topic in self.processor.inputs:
-            handler = zenoh.handlers.Callback(self._on_sample, indirect=False)
-            self._declared.append(self._session.declare_subscriber(keys.key(self.robot, topic), handler))
+        # Zenoh runs each subscription's callback on a Python thread of its own: one subscription's
+        # samples keep their order, two subscriptions' reach the queue in any order; inputs whose
+        # order matters share a stage, and the whole stage is one subscription.
+        for key_expr in keys.subscriptions(self.robot, self.processor.inputs):
+            self._declared.append(self._session.declare_subscriber(key_expr, self._on_sample))
         self._declared.append(self._session.declare_queryable(keys.state(self.robot, name),
                                                               self._on_query))
         self._declared.append(self._session.liveliness().declare_token(keys.alive(self.robot, name)))
