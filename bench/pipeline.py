@@ -195,7 +195,6 @@ def wait_tokens(session: Any, tokens: list[str], timeout_s: float) -> None:
 def run_pipeline(endpoint: str, robots: list[str], args: argparse.Namespace, log_dir: Path,
                  on_start: Callable[[], None]) -> dict[str, Any]:
     from radrv.cli.up import Launch, service_command
-    from radrv.runtime.service import query_state
 
     procs = supervisor(log_dir, "pipeline")
     sink_out = log_dir / "pipeline-sink.json"
@@ -219,9 +218,7 @@ def run_pipeline(endpoint: str, robots: list[str], args: argparse.Namespace, log
     time.sleep(args.warmup + args.duration)
     end_ns = time.time_ns()
     procs.stop(only={f"{WORLD}-{r}" for r in robots})  # the source stops; the pipeline drains
-    time.sleep(2.0)
-    counters = {(r, s): query_state(session, r, s, timeout_s=5.0)["counters"]
-                for r in robots for s in PIPELINE}
+    counters = settled_counters(session, robots)
     session.close()
     for r in robots:
         counters[(r, WORLD)] = _stopped_counters(log_dir / f"{WORLD}-{r}.log")
@@ -259,6 +256,29 @@ def run_pipeline(endpoint: str, robots: list[str], args: argparse.Namespace, log
     return {"verdict": percentiles(verdicts), "command": percentiles(commands), "lost": lost,
             "samples_per_verdict": per_verdict,
             "messages": checked, "wrench": wrenches, "dead": procs.failed(), "stages": stages, "lossy": lossy}
+
+
+def settled_counters(session: Any, robots: list[str], tries: int = 10) -> dict[tuple[str, str], Any]:
+    """Every pipeline service's counters once the queues have drained: two readings a second apart
+    that agree (the verifier's confidences follow its first verdicts by up to seconds; read too early,
+    a link would show more received than sent)."""
+    from radrv.runtime.service import query_state
+
+    def read() -> dict[tuple[str, str], Any]:
+        return {(r, s): query_state(session, r, s, timeout_s=5.0)["counters"]
+                for r in robots for s in PIPELINE}
+
+    def traffic(counters: dict[tuple[str, str], Any]) -> list[Any]:
+        return [{k: c[k] for k in ("published", "handled", "rejected")} for c in counters.values()]
+
+    last = read()
+    for _ in range(tries):
+        time.sleep(1.0)
+        now = read()
+        if traffic(now) == traffic(last):
+            return now
+        last = now
+    return last
 
 
 def _stopped_counters(log: Path) -> dict[str, Any]:

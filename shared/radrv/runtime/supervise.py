@@ -48,8 +48,10 @@ def serve_until_signal(start: Callable[[], None], stop: Callable[[], None], log:
 class Supervisor:
     """Starts, watches and stops a set of child processes; says so when one dies.
 
-    Children run in their own process group, so a Ctrl-C reaches only the supervisor, which decides
-    the shutdown order. With ``log_dir`` each child's stderr (and stdout, unless asked for) goes to
+    Children run in a process group of their own, so a Ctrl-C at the terminal reaches only the
+    supervisor, which decides the shutdown order. Not in a session of their own: Linux schedules
+    each session as one group (autogroup), which would give the router's many threads the share of
+    one process (measured: ten robots' pipeline queued for seconds behind the router). With ``log_dir`` each child's stderr (and stdout, unless asked for) goes to
     ``<label>.log`` there.
     """
 
@@ -68,7 +70,7 @@ class Supervisor:
             self._files.append(err)
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=stdout if stdout is not None else err,
-                                stderr=err, start_new_session=True, env=env)
+                                stderr=err, process_group=0, env=env)
         self.children[label] = proc
         self.log("info", "child_started", child=label, pid=proc.pid)
         return proc
