@@ -18,6 +18,7 @@ stormpy = pytest.importorskip("stormpy", reason="differential tests need stormpy
 
 BENCH = Path(__file__).resolve().parent / "data"  # the public benchmarks, copied unchanged
 PAPER = Path(__file__).resolve().parent.parent / "shared" / "radrv" / "data" / "models" / "rad_snag.pm"
+RUNTIME = PAPER.with_name("rad_snag_runtime.pm")
 PAPER_CONST = (
     "P3=0.1,P6=0.05,P9=0.1,p10=0.8,C_S2=10,C_S8=5,R_S7=10,BASE_REWARD_S3=20,MAX_TIME_TRAJECTORY=2,MAX_TIME=2"
 )
@@ -30,6 +31,10 @@ CASES = [
     (PAPER, "P4=0.88,P5=0.7,P6=0.05,P7=0.8,P8=0.05,P9=0.1,p10=0.8,C_S2=10,C_S8=5,R_S7=10,BASE_REWARD_S3=20,"
      "MAX_TIME_TRAJECTORY=3,MAX_TIME=4", ["P2", "P3"],
      ['P=? [F s=2]', 'P=? [F s=7]', 'R{"cost_s2"}=? [F s=3]']),
+    # the runtime's instance, with a trajectory longer than the retry budget (the appendix refuses it)
+    (RUNTIME, "P3=0.3,P4=0.5,P5=0.2,P6=0.7,P8=0.2,P9=0.9,p10=0.3,C_S2=10,C_S8=5,R_S7=10,BASE_REWARD_S3=20,"
+     "MAX_TIME_TRAJECTORY=4,MAX_TIME=3", ["P2", "P7"],
+     ['P=? [F s=8]', 'P=? [F s=7]', 'R{"cost_s8"}=? [F s=3]']),
     (BENCH / "die2.pm", "", ["p", "q"], ['P=? [F "one"]', 'P=? [F s=7&d=2]', 'R=? [F "done"]']),
     (BENCH / "mult_param.pm", "", ["p", "q", "r"], ['P=? [F d>2]', 'R=? [F s=7]']),
     (BENCH / "pctl.pm", "", ["p"],
