@@ -29,10 +29,10 @@ def test_mean_ci_hand_computed() -> None:
 
 
 def test_cli_json(capsys) -> None:
-    assert main(["evaluate", "--scenario", "nominal", "--sessions", "2", "--episodes", "2",
+    assert main(["evaluate", "--scenario", "unhelpful-user", "--sessions", "2", "--episodes", "2",
                  "--policy", "fixed", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert set(out) >= KEYS and out["policy"] == "fixed" and out["scenario"] == "nominal"
+    assert set(out) >= KEYS and out["policy"] == "fixed" and out["scenario"] == "unhelpful_user"
     assert out["completion_rate"] + out["abort_rate"] == pytest.approx(1.0)
     assert 0 <= out["escalation_rate"] <= out["abort_rate"]  # every escalation ends in an abort
     assert 0 < out["mean_duration_s"] < math.inf

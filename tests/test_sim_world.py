@@ -182,6 +182,7 @@ def test_hidden_truth_maps_onto_the_model_and_speed_lowers_the_snag_rate() -> No
 def test_shipped_scenarios_load_and_drift() -> None:
     for name in SHIPPED:
         assert load_scenario(name).name == name
+        assert load_scenario(name.replace("_", "-")).name == name  # as a CLI user types it
     drifting = load_scenario("drifting")
     assert drifting.truth_at(2).snag < drifting.truth_at(3).snag
     assert drifting.truth_at(3).autonomous_success < drifting.truth_at(0).autonomous_success

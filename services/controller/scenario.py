@@ -95,8 +95,10 @@ def model_params(truth: Truth, speed: float = 1.0, exponent: float = 2.0) -> dic
 
 
 def load_scenario(name_or_path: str) -> Scenario:
-    """A shipped scenario by name, or a scenario TOML file; errors name the file and the field."""
-    if name_or_path in SHIPPED:
+    """A shipped scenario by name (``snag_prone`` or, as a CLI user types it, ``snag-prone``), or a
+    scenario TOML file; errors name the file and the field."""
+    if name_or_path.replace("-", "_") in SHIPPED:
+        name_or_path = name_or_path.replace("-", "_")
         where = f"scenarios/{name_or_path}.toml"
         text = resources.files("radrv").joinpath(f"data/{where}").read_text()
     else:

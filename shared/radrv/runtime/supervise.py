@@ -51,8 +51,8 @@ class Supervisor:
     Children run in a process group of their own, so a Ctrl-C at the terminal reaches only the
     supervisor, which decides the shutdown order. Not in a session of their own: Linux schedules
     each session as one group (autogroup), which would give the router's many threads the share of
-    one process (measured: ten robots' pipeline queued for seconds behind the router). With ``log_dir`` each child's stderr (and stdout, unless asked for) goes to
-    ``<label>.log`` there.
+    one process (measured: ten robots' pipeline queued for seconds behind the router). With
+    ``log_dir`` each child's stderr (and stdout, unless asked for) goes to ``<label>.log`` there.
     """
 
     def __init__(self, log: LogFn, log_dir: Path | None = None) -> None:
