@@ -104,6 +104,7 @@ def test_compose_commands_run_a_session_locally(tmp_path: Path, monkeypatch: pyt
                 if decoded is not None and isinstance(decoded[2], VerdictSet | Command):
                     seen.add(type(decoded[2]))
             assert seen == {VerdictSet, Command}, "no verdicts or commands from the compose services"
+            time.sleep(1.0)  # what we just saw is still on its way to the recorder, another client
             assert supervisor.check() == []
         finally:
             codes = supervisor.stop()
