@@ -22,10 +22,12 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import msgspec
 from radrv.errors import RadrvError
+from radrv.runtime import keys
 from radrv.runtime.config import Config
-from radrv.runtime.processor import LocalBus, Processor
+from radrv.runtime.processor import LocalBus, Processor, Topic
 
 if TYPE_CHECKING:
+    from radrv.runtime.conformance import Shape
     from radrv.services.adapter.policy import AdapterLogic
     from radrv.services.controller.lowlevel import EpisodeRecord, SimulatedController
     from radrv.services.controller.scenario import Scenario
@@ -53,6 +55,7 @@ class Options:
     pinned: Mapping[str, Path] | None = None  # artifacts by role the verifier evaluates as they are
     confidences: bool = True  # False: the verifier draws no Monte Carlo samples (nobody reads them)
     live: bool = False  # run by the service runner: the verifier's statistics go to a forked child
+    conformance: bool = True  # the observer checks every step against the verified model
     scenario: str | Scenario | None = None  # the world's scenario instead of [simulation] scenario
     seed: int | None = None  # the world's seed instead of [simulation] seed
     rate_hz: float | None = None  # force samples per simulated second instead of [simulation]'s
@@ -74,9 +77,11 @@ class Pipeline:
         self.log = log
 
     @classmethod
-    def for_recording(cls, cfg: Config, pinned: Mapping[str, Path]) -> Pipeline:
-        """The pipeline of a recording: its configuration, its own artifacts (by role) if it has any."""
-        return cls(cfg, Options(pinned=pinned or None))
+    def for_recording(cls, cfg: Config, pinned: Mapping[str, Path], topics: frozenset[Topic]) -> Pipeline:
+        """The pipeline of a recording: its configuration, its own artifacts (by role) if it has any,
+        and a conformance monitor if the recording has conformance violations (one made before
+        there was a monitor has none, and its transitions all say they conform)."""
+        return cls(cfg, Options(pinned=pinned or None, conformance=keys.CONFORMANCE in topics))
 
     def processor(self, name: str, robot: str) -> Processor:
         build = {WORLD: self.controller, "observer": self.observer, "estimator": self.estimator,
@@ -110,9 +115,21 @@ class Pipeline:
         return given if isinstance(given, Scenario) else load_scenario(given or self.cfg.simulation.scenario)
 
     def observer(self, robot: str) -> ObserverLogic:
+        from radrv.runtime.conformance import ConformanceMonitor
         from radrv.services.observer.tracker import ObserverLogic
 
-        return ObserverLogic(robot, self.cfg.observer)
+        monitor = ConformanceMonitor(self._shape) if self.options.conformance else None
+        return ObserverLogic(robot, self.cfg.observer, monitor)
+
+    @functools.cached_property
+    def _shape(self) -> Shape:
+        """The structure of the model the verifier checks, with the same constants."""
+        from radrv.runtime.artifact_source import properties_by_role, settings_from
+        from radrv.runtime.conformance import model_shape
+
+        section = self.cfg.verifier
+        settings = settings_from(section, properties_by_role(section)["requirements"])
+        return model_shape(settings.model, settings.constants, settings.parameters)
 
     def estimator(self, robot: str) -> EstimatorLogic:
         from radrv.services.estimator.bayes import EstimatorLogic

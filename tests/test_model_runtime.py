@@ -60,8 +60,24 @@ def test_r3_the_retry_budget_is_per_snag() -> None:
             "MAX_TIME_TRAJECTORY": 2, "MAX_TIME": 2}
     cost = 'R{"cost_s8"}=? [F s=3]'
     assert value(RUNTIME, cost, **snag) == Fraction(5, 3)
-    assert value(RUNTIME, "P=? [F s=8]", **snag) == Fraction(1, 4)
+    assert value(RUNTIME, "P=? [s!=9 U s=8]", **snag) == Fraction(1, 4)  # per attempt
     assert math.isinf(value(PAPER, cost, **snag))
+
+
+def test_r4_every_attempt_starts_afresh_after_a_completion_too() -> None:
+    """The appendix's first completion repeats forever (trajectory_complete is never reset), so
+    aborting is only possible before it; the runtime's instance dresses again and again, so over
+    the session every abort with a positive chance per attempt happens, and an attempt is judged
+    up to the move home instead."""
+    calm = {"P9": Fraction(1, 2), "P2": Fraction(1, 4), "P3": Fraction(0), "P4": Fraction(1, 2),
+            "P5": Fraction(0), "P6": Fraction(1), "P7": Fraction(1), "P8": Fraction(0), "p10": Fraction(0),
+            "MAX_TIME_TRAJECTORY": 1, "MAX_TIME": 2}
+    # one segment: no snag (1/2) completes, a suspected one cannot confirm in time (1/4) completes,
+    # the rest (1/4) escalates and aborts
+    assert value(PAPER, "P=? [F s=8]", **calm) == Fraction(1, 4)  # once completed, it never aborts
+    assert value(RUNTIME, "P=? [F s=8]", **calm) == 1
+    assert value(RUNTIME, "P=? [s!=9 U s=8]", **calm) == Fraction(1, 4)
+    assert value(RUNTIME, 'R{"reward_s3"}=? [F s=8]', **calm) == 20 * 3  # completions before the abort
 
 
 def test_closed_forms_of_the_runtime_instance_equal_the_checker() -> None:

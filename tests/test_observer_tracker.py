@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from radrv.runtime import keys
 from radrv.runtime.config import ObserverSection
+from radrv.runtime.conformance import ConformanceMonitor
 from radrv.runtime.messages import ControllerState, TrajectoryProgress, Utterance, Vector3, Wrench
 from radrv.runtime.pdtmc_map import STATE_NAMES
 from radrv.services.observer.tracker import ObserverLogic
@@ -15,8 +18,9 @@ class Script:
     Starts with a second of plain drag force, so the observer has learnt the baseline.
     """
 
-    def __init__(self) -> None:
-        self.obs = ObserverLogic("r1", ObserverSection())
+    def __init__(self, monitor: ConformanceMonitor | None = None) -> None:
+        self.obs = ObserverLogic("r1", ObserverSection(), monitor)
+        self.outputs: list[Any] = []  # everything published, in order
         self.t = 0
         self.episode = 0
         self.segment = 0
@@ -26,6 +30,7 @@ class Script:
 
     def _feed(self, topic, msg) -> None:
         for top, out in self.obs.handle(topic, msg):
+            self.outputs.append((top, out))
             if top == keys.TRANSITION:
                 assert (out.src_name, out.dst_name) == (STATE_NAMES[out.src], STATE_NAMES[out.dst])
                 self.transitions.append((out.src, out.dst))

@@ -16,7 +16,7 @@ import msgspec
 import pytest
 from radrv.cli import main
 from radrv.record.artifacts import unpack_artifacts
-from radrv.record.check import INPUT_TOPICS, check_file, field_differences
+from radrv.record.check import INPUT_TOPICS, check_file, field_differences, recorded_topics
 from radrv.record.metadata import recorded_config
 from radrv.record.reader import Recording
 from radrv.record.writer import LIVELINESS_STAGE
@@ -163,6 +163,7 @@ def test_session_through_the_real_services_over_zenoh(path: Path, tmp_path: Path
         meta = rec.metadata()
         origin = rec.summary.statistics.message_start_time
         artifacts = unpack_artifacts(rec, tmp_path / "artifacts")  # the live verifier runs on them too
+        topics = recorded_topics(rec)
     cfg = recorded_config(meta, str(path))
     robot = meta["session"]["robot"]
     endpoint = free_tcp_endpoint()
@@ -177,7 +178,7 @@ def test_session_through_the_real_services_over_zenoh(path: Path, tmp_path: Path
     with Router([endpoint]):
         recorder = RecorderService(str(live), ["rad/**"], metadata=meta, config=cfg, connect=[endpoint],
                                    log=Log("recorder", "-", logs))
-        pipeline = Pipeline.for_recording(cfg, artifacts)
+        pipeline = Pipeline.for_recording(cfg, artifacts, topics)
         runners = [ServiceRunner(pipeline.processor(name, robot), robot, connect=[endpoint], clock=Clock(),
                                  log=Log(name, robot, logs)) for name in PIPELINE]
         recorder.start()

@@ -80,6 +80,10 @@ class EstimatorLogic(Processor):
         self.seq = 0
         self.published = False
         self.ignored = 0  # transitions that are not evidence for a parameter (deterministic ones)
+        # steps the verified model cannot make (Transition.conforms false): learnt from when they are
+        # a branch of their state (the branch probabilities do not depend on the model's counters, so
+        # a segment more than the model allows is still evidence for P9 or P2), counted either way
+        self.nonconforming = 0
 
     def _time(self, belief: StateBelief, msg: Transition) -> float:
         if self.config.time_unit == "seconds":
@@ -88,6 +92,7 @@ class EstimatorLogic(Processor):
 
     def handle(self, topic: Topic, msg: Message) -> list[Output]:
         assert isinstance(msg, Transition)
+        self.nonconforming += not msg.conforms
         index = branch_index(msg.src, msg.dst)
         if index is None:
             self.ignored += 1
@@ -128,6 +133,7 @@ class EstimatorLogic(Processor):
             "seq": self.seq,
             "params": self.params(),
             "ignored": self.ignored,
+            "nonconforming": self.nonconforming,
             "beliefs": {state_label(s): {"sums": b.sums, "weight": b.weight, "count": b.count,
                                           "last_t": b.last_t} for s, b in self.beliefs.items()},
         }
@@ -146,3 +152,4 @@ class EstimatorLogic(Processor):
             belief.last_t = None if saved["last_t"] is None else float(saved["last_t"])
         self.seq = int(snap["seq"])
         self.ignored = int(snap.get("ignored", 0))
+        self.nonconforming = int(snap.get("nonconforming", 0))

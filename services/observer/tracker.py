@@ -5,7 +5,7 @@ observable as a Transition (self-loops included: a segment done with no snag is 
 observer sees what a real one would: force samples, trajectory progress, the controller's published
 state and the chat; never the simulator's ground truth.
 
-Transitions and what makes them observable (docs/runtime.md has the same table):
+Transitions and what makes them observable:
   s0 -> s0 segment done with no event | s0 -> s1 snag suspected | s0 -> s2 pain, stop or hard limit
   s1 -> s1 segment done under monitoring | s1 -> s4 snag confirmed (force, or controller stops)
   s1 -> s2 pain, stop or hard limit | s0/s1 -> s3 trajectory complete
@@ -16,8 +16,11 @@ Transitions and what makes them observable (docs/runtime.md has the same table):
   s6 -> s7 force back to baseline | s6 -> s6 a further attempt | s6 -> s8 abort
   s7 -> s0 dressing resumes | s2, s8 -> ..., s3 -> s9, s8 -> s9 the robot moves home
   s9 -> s9 one model step at home | s9 -> s0 a new dressing attempt starts
-An abort commanded during dressing (no escalation) is published as s0/s1 -> s8: not a model branch,
-so the estimator ignores it, but the record shows it.
+The observer publishes what it sees, also steps the model cannot make (an abort commanded during
+dressing, s0/s1 -> s8; the controller's own abort of a snag not freed in time, s5 -> s8; autonomous
+recovery started while the user is asked, s5 -> s6; a trajectory completed at a snag): with a
+conformance monitor (``radrv.runtime.conformance``) each transition says whether the verified model
+can make it, and each one it cannot is also published on ``observer/conformance``.
 """
 
 from __future__ import annotations
@@ -27,7 +30,9 @@ from typing import Any
 
 from radrv.runtime import keys
 from radrv.runtime.config import ObserverSection
+from radrv.runtime.conformance import ConformanceMonitor
 from radrv.runtime.messages import (
+    Conformance,
     ControllerState,
     Message,
     TaggedEvent,
@@ -41,6 +46,7 @@ from radrv.runtime.processor import Output, Processor, Topic
 from radrv.services.observer.tagging import ForceTagger, classify
 
 DRESSING = (0, 1)
+SNAG = (4, 5, 6)  # a confirmed snag: the mitigation decision, HRI, autonomous recovery
 _ESCALATING_REACTIONS = ("force_limit", "pain_abort")
 
 
@@ -56,7 +62,7 @@ class AbstractStateTracker:
         self.mode = ""
         self.entered_ns = 0  # stamp of the transition into the current state
 
-    def go(self, dst: int, stamp_ns: int, cause: str, robot: str) -> Transition:
+    def go(self, dst: int, stamp_ns: int, cause: str, robot: str, conforms: bool = True) -> Transition:
         src = self.state
         self.state = dst
         self.entered_ns = stamp_ns
@@ -65,7 +71,7 @@ class AbstractStateTracker:
         if dst == 0 and src != 0:
             self.segment_stepped = False
         msg = Transition(robot=robot, stamp_ns=stamp_ns, seq=self.seq, src=src, dst=dst,
-                         src_name=STATE_NAMES[src], dst_name=STATE_NAMES[dst], cause=cause)
+                         src_name=STATE_NAMES[src], dst_name=STATE_NAMES[dst], cause=cause, conforms=conforms)
         self.seq += 1
         return msg
 
@@ -76,11 +82,13 @@ class ObserverLogic(Processor):
     name = "observer"
     inputs: tuple[Topic, ...] = (keys.WRENCH, keys.TRAJECTORY, keys.CONTROLLER_STATE, keys.UTTERANCE)
 
-    def __init__(self, robot: str, config: ObserverSection) -> None:
+    def __init__(self, robot: str, config: ObserverSection,
+                 monitor: ConformanceMonitor | None = None) -> None:
         self.robot = keys.check_robot_id(robot)
         self.config = config
         self.force = ForceTagger(config)
         self.tracker = AbstractStateTracker()
+        self.monitor = monitor  # None: every step is taken to conform (nothing to check it against)
         self.events = 0
 
     # -- helpers -------------------------------------------------------------------------------
@@ -89,14 +97,22 @@ class ObserverLogic(Processor):
         return keys.EVENT, TaggedEvent(robot=self.robot, stamp_ns=stamp_ns, kind=kind, source=source,
                                        value=value, detail=detail)
 
-    def _go(self, dst: int, stamp_ns: int, cause: str) -> Output:
-        return keys.TRANSITION, self.tracker.go(dst, stamp_ns, cause, self.robot)
+    def _go(self, dst: int, stamp_ns: int, cause: str) -> list[Output]:
+        """The transition to ``dst``, and the conformance violation it is, if the model cannot make it."""
+        expected = self.monitor.step(dst) if self.monitor is not None else None
+        src = self.tracker.state
+        step = self.tracker.go(dst, stamp_ns, cause, self.robot, conforms=expected is None)
+        out: list[Output] = [(keys.TRANSITION, step)]
+        if expected is not None:
+            out.append((keys.CONFORMANCE, Conformance(robot=self.robot, stamp_ns=stamp_ns, seq=step.seq,
+                                                      src=src, dst=dst, expected=expected, cause=cause)))
+        return out
 
     def _escalate(self, stamp_ns: int, cause: str) -> list[Output]:
         if self.tracker.state not in DRESSING:
             return []
         return [self._event(stamp_ns, "escalation", "force" if cause == "hard_limit" else "chat",
-                            detail=cause), self._go(2, stamp_ns, cause)]
+                            detail=cause), *self._go(2, stamp_ns, cause)]
 
     # -- inputs --------------------------------------------------------------------------------
     def handle(self, topic: Topic, msg: Message) -> list[Output]:
@@ -121,13 +137,13 @@ class ObserverLogic(Processor):
             out.append(self._event(msg.stamp_ns, ev.kind, "force", ev.excess_n))
             state = self.tracker.state
             if ev.kind == "snag_suspected" and state == 0:
-                out.append(self._go(1, msg.stamp_ns, "snag_suspected"))
+                out.extend(self._go(1, msg.stamp_ns, "snag_suspected"))
             elif ev.kind == "snag_detected" and state == 1:
-                out.append(self._go(4, msg.stamp_ns, "snag_detected"))
+                out.extend(self._go(4, msg.stamp_ns, "snag_detected"))
             elif ev.kind == "hard_limit":
                 out.extend(self._escalate(msg.stamp_ns, "hard_limit"))
             elif ev.kind == "snag_cleared" and state in (5, 6):
-                out.append(self._go(7, msg.stamp_ns, "force_cleared"))
+                out.extend(self._go(7, msg.stamp_ns, "force_cleared"))
         return out
 
     def _progress(self, msg: TrajectoryProgress) -> list[Output]:
@@ -136,11 +152,11 @@ class ObserverLogic(Processor):
         if msg.segment_done:
             out.append(self._event(msg.stamp_ns, "segment_done", "trajectory", float(msg.segment)))
             if tr.state in DRESSING and not tr.segment_stepped:
-                out.append(self._go(tr.state, msg.stamp_ns, "segment_done"))
+                out.extend(self._go(tr.state, msg.stamp_ns, "segment_done"))
             tr.segment_stepped = False
-        if msg.complete and tr.state in DRESSING:
+        if msg.complete and tr.state in (*DRESSING, *SNAG):  # at a snag: a step the model cannot make
             out.append(self._event(msg.stamp_ns, "trajectory_complete", "trajectory"))
-            out.append(self._go(3, msg.stamp_ns, "trajectory_complete"))
+            out.extend(self._go(3, msg.stamp_ns, "trajectory_complete"))
         return out
 
     def _utterance(self, msg: Utterance) -> list[Output]:
@@ -151,9 +167,9 @@ class ObserverLogic(Processor):
         if intent.name in ("pain", "stop"):
             out.extend(self._escalate(msg.stamp_ns, intent.name))
         elif intent.name == "help_given" and answers:
-            out.append(self._go(7, msg.stamp_ns, "help_given"))
+            out.extend(self._go(7, msg.stamp_ns, "help_given"))
         elif intent.name == "cannot_help" and answers:
-            out.append(self._go(4, msg.stamp_ns, "cannot_help"))
+            out.extend(self._go(4, msg.stamp_ns, "cannot_help"))
         return out
 
     def _controller(self, msg: ControllerState) -> list[Output]:
@@ -172,37 +188,38 @@ class ObserverLogic(Processor):
                 out.extend(self._escalate(t, msg.reactive))
                 s = tr.state
             if s != 8 and s not in (3, 7, 9):
-                out.append(go(8, t, "commanded_abort" if s in DRESSING else "abort"))
+                out.extend(go(8, t, "commanded_abort" if s in DRESSING else "abort"))
         elif mode == "home":
             if s in (3, 8, 9):
-                out.append(go(9, t, "at_home"))
+                out.extend(go(9, t, "at_home"))
         elif mode == "mitigation":
             if s == 0:
-                out.append(go(1, t, "controller_stopped"))
+                out.extend(go(1, t, "controller_stopped"))
                 s = 1
             if s in (1, 5):
-                out.append(go(4, t, "controller_stopped" if s == 1 else "no_answer"))
+                out.extend(go(4, t, "controller_stopped" if s == 1 else "no_answer"))
         elif mode == "hri" and s == 4:
-            out.append(go(5, t, "hri_requested"))
+            out.extend(go(5, t, "hri_requested"))
         elif mode == "autonomous":
-            if s == 4:
+            if s in (4, 5):  # from s5 (the user still asked) a step the model cannot make
                 tr.attempt = msg.attempt
-                out.append(go(6, t, "autonomous_started"))
+                out.extend(go(6, t, "autonomous_started"))
             elif s == 6 and msg.attempt > tr.attempt:
                 tr.attempt = msg.attempt
-                out.append(go(6, t, "attempt_failed"))
+                out.extend(go(6, t, "attempt_failed"))
         elif mode in ("nominal", "compliant"):
             if s in (5, 6):
-                out.append(go(7, t, "resumed"))
+                out.extend(go(7, t, "resumed"))
                 s = 7
             if s == 7:
-                out.append(go(0, t, "resumed"))
+                out.extend(go(0, t, "resumed"))
             elif s == 9 and new_episode:
-                out.append(go(0, t, "new_episode"))
+                out.extend(go(0, t, "new_episode"))
         return out
 
     def snapshot(self) -> dict[str, Any]:
         tr = self.tracker
         return {"state": tr.state, "state_name": STATE_NAMES[tr.state], "episode": tr.episode,
                 "transitions": tr.seq, "events": self.events, "excess_n": self.force.excess,
-                "baseline_n": self.force.baseline, "controller_mode": tr.mode}
+                "baseline_n": self.force.baseline, "controller_mode": tr.mode,
+                "nonconforming": self.monitor.violations if self.monitor is not None else None}

@@ -20,6 +20,7 @@ from typing import IO, Any
 
 from radrv.runtime.messages import (
     Command,
+    Conformance,
     ControllerState,
     Estimate,
     Message,
@@ -44,6 +45,7 @@ class RobotView:
     verdicts: VerdictSet | None = None
     command: Command | None = None
     transitions: Counter[str] = field(default_factory=Counter)
+    nonconforming: Counter[str] = field(default_factory=Counter)  # steps the verified model cannot make
     commands: Counter[str] = field(default_factory=Counter)  # decisions: a new action or cause
     sent: int = 0  # commands on the wire, re-issues included
     reasons: dict[str, str] = field(default_factory=dict)  # action -> its latest reason
@@ -68,6 +70,9 @@ class Watcher:
         if isinstance(msg, Transition):
             view.state = f"s{msg.dst} {msg.dst_name}"
             view.transitions[f"s{msg.src}->s{msg.dst}"] += 1
+        elif isinstance(msg, Conformance):
+            expected = "/".join(f"s{e}" for e in msg.expected) or "nothing"
+            view.nonconforming[f"s{msg.src}->s{msg.dst} (model expected {expected})"] += 1
         elif isinstance(msg, ControllerState):
             view.mode, view.episode = msg.mode, msg.episode
         elif isinstance(msg, TrajectoryProgress):
@@ -147,6 +152,14 @@ def summary_lines(watcher: Watcher, truth: dict[str, float], compliant_truth: di
             violated = str(sum(1 for h in hist if h is False)) if bounded else "-"
             first, last = _fmt(vals[0]), _fmt(vals[-1])
             out.append(f"{name:<11} {len(hist):>6} {held:>5} {violated:>8} {first:>8} {last:>8}")
+        out.append("")
+        if v.nonconforming:
+            total = sum(v.nonconforming.values())
+            out.append(f"conformance: {total} observed steps the verified model cannot make "
+                       f"(docs/runtime.md):")
+            out.extend(f"  {step} x{n}" for step, n in v.nonconforming.most_common())
+        else:
+            out.append("conformance: every observed step is one the verified model can make")
         out.append("")
         decisions = ", ".join(f"{a} x{n}" for a, n in v.commands.most_common()) or "none"
         out.append(f"commands issued: {v.sent} (standing commands are re-sent before they expire); "

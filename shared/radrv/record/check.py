@@ -53,8 +53,8 @@ class Composer(Protocol):
     def processor(self, name: str, robot: str) -> Processor: ...
 
 
-# A recording's configuration and artifacts (by role) -> the composer of its services
-Compose = Callable[[Config, Mapping[str, Path]], Composer]
+# A recording's configuration, artifacts (by role) and topics -> the composer of its services
+Compose = Callable[[Config, Mapping[str, Path], frozenset[Topic]], Composer]
 
 
 @dataclass
@@ -349,6 +349,17 @@ def check_config(rec: Recording, override: str | Path | None) -> Config:
     return cfg if override is None else override_file(cfg, override)
 
 
+def recorded_topics(rec: Recording) -> frozenset[Topic]:
+    """The data topics a recording holds (under their current names)."""
+    found = set()
+    for channel in rec.summary.channels.values():
+        try:
+            found.add(keys.parse(keys.current(channel.topic))[1])
+        except ValueError:
+            continue
+    return frozenset(found)
+
+
 def check_file(path: str | Path, compose: Compose, override: str | Path | None = None,
                artifacts: dict[str, Path] | None = None) -> Outcome:
     """Check a recording with its own configuration (``override`` on top) and its own artifacts
@@ -364,7 +375,8 @@ def check_file(path: str | Path, compose: Compose, override: str | Path | None =
         pinned = artifacts if artifacts is not None else unpack_artifacts(rec, Path(tmp))
         tracked = frozenset(c.topic for c in rec.summary.channels.values()
                             if c.topic.split("/")[2:3] == [LIVELINESS_STAGE])
-        checker = Checker(compose(cfg, pinned), stats.message_start_time if stats else 0, tracked)
+        origin = stats.message_start_time if stats else 0
+        checker = Checker(compose(cfg, pinned, recorded_topics(rec)), origin, tracked)
         for _schema, channel, message in rec.messages():
             if not checker.feed(channel.topic, message.data, message.log_time):
                 break

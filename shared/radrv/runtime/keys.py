@@ -23,10 +23,12 @@ UTTERANCE = ("sensor", "utterance")
 CONTROLLER_STATE = ("sensor", "controller")
 EVENT = ("observer", "event")
 TRANSITION = ("observer", "transition")
+CONFORMANCE = ("observer", "conformance")
 ESTIMATE = ("estimator", "estimate")
 VERDICT = ("verifier", "verdict")
 COMMAND = ("adapter", "command")
-TOPICS = (WRENCH, TRAJECTORY, UTTERANCE, CONTROLLER_STATE, EVENT, TRANSITION, ESTIMATE, VERDICT, COMMAND)
+TOPICS = (WRENCH, TRAJECTORY, UTTERANCE, CONTROLLER_STATE, EVENT, TRANSITION, CONFORMANCE, ESTIMATE, VERDICT,
+          COMMAND)
 # Keys of earlier versions, read from older recordings under their current names.
 RENAMED: dict[Topic, Topic] = {("chat", "utterance"): UTTERANCE, ("controller", "state"): CONTROLLER_STATE}
 ALIVE = "alive"  # the stage chunk of liveliness tokens

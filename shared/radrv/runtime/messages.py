@@ -109,6 +109,17 @@ class Transition(Message, kw_only=True, frozen=True):
     src_name: str
     dst_name: str
     cause: str  # the event that made it observable
+    conforms: bool = True  # the verified model can make this step (else: observer/conformance says why)
+
+
+class Conformance(Message, kw_only=True, frozen=True):
+    """An observed step the verified model cannot make (``Transition.conforms`` is false for it)."""
+
+    seq: NonNegInt  # the transition's
+    src: StateIndex
+    dst: StateIndex
+    expected: tuple[StateIndex, ...]  # where the model could have gone instead
+    cause: str
 
 
 class BranchPosterior(msgspec.Struct, frozen=True):
@@ -184,6 +195,7 @@ def _register() -> None:
             keys.CONTROLLER_STATE: ControllerState,
             keys.EVENT: TaggedEvent,
             keys.TRANSITION: Transition,
+            keys.CONFORMANCE: Conformance,
             keys.ESTIMATE: Estimate,
             keys.VERDICT: VerdictSet,
             keys.COMMAND: Command,

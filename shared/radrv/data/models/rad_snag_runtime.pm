@@ -7,7 +7,10 @@
 //       mitigated: s1 -> s4 takes no time step, and s7 -> s0 resumes the trajectory (the appendix
 //       restarts it, time_step' = 0);
 //  [R3] MAX_TIME is the budget of failed autonomous attempts per snag: t is reset when the snag is
-//       mitigated (s7 -> s0) or the attempt aborted (s8 -> s9) (the appendix never resets it).
+//       mitigated (s7 -> s0) or the attempt aborted (s8 -> s9) (the appendix never resets it);
+//  [R4] every dressing attempt starts afresh, after a completion too (s9 -> s0 resets time_step and
+//       trajectory_complete): the appendix's first completion repeats forever, the world dresses
+//       again. Over the whole session "F s=8" then tends to 1; judge an attempt with "U s=9".
 // Everything else, the parameters and the reward structures are the appendix's.
 dtmc
 
@@ -85,7 +88,7 @@ module robot_assisted_dressing
     // S9: terminal
     [] s=9 -> 
         p10: (s'=9) +
-        (1 - p10): (s'=0);
+        (1 - p10): (s'=0) & (time_step'=0) & (trajectory_complete'=false);  // [R4]
 endmodule
 
 // Rewards

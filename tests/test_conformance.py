@@ -1,0 +1,133 @@
+"""The conformance monitor: each observed step checked against the model the verifier checks.
+
+Against independent truth: the paper's appendix and the runtime's instance, built with the
+parameters open, on hand-written paths; and the simulated world, whose every step the runtime's
+instance must explain (but for the one abort the model does not have), while the appendix at its
+2-step trajectory cannot explain the world's 8 segments.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from typing import Any
+
+import msgspec
+from radrv.runtime import keys
+from radrv.runtime.artifact_source import shipped
+from radrv.runtime.config import load_config
+from radrv.runtime.conformance import ConformanceMonitor, model_shape
+from radrv.runtime.messages import Command, ControllerState, Message
+from radrv.runtime.processor import LocalBus, Output, Processor
+from radrv.services.pipeline import Options, Pipeline
+from test_observer_tracker import Script
+
+PARAMS = ("P2", "P3", "P4", "P5", "P6", "P7", "P8", "P9", "p10")
+COSTS = {"C_S2": 10, "C_S8": 5, "R_S7": 10, "BASE_REWARD_S3": 20}
+
+
+def monitor(model: str = "rad_snag.pm", steps: int = 2, retries: int = 3) -> ConformanceMonitor:
+    shape = model_shape(shipped(model), {**COSTS, "MAX_TIME_TRAJECTORY": steps, "MAX_TIME": retries}, PARAMS)
+    return ConformanceMonitor(shape)
+
+
+def walk(mon: ConformanceMonitor, path: list[int]) -> list[tuple[int, int, tuple[int, ...]]]:
+    """The violations along an abstract path from s0: (src, dst, expected)."""
+    out, src = [], 0
+    for dst in path:
+        expected = mon.step(dst)
+        if expected is not None:
+            out.append((src, dst, expected))
+        src = dst
+    return out
+
+
+def test_the_model_explains_its_own_paths_and_no_longer_dwell() -> None:
+    # a snag in the first of two segments, freed by the user; the appendix restarts the trajectory
+    # after it, then completes; home; its completion repeats at once in the next attempt
+    assert walk(monitor(), [1, 4, 5, 4, 5, 7, 0, 0, 0, 3, 9, 9, 0, 3]) == []
+    # the runtime's instance resumes the trajectory after the snag (the interrupted second segment
+    # is done again: s0 -> s0), and dresses again after completion
+    runtime = monitor("rad_snag_runtime.pm", steps=2)
+    assert walk(runtime, [1, 4, 5, 4, 5, 7, 0, 0, 3, 9, 9, 0, 0, 0, 3]) == []
+    # a third segment on a 2-segment trajectory: the model had to complete (s3); after that violation
+    # the monitor starts again from every s0 state, so the completion that follows conforms
+    assert walk(monitor(), [0, 0, 0, 3, 9]) == [(0, 0, (3,))]
+    assert walk(monitor("rad_snag_runtime.pm", steps=8), [0] * 8 + [3]) == []
+    # autonomous attempts: MAX_TIME failures, then the model aborts; a fourth attempt it cannot explain
+    assert walk(monitor(retries=3), [1, 4, 6, 6, 6, 6, 8]) == []
+    assert walk(monitor(retries=3), [1, 4, 6, 6, 6, 6, 6]) == [(6, 6, (8,))]
+
+
+def test_edges_the_model_lacks_are_violations_with_what_it_expected() -> None:
+    # an abort commanded while dressing (after one of two segments: completing is not possible yet)
+    assert walk(monitor(), [1, 8]) == [(1, 8, (1, 2, 4))]
+    assert walk(monitor(), [1, 4, 5, 8]) == [(5, 8, (4, 7))]  # the controller's timeout during HRI
+
+
+def test_the_observer_publishes_a_step_the_model_forbids_with_observed_and_expected_states() -> None:
+    """The world recovers autonomously while the user is still asked (s5 -> s6), and, in a second
+    session, completes the trajectory at a confirmed snag (s4 -> s3)."""
+    s = Script(monitor())
+    s.mode("nominal").force(6, 1).force(13, 1).mode("mitigation").mode("hri").mode("autonomous")
+    steps = [(m.src, m.dst, m.conforms) for t, m in s.outputs if t == keys.TRANSITION]
+    assert steps == [(0, 1, True), (1, 4, True), (4, 5, True), (5, 6, False)]
+    [violation] = [m for t, m in s.outputs if t == keys.CONFORMANCE]
+    assert (violation.src, violation.dst, violation.expected) == (5, 6, (4, 7))
+    assert violation.cause == "autonomous_started" and violation.seq == 3
+    assert s.obs.snapshot()["nonconforming"] == 1
+
+    s = Script(monitor())
+    s.mode("nominal").force(6, 1).force(13, 1).mode("mitigation").segment_done(complete=True)
+    [violation] = [m for t, m in s.outputs if t == keys.CONFORMANCE]
+    assert (violation.src, violation.dst, violation.expected) == (4, 3, (5, 6, 8))
+
+
+class Alternating(Processor):
+    """A stand-in adapter: continue at nominal speed, HRI and autonomous recovery by turns."""
+
+    name = "test-adapter"
+    inputs = (keys.CONTROLLER_STATE,)
+
+    def __init__(self) -> None:
+        self.seq, self.last, self.turn = 0, -(10**18), 0
+
+    def _cmd(self, action: Any, now: int) -> list[Output]:
+        self.seq, self.last = self.seq + 1, now
+        return [(keys.COMMAND, Command(robot="r1", stamp_ns=now, seq=self.seq, action=action, speed_scale=1.0,
+                                       force_limit_n=30.0, valid_for_s=1.0, reason="test"))]
+
+    def handle(self, topic: Any, msg: Message) -> list[Output]:
+        if isinstance(msg, ControllerState) and msg.mode == "mitigation":
+            self.turn += 1
+            return self._cmd("hri" if self.turn % 2 else "autonomous", msg.stamp_ns)
+        return []
+
+    def tick(self, now_ns: int) -> list[Output]:
+        return self._cmd("continue", now_ns) if now_ns - self.last >= 400_000_000 else []
+
+
+def world_violations(model: str, steps: int) -> tuple[int, Counter[tuple[int, int]]]:
+    """The simulated world (8 segments, 3 attempts per snag, snag_prone) watched against a model:
+    (transitions, violations by step)."""
+    cfg = load_config()
+    constants = {**cfg.verifier.constants, "MAX_TIME_TRAJECTORY": steps}
+    cfg = msgspec.structs.replace(cfg, verifier=msgspec.structs.replace(
+        cfg.verifier, model=str(shipped(model)), constants=constants))
+    pipeline = Pipeline(cfg, Options(scenario="snag_prone", seed=3, rate_hz=50.0))
+    bus = LocalBus([Alternating(), pipeline.controller("r1"), pipeline.observer("r1")], record=True)
+    bus.run(2e7, lambda: False, 50 * 1200)  # 20 simulated minutes
+    steps_seen = [m for t, m in bus.log if t == keys.TRANSITION]
+    violations = Counter((m.src, m.dst) for t, m in bus.log if t == keys.CONFORMANCE)
+    assert sum(violations.values()) == sum(not m.conforms for m in steps_seen)
+    return len(steps_seen), violations
+
+
+def test_the_runtime_instance_explains_the_simulated_world_and_the_appendix_does_not() -> None:
+    n, violations = world_violations("rad_snag_runtime.pm", 8)
+    assert n > 500
+    # the only step the runtime's instance lacks: the controller's own abort of a snag the user did
+    # not free in time (max_mitigation_s), from HRI
+    assert set(violations) <= {(5, 8)}, violations
+    n, violations = world_violations("rad_snag.pm", 2)  # the shipped verifier's model, today
+    dwell = violations[(0, 0)] + violations[(1, 1)] + violations[(0, 3)] + violations[(1, 3)]
+    assert dwell > n / 20, violations  # the world's 8 segments against the model's 2
