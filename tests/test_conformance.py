@@ -9,17 +9,16 @@ instance must explain (but for the one abort the model does not have), while the
 from __future__ import annotations
 
 from collections import Counter
-from typing import Any
 
 import msgspec
 from radrv.runtime import keys
 from radrv.runtime.artifact_source import shipped
 from radrv.runtime.config import load_config
 from radrv.runtime.conformance import ConformanceMonitor, model_shape
-from radrv.runtime.messages import Command, ControllerState, Message
-from radrv.runtime.processor import LocalBus, Output, Processor
+from radrv.runtime.processor import LocalBus
 from radrv.services.pipeline import Options, Pipeline
 from test_observer_tracker import Script
+from test_sim_loop import Alternating
 
 PARAMS = ("P2", "P3", "P4", "P5", "P6", "P7", "P8", "P9", "p10")
 COSTS = {"C_S2": 10, "C_S8": 5, "R_S7": 10, "BASE_REWARD_S3": 20}
@@ -80,30 +79,6 @@ def test_the_observer_publishes_a_step_the_model_forbids_with_observed_and_expec
     s.mode("nominal").force(6, 1).force(13, 1).mode("mitigation").segment_done(complete=True)
     [violation] = [m for t, m in s.outputs if t == keys.CONFORMANCE]
     assert (violation.src, violation.dst, violation.expected) == (4, 3, (5, 6, 8))
-
-
-class Alternating(Processor):
-    """A stand-in adapter: continue at nominal speed, HRI and autonomous recovery by turns."""
-
-    name = "test-adapter"
-    inputs = (keys.CONTROLLER_STATE,)
-
-    def __init__(self) -> None:
-        self.seq, self.last, self.turn = 0, -(10**18), 0
-
-    def _cmd(self, action: Any, now: int) -> list[Output]:
-        self.seq, self.last = self.seq + 1, now
-        return [(keys.COMMAND, Command(robot="r1", stamp_ns=now, seq=self.seq, action=action, speed_scale=1.0,
-                                       force_limit_n=30.0, valid_for_s=1.0, reason="test"))]
-
-    def handle(self, topic: Any, msg: Message) -> list[Output]:
-        if isinstance(msg, ControllerState) and msg.mode == "mitigation":
-            self.turn += 1
-            return self._cmd("hri" if self.turn % 2 else "autonomous", msg.stamp_ns)
-        return []
-
-    def tick(self, now_ns: int) -> list[Output]:
-        return self._cmd("continue", now_ns) if now_ns - self.last >= 400_000_000 else []
 
 
 def world_violations(model: str, steps: int) -> tuple[int, Counter[tuple[int, int]]]:
