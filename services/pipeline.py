@@ -96,8 +96,9 @@ class Pipeline:
 
     def closed_loop(self, robot: str, seed: int | None = None, record: bool = False) -> ClosedLoop:
         """The whole loop of one robot in-process; ``seed`` overrides the world's."""
-        world = self.controller(robot, seed)
-        return ClosedLoop(world, [world, *(self.processor(n, robot) for n in PIPELINE)], record)
+        world, estimator = self.controller(robot, seed), self.estimator(robot)
+        processors = [world, self.observer(robot), estimator, self.verifier(robot), self.adapter(robot)]
+        return ClosedLoop(world, estimator, processors, record)
 
     # -- one builder per service ----------------------------------------------------------------
 
@@ -196,8 +197,10 @@ class ClosedLoop:
     """One robot's world and services on a ``LocalBus`` in virtual time, ticked at the world's force
     sample period: no network, no clock, the same messages for the same configuration and seed."""
 
-    def __init__(self, world: SimulatedController, processors: list[Processor], record: bool) -> None:
+    def __init__(self, world: SimulatedController, estimator: EstimatorLogic, processors: list[Processor],
+                 record: bool) -> None:
         self.world = world
+        self.estimator = estimator  # the session's learner (its final estimates, for calibration)
         self.bus = LocalBus(processors, record=record)
         self.period_ns = 1e9 * (world.tick_period_s or 0.0)
         self.steps = 0

@@ -48,6 +48,7 @@ class EpisodeRecord:
     outcome: str = ""  # "complete" or "abort"
     escalated: bool = False  # an escalation happened (unnoticed before, s0/s1 -> s2)
     snags: int = 0  # tightened snags the robot stopped at
+    freed: int = 0  # ... of which mitigated (by the user or autonomously)
     hri_requests: int = 0
     autonomous_attempts: int = 0
     reactions: list[str] = field(default_factory=list)
@@ -266,6 +267,7 @@ class SimulatedController(Processor):
         self._publish_state()
 
     def _free(self) -> None:
+        self.records[-1].freed += 1
         self.world.ramp(0.0, self.cfg.release_s)
         self._free_mode = self._mode()
         self.phase = "freeing"

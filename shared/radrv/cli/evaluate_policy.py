@@ -42,6 +42,11 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     parser.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ, metavar="HZ",
                         help=f"force samples per simulated second (default {DEFAULT_RATE_HZ:g})")
     parser.add_argument("--config", metavar="FILE", help="TOML configuration overriding the defaults")
+    parser.add_argument("--calibration", action="store_true",
+                        help="compare the world's per-attempt frequencies with the model's predictions at "
+                        "the hidden truth and at the final estimates (with --policy fixed or none)")
+    parser.add_argument("--attempts", type=int, default=2000, metavar="N",
+                        help="with --calibration: dressing attempts to run at least (default 2000)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
 
 
@@ -93,6 +98,29 @@ def _row(label: str, value: float, ci: list[float] | None, fmt: str) -> str:
     return f"{label:<28}{value:>9{fmt}}   {interval}"
 
 
+def _calibration(pipeline: Pipeline, args: argparse.Namespace) -> int:
+    from radrv.errors import RadrvError
+    from radrv.services.calibration import calibrate
+
+    if args.attempts < 1:
+        raise RadrvError("--attempts must be at least 1")
+    out = calibrate(pipeline, args.attempts, args.seed)
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    print(f"radrv evaluate --calibration: scenario {out['scenario']}, policy {out['policy']}, "
+          f"{out['attempts']} attempts in {out['sessions']} sessions, seeds from {out['seed']}")
+    print(f"{'quantity':<20}{'mode':<11}{'n':>6}{'observed':>10}  {'99% interval':<17}"
+          f"{'at truth':>9}{'at estimates':>14}")
+    for row in out["calibration"]:
+        lo, hi = row["ci99"]
+        inside = "" if lo <= row["predicted_truth"] <= hi else "  (truth outside)"
+        observed = "-" if row["observed"] is None else f"{row['observed']:.4f}"
+        print(f"{row['quantity']:<20}{row['mode']:<11}{row['n']:>6}{observed:>10}  [{lo:.4f}, {hi:.4f}]"
+              f"{row['predicted_truth']:>9.4f}{row['predicted_estimate']:>14.4f}{inside}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from radrv.errors import RadrvError
     from radrv.runtime.config import load_config
@@ -104,6 +132,8 @@ def run(args: argparse.Namespace) -> int:
         raise RadrvError("--rate must be positive")
     pipeline = Pipeline(load_config(args.config), Options(policy=args.policy, confidences=False,
                                                           scenario=args.scenario, rate_hz=args.rate))
+    if args.calibration:
+        return _calibration(pipeline, args)
     episodes = args.episodes or pipeline.scenario.episodes
     summary = evaluate(pipeline, args.sessions, args.seed, episodes)
     if args.json:
