@@ -68,9 +68,15 @@ def test_calibration_refuses_what_has_no_single_truth(capsys) -> None:
 @pytest.mark.parametrize("scenario", ["nominal", "snag_prone", "unhelpful_user"])
 @pytest.mark.parametrize("policy", ["fixed", "none"])
 def test_the_model_at_the_hidden_truth_predicts_what_the_world_does(scenario: str, policy: str) -> None:
-    """Over 2,000 attempts the prediction at the truth lies in the observed 99% interval."""
+    """Over 2,000 attempts the prediction at the truth lies in the observed interval. These are 24
+    checks (6 runs, 4 quantities): at 99% each, one in five runs of the whole set would fail by
+    chance alone, so each check is held at the family's 99% (Bonferroni, 1 - 0.01/24 each); the
+    report (``radrv evaluate --calibration``) shows the plain 99% intervals."""
+    from statistics import NormalDist
+
+    z = NormalDist().inv_cdf(1 - 0.01 / 24 / 2)
     pipeline = Pipeline(load_config(), Options(policy=policy, scenario=scenario, confidences=False,
                                                rate_hz=50.0))
     for row in calibrate(pipeline, attempts=2000, seed=0)["calibration"]:
-        lo, hi = row["ci99"]
+        lo, hi = wilson(round(row["observed"] * row["n"]), row["n"], z)
         assert lo <= row["predicted_truth"] <= hi, row
