@@ -2,8 +2,8 @@
 and ``importlib.import_module("...")`` included), goes to its own layer or a lower one.
 
     radrv.errors  <  radrv.prism, radrv.dtmc  <  radrv.check, radrv.param  <  radrv.runtime,
-    radrv.record  <  the services (radrv.services.<name>)  <  their composition (radrv.services.pipeline,
-    radrv.services.sessions)  <  radrv.cli
+    radrv.record  <  the services (radrv.services.<name>)  <  their composition and its in-process
+    drivers (radrv.services.pipeline, .sessions, .calibration)  <  radrv.cli
 
 The services' logic (processors) opens no Zenoh session, reads no clock and starts no thread or
 process; no service imports another (only the composition imports them all).
@@ -23,7 +23,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("radrv.check", "radrv.param"),
     ("radrv.runtime", "radrv.record"),
     ("radrv.services",),
-    ("radrv.services.pipeline", "radrv.services.sessions"),
+    ("radrv.services.pipeline", "radrv.services.sessions", "radrv.services.calibration"),
     ("radrv.cli",),
 )
 # Off the processors' path: the recorder is a service but no processor (raw payloads to a file), and
