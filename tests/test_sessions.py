@@ -53,12 +53,13 @@ def test_session_is_small_self_describing_and_foxglove_ready(path: Path) -> None
 @pytest.mark.parametrize("path", SESSIONS, ids=NAMES)
 def test_check_reproduces_the_session_exactly(path: Path, tmp_path: Path,
                                               monkeypatch: pytest.MonkeyPatch) -> None:
-    """Bit for bit, with the artifacts the file carries: an empty compile cache stays empty."""
+    """Bit for bit, with the artifacts the file carries: nothing is compiled into an empty cache (the
+    parser's tables may be, for the conformance monitor reads the model)."""
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     out = check_file(path, Pipeline.for_recording)
     assert out.difference is None, out.difference.describe()
     assert out.compared > 100 and out.inputs > 1000 and out.rejected == 0
-    assert not (tmp_path / "cache").exists()
+    assert not list((tmp_path / "cache").rglob("*.artifact.json"))
 
 
 def test_check_cli_reports_exact_reproduction() -> None:
