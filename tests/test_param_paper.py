@@ -142,3 +142,17 @@ def test_unsupported_properties_are_refused_with_the_place(tmp_path: Path, text:
     with pytest.raises(RadrvError, match=re.escape(message)) as err:
         compile_text(tmp_path, text, PARAM_2, CONST_2)
     assert ":1:" in str(err.value)
+
+
+def test_the_shipped_region_holds_the_estimators_priors() -> None:
+    """The box the shipped settings check for well-definedness contains the point the runtime starts
+    from (the estimator's priors), and every branch sum stays positive on it."""
+    from radrv.runtime.config import load_config
+
+    region = shipped_settings().region
+    priors = load_config().estimator.priors
+    assert set(priors) == set(region)
+    outside = {p: v for p, v in priors.items() if not region[p][0] <= v <= region[p][1]}
+    assert outside == {}
+    for a, b in (("P2", "P9"), ("P3", "P4"), ("P5", "P6")):
+        assert region[a][1] + region[b][1] < 1, (a, b)
