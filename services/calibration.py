@@ -14,6 +14,7 @@ Per attempt, from a fresh start until the robot is home: ``abort`` ``P[s!=9 U s=
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from fractions import Fraction
@@ -38,26 +39,36 @@ def wilson(k: int, n: int, z: float = Z99) -> list[float]:
     return [max(0.0, centre - half), min(1.0, centre + half)]
 
 
+@functools.cache
+def _model() -> tuple[Any, tuple[Any, ...]]:
+    """The runtime's model and the four queries, parsed once (calibration evaluates a point per session)."""
+    from radrv.prism import load_model, parse_properties
+    from radrv.runtime.artifact_source import shipped
+
+    model = load_model(str(shipped(MODEL)))
+    text = "".join(f"P=? [ s!=9 U {target} ];" for target in PER_ATTEMPT.values()) + "P=? [ s!=8 U s=7 ];"
+    return model, tuple(parse_properties(text, None, model))
+
+
 def predictions(pipeline: Pipeline, point: Mapping[str, float]) -> dict[str, float]:
     """Every quantity of the model instance the world runs, at ``point`` (all nine parameters)."""
     from radrv.check.engine import Checker
     from radrv.check.linear import Floating
-    from radrv.prism import build_dtmc, load_model, parse_properties
-    from radrv.runtime.artifact_source import shipped
+    from radrv.prism import build_dtmc
+    from radrv.prism.ast import ProbQuery
 
     cfg = pipeline.cfg
-    model = load_model(str(shipped(MODEL)))
+    model, (*attempt, mitigation) = _model()
     structural = {"MAX_TIME_TRAJECTORY": pipeline.scenario.segments, "MAX_TIME": cfg.simulation.max_attempts}
     constants = {**cfg.verifier.constants, **structural}
     exact = {k: Fraction(str(v)) for k, v in point.items()}
     dtmc = build_dtmc(model, {**constants, **exact})
     checker = Checker(dtmc, Floating())
-    text = "".join(f"P=? [ s!=9 U {target} ];" for target in PER_ATTEMPT.values()) + "P=? [ s!=8 U s=7 ];"
-    *attempt, mitigation = parse_properties(text, None, model)
     out = {name: float(checker.check(prop).value) for name, prop in zip(PER_ATTEMPT, attempt, strict=True)}
     s, t = dtmc.variables.index("s"), dtmc.variables.index("t")
     at_snag = next((k for k, v in enumerate(dtmc.states) if v[s] == 4 and v[t] == 0), None)
-    values = checker.values(mitigation.expr)  # type: ignore[arg-type]
+    assert isinstance(mitigation.expr, ProbQuery)
+    values = checker.values(mitigation.expr)
     out["mitigation_success"] = math.nan if at_snag is None else float(values[at_snag])  # no snag, ever
     return out
 

@@ -90,10 +90,6 @@ class Pipeline:
             raise ValueError(f"no service {name!r} (known: {', '.join(SERVICES)})")
         return build(robot)
 
-    def processors(self, robot: str) -> list[Processor]:
-        """The world and every service of ``robot``, in data-flow order."""
-        return [self.processor(name, robot) for name in SERVICES]
-
     def closed_loop(self, robot: str, seed: int | None = None, record: bool = False) -> ClosedLoop:
         """The whole loop of one robot in-process; ``seed`` overrides the world's."""
         world, estimator = self.controller(robot, seed), self.estimator(robot)

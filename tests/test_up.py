@@ -19,6 +19,7 @@ from radrv.cli.up import PER_ROBOT_SERVICES, Launch, service_commands  # noqa: E
 from radrv.runtime import keys  # noqa: E402
 from radrv.runtime.router import free_tcp_endpoint  # noqa: E402
 from radrv.runtime.service import query_state, zenoh_config  # noqa: E402
+from radrv.runtime.supervise import live_tokens  # noqa: E402
 from radrv.services.adapter.policy import AdapterLogic  # noqa: E402
 from radrv.services.controller.lowlevel import SimulatedController  # noqa: E402
 from radrv.services.estimator.bayes import EstimatorLogic  # noqa: E402
@@ -46,9 +47,8 @@ def records(path: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.startswith("{")]
 
 
-def alive(session: object, timeout_s: float = 1.0) -> set[str]:
-    return {str(r.ok.key_expr) for r in session.liveliness().get(keys.alive("*", "*"), timeout=timeout_s)
-            if r.ok is not None}
+def alive(session: object) -> set[str]:
+    return live_tokens(session, keys.alive("*", "*"))
 
 
 def test_up_runs_all_reports_a_dead_child_and_stops(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

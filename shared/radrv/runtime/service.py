@@ -183,7 +183,7 @@ class ServiceRunner:
         self._stopping = threading.Event()
         self._jobs: queue.SimpleQueue[Any] = queue.SimpleQueue()  # offloaded work
         self._helper: threading.Thread | None = None
-        self._received_lock = threading.Lock()  # callbacks of several links may run at once
+        self._received_lock = threading.Lock()  # each subscription's callback has a thread of its own
         self._dirty = False  # outputs since the state file was last written
         self._saved_at = time.monotonic()
         if state_file is not None and state_file.exists():
