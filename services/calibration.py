@@ -4,7 +4,8 @@ The closed loop runs dressing attempts at one speed (the ``fixed`` policy keeps 
 speed, ``none`` leaves the controller compliant), and each quantity's observed frequency, with its
 99% binomial (Wilson) interval, is set against the model evaluated (a) at the scenario's hidden
 truth at that speed and (b) at the estimator's final estimates (the mean over sessions). The model is
-the runtime's instance (``rad_snag_runtime.pm``) with the world's trajectory length and retry budget;
+the one the verifier checks (by default the runtime's instance, ``rad_snag_runtime.pm``) with the
+[model] trajectory length and retry budget the world runs;
 the mitigation choice (P5, P6) is the policy's: always the one mitigation it uses.
 
 Per attempt, from a fresh start until the robot is home: ``abort`` ``P[s!=9 U s=8]``, ``escalation``
@@ -26,7 +27,6 @@ from radrv.services.pipeline import Pipeline
 Z99 = 2.5758293035489004
 PER_ATTEMPT = {"abort": "s=8", "escalation": "s=2", "completion": "s=3"}
 QUANTITIES = (*PER_ATTEMPT, "mitigation_success")
-MODEL = "rad_snag_runtime.pm"
 
 
 def wilson(k: int, n: int, z: float = Z99) -> list[float]:
@@ -40,12 +40,11 @@ def wilson(k: int, n: int, z: float = Z99) -> list[float]:
 
 
 @functools.cache
-def _model() -> tuple[Any, tuple[Any, ...]]:
-    """The runtime's model and the four queries, parsed once (calibration evaluates a point per session)."""
+def _model(path: str) -> tuple[Any, tuple[Any, ...]]:
+    """The model and the four queries, parsed once (calibration evaluates a point per session)."""
     from radrv.prism import load_model, parse_properties
-    from radrv.runtime.artifact_source import shipped
 
-    model = load_model(str(shipped(MODEL)))
+    model = load_model(path)
     text = "".join(f"P=? [ s!=9 U {target} ];" for target in PER_ATTEMPT.values()) + "P=? [ s!=8 U s=7 ];"
     return model, tuple(parse_properties(text, None, model))
 
@@ -56,11 +55,12 @@ def predictions(pipeline: Pipeline, point: Mapping[str, float]) -> dict[str, flo
     from radrv.check.linear import Floating
     from radrv.prism import build_dtmc
     from radrv.prism.ast import ProbQuery
+    from radrv.runtime.artifact_source import properties_by_role, settings_from
 
     cfg = pipeline.cfg
-    model, (*attempt, mitigation) = _model()
-    structural = {"MAX_TIME_TRAJECTORY": pipeline.scenario.segments, "MAX_TIME": cfg.simulation.max_attempts}
-    constants = {**cfg.verifier.constants, **structural}
+    verified = settings_from(cfg, properties_by_role(cfg.verifier)["requirements"]).model
+    model, (*attempt, mitigation) = _model(str(verified))
+    constants = cfg.compile_constants()
     exact = {k: Fraction(str(v)) for k, v in point.items()}
     dtmc = build_dtmc(model, {**constants, **exact})
     checker = Checker(dtmc, Floating())

@@ -101,7 +101,7 @@ class Pipeline:
     def controller(self, robot: str, seed: int | None = None) -> SimulatedController:
         from radrv.services.controller.lowlevel import SimulatedController
 
-        return SimulatedController(robot, self.cfg.simulation, scenario=self.scenario,
+        return SimulatedController(robot, self.cfg.simulation, self.cfg.model, scenario=self.scenario,
                                    seed=seed if seed is not None else self.options.seed)
 
     @functools.cached_property
@@ -124,8 +124,7 @@ class Pipeline:
         from radrv.runtime.artifact_source import properties_by_role, settings_from
         from radrv.runtime.conformance import model_shape
 
-        section = self.cfg.verifier
-        settings = settings_from(section, properties_by_role(section)["requirements"])
+        settings = settings_from(self.cfg, properties_by_role(self.cfg.verifier)["requirements"])
         return model_shape(settings.model, settings.constants, settings.parameters)
 
     def estimator(self, robot: str) -> EstimatorLogic:
@@ -182,10 +181,11 @@ class Pipeline:
             info: dict[str, Any] = {role: {"source": "recording", "path": str(path)}
                                     for role, path in pinned.items()}
         else:
-            section = self.cfg.verifier
+            cfg = self.cfg
             if self.options.artifact:
-                section = msgspec.structs.replace(section, artifact=self.options.artifact)
-            main, what_if, info = verifier_artifacts(section, self.log)
+                cfg = msgspec.structs.replace(cfg, verifier=msgspec.structs.replace(
+                    cfg.verifier, artifact=self.options.artifact))
+            main, what_if, info = verifier_artifacts(cfg, self.log)
         return ArtifactEvaluator(main), ArtifactEvaluator(what_if) if what_if is not None else None, info
 
 
@@ -209,9 +209,9 @@ class ClosedLoop:
         """Tick until ``episodes`` attempts are over, or a generous time cap (every attempt at
         compliant speed with long mitigations, plus home waits); the records of those that finished.
         ``on_step(now_ns)`` after every tick (the session generator writes ``bus.log`` out there)."""
-        sim, scenario = self.world.cfg, self.world.scenario
-        cap_s = episodes * (scenario.segments * scenario.segment_s / sim.compliant_speed * 3
-                            + 10 * sim.max_mitigation_s)
+        world = self.world
+        cap_s = episodes * (world.segments * world.scenario.segment_s / world.cfg.compliant_speed * 3
+                            + 10 * world.cfg.max_mitigation_s)
         max_steps = math.ceil(cap_s * 1e9 / self.period_ns)
         done = lambda: len(self.finished()) >= episodes  # noqa: E731
         self.steps = self.bus.run(self.period_ns, done, max_steps, on_step)

@@ -2,8 +2,8 @@
 
 Against independent truth: the paper's appendix and the runtime's instance, built with the
 parameters open, on hand-written paths; and the simulated world, whose every step the runtime's
-instance must explain (but for the one abort the model does not have), while the appendix at its
-2-step trajectory cannot explain the world's 8 segments.
+instance must explain (but for the one abort the model does not have), while the appendix, which
+restarts the trajectory after every mitigated snag, cannot explain the world's.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from collections import Counter
 import msgspec
 from radrv.runtime import keys
 from radrv.runtime.artifact_source import shipped
-from radrv.runtime.config import load_config
+from radrv.runtime.config import ModelSection, load_config
 from radrv.runtime.conformance import ConformanceMonitor, model_shape
 from radrv.runtime.processor import LocalBus
 from radrv.services.pipeline import Options, Pipeline
@@ -81,13 +81,13 @@ def test_the_observer_publishes_a_step_the_model_forbids_with_observed_and_expec
     assert (violation.src, violation.dst, violation.expected) == (4, 3, (5, 6, 8))
 
 
-def world_violations(model: str, steps: int) -> tuple[int, Counter[tuple[int, int]]]:
-    """The simulated world (8 segments, 3 attempts per snag, snag_prone) watched against a model:
-    (transitions, violations by step)."""
+def world_violations(model: str, steps: int, retries: int) -> tuple[int, Counter[tuple[int, int]]]:
+    """The simulated world (snag_prone) watched against a model, both at ``steps`` segments and
+    ``retries`` autonomous attempts per snag, set in [model] only: (transitions, violations by step)."""
     cfg = load_config()
-    constants = {**cfg.verifier.constants, "MAX_TIME_TRAJECTORY": steps}
-    cfg = msgspec.structs.replace(cfg, verifier=msgspec.structs.replace(
-        cfg.verifier, model=str(shipped(model)), constants=constants))
+    cfg = msgspec.structs.replace(
+        cfg, model=ModelSection(trajectory_steps=steps, retry_budget=retries),
+        verifier=msgspec.structs.replace(cfg.verifier, model=str(shipped(model))))
     pipeline = Pipeline(cfg, Options(scenario="snag_prone", seed=3, rate_hz=50.0))
     bus = LocalBus([Alternating(), pipeline.controller("r1"), pipeline.observer("r1")], record=True)
     bus.run(2e7, lambda: False, 50 * 1200)  # 20 simulated minutes
@@ -98,11 +98,13 @@ def world_violations(model: str, steps: int) -> tuple[int, Counter[tuple[int, in
 
 
 def test_the_runtime_instance_explains_the_simulated_world_and_the_appendix_does_not() -> None:
-    n, violations = world_violations("rad_snag_runtime.pm", 8)
-    assert n > 500
-    # the only step the runtime's instance lacks: the controller's own abort of a snag the user did
-    # not free in time (max_mitigation_s), from HRI
-    assert set(violations) <= {(5, 8)}, violations
-    n, violations = world_violations("rad_snag.pm", 2)  # the shipped verifier's model, today
-    dwell = violations[(0, 0)] + violations[(1, 1)] + violations[(0, 3)] + violations[(1, 3)]
-    assert dwell > n / 20, violations  # the world's 8 segments against the model's 2
+    for steps, retries in ((4, 3), (8, 2)):  # the shipped instance, and another by configuration alone
+        n, violations = world_violations("rad_snag_runtime.pm", steps, retries)
+        assert n > 500
+        # the only step the runtime's instance lacks: the controller's own abort of a snag the user
+        # did not free in time (max_mitigation_s), from HRI
+        assert set(violations) <= {(5, 8)}, violations
+    # the appendix (its time_step range needs steps <= retries) restarts the trajectory after a
+    # mitigated snag and counts the confirming step: the world completes "too early" by its count
+    n, violations = world_violations("rad_snag.pm", 4, 4)
+    assert violations[(0, 3)] + violations[(1, 3)] > n / 100, violations

@@ -8,6 +8,7 @@ import math
 import pytest
 from radrv.cli import main
 from radrv.cli.evaluate_policy import evaluate, mean_ci
+from radrv.runtime import keys
 from radrv.runtime.config import Config, load_config
 from radrv.services.pipeline import Options, Pipeline
 
@@ -82,7 +83,8 @@ def test_every_message_of_a_session_survives_the_wire() -> None:
     for k in range(50 * 120):  # two simulated minutes at 50 Hz
         bus.tick(k * 20_000_000)
     topics = {t for t, _ in bus.log}
-    assert len(topics) == len(TOPIC_TYPES)  # every topic of the contract was used
+    # every topic of the contract was used, but conformance violations: the world follows the model
+    assert topics == set(TOPIC_TYPES) - {keys.CONFORMANCE}
     for topic, msg in bus.log:
         try:
             assert decode(encode(msg), TOPIC_TYPES[topic]) == msg

@@ -12,14 +12,19 @@ import msgspec
 import pytest
 from radrv.errors import RadrvError
 from radrv.runtime import keys
-from radrv.runtime.config import SimulationSection
+from radrv.runtime.config import ModelSection, SimulationSection
 from radrv.runtime.messages import Command, ControllerState, Wrench, encode
 from radrv.services.controller.lowlevel import SimulatedController
-from radrv.services.controller.scenario import SHIPPED, Truth, load_scenario, model_params
+from radrv.services.controller.scenario import SHIPPED, Scenario, Truth, load_scenario, model_params
 from radrv.services.controller.world import DressingWorld
 from radrv.services.observer.tagging import classify
 
 SIM = SimulationSection(force_rate_hz=50.0)
+MODEL = ModelSection()
+
+
+def controller(scn: Scenario, seed: int, cfg: SimulationSection = SIM) -> SimulatedController:
+    return SimulatedController("r1", cfg, MODEL, scn, seed=seed)
 
 
 def scenario(**truth: float):
@@ -54,23 +59,23 @@ def continue_every(period_s: float, valid_for_s: float = 1.0):
 
 
 def test_same_seed_same_session_bit_for_bit() -> None:
-    a = run(SimulatedController("r1", SIM, load_scenario("snag_prone"), seed=5), 120.0)
-    b = run(SimulatedController("r1", SIM, load_scenario("snag_prone"), seed=5), 120.0)
-    c = run(SimulatedController("r1", SIM, load_scenario("snag_prone"), seed=6), 120.0)
+    a = run(controller(load_scenario("snag_prone"), seed=5), 120.0)
+    b = run(controller(load_scenario("snag_prone"), seed=5), 120.0)
+    c = run(controller(load_scenario("snag_prone"), seed=6), 120.0)
     assert [(t, encode(m)) for t, m in a] == [(t, encode(m)) for t, m in b]
     assert [encode(m) for _, m in a] != [encode(m) for _, m in c]
 
 
 def test_coarse_ticks_give_the_same_samples() -> None:
-    fine = run(SimulatedController("r1", SIM, load_scenario("snag_prone"), seed=2), 60.0)
-    coarse = run(SimulatedController("r1", SIM, load_scenario("snag_prone"), seed=2), 60.0, every_s=0.1)
+    fine = run(controller(load_scenario("snag_prone"), seed=2), 60.0)
+    coarse = run(controller(load_scenario("snag_prone"), seed=2), 60.0, every_s=0.1)
     assert [encode(m) for _, m in fine] == [encode(m) for _, m in coarse]
 
 
 @pytest.mark.parametrize("rate_hz", [100.0, 1000.0])
 def test_sample_rate_and_noise_level(rate_hz: float) -> None:
     cfg = SimulationSection(force_rate_hz=rate_hz)
-    out = run(SimulatedController("r1", cfg, scenario(snag=0.0), seed=1), 10.0)
+    out = run(controller(scenario(snag=0.0), seed=1, cfg=cfg), 10.0)
     stamps = [m.stamp_ns for t, m in out if t == keys.WRENCH]
     assert len(stamps) == round(10 * rate_hz) + 1
     period = round(1e9 / rate_hz)
@@ -86,7 +91,7 @@ def modes(out: list) -> list[str]:
 
 
 def test_no_command_stream_means_compliant_and_a_lapsed_one_too() -> None:
-    ctl = SimulatedController("r1", SIM, scenario(snag=0.0), seed=1)
+    ctl = controller(scenario(snag=0.0), seed=1)
     first = run(ctl, 0.0)
     state = next(m for t, m in first if t == keys.CONTROLLER_STATE)
     assert (state.mode, state.speed_scale, state.command_seq) == ("compliant", SIM.compliant_speed, -1)
@@ -103,7 +108,7 @@ def test_no_command_stream_means_compliant_and_a_lapsed_one_too() -> None:
 
 
 def test_force_limit_stops_and_aborts_without_any_high_level() -> None:
-    ctl = SimulatedController("r1", SIM, scenario(snag=1.0, detectable=0.0, pain_escalation=0.0), seed=3)
+    ctl = controller(scenario(snag=1.0, detectable=0.0, pain_escalation=0.0), seed=3)
     out = run(ctl, 8.0)
     assert ctl.records[0].outcome == "abort" and ctl.records[0].escalated
     assert ctl.records[0].reactions == ["force_limit"]
@@ -113,7 +118,7 @@ def test_force_limit_stops_and_aborts_without_any_high_level() -> None:
 
 
 def test_pain_slows_down_then_stop_aborts() -> None:
-    ctl = SimulatedController("r1", SIM, scenario(snag=1.0, detectable=0.0, pain_escalation=1.0), seed=3)
+    ctl = controller(scenario(snag=1.0, detectable=0.0, pain_escalation=1.0), seed=3)
     out = run(ctl, 8.0)
     said = [m for t, m in out if t == keys.UTTERANCE]
     assert (said[1].stamp_ns - said[0].stamp_ns) / 1e9 == pytest.approx(SIM.pain_repeat_s, abs=0.021)
@@ -123,13 +128,13 @@ def test_pain_slows_down_then_stop_aborts() -> None:
 
 
 def test_repeated_discomfort_aborts_the_attempt() -> None:
-    ctl = SimulatedController("r1", SIM, scenario(snag=0.0, discomfort=1.0), seed=3)
+    ctl = controller(scenario(snag=0.0, discomfort=1.0), seed=3)
     run(ctl, 30.0)
     assert ctl.records[0].reactions == ["pain_slowdown"] * 3 + ["discomfort_abort"]
 
 
 def test_stopped_at_a_snag_the_controller_uses_its_default_after_the_timeout() -> None:
-    ctl = SimulatedController("r1", SIM, scenario(snag=1.0, detectable=1.0, monitor_stay=0.0, confirm=1.0,
+    ctl = controller(scenario(snag=1.0, detectable=1.0, monitor_stay=0.0, confirm=1.0,
                                                   autonomous_success=1.0), seed=4)
     out = run(ctl, 12.0)
     states = [m for t, m in out if isinstance(m, ControllerState)]
@@ -140,7 +145,7 @@ def test_stopped_at_a_snag_the_controller_uses_its_default_after_the_timeout() -
 
 
 def test_mitigation_command_is_executed_and_hri_answers_come_from_the_user() -> None:
-    ctl = SimulatedController("r1", SIM, scenario(snag=1.0, detectable=1.0, monitor_stay=0.0, confirm=1.0,
+    ctl = controller(scenario(snag=1.0, detectable=1.0, monitor_stay=0.0, confirm=1.0,
                                                   hri_success=1.0), seed=4)
     out = []
     for k in range(1000):
@@ -156,7 +161,7 @@ def test_mitigation_command_is_executed_and_hri_answers_come_from_the_user() -> 
 
 
 def test_commands_out_of_range_are_rejected() -> None:
-    ctl = SimulatedController("r1", SIM, scenario(), seed=1)
+    ctl = controller(scenario(), seed=1)
     ctl.tick(0)
     bad = Command(robot="r1", stamp_ns=0, seq=1, action="continue", speed_scale=7.0, force_limit_n=30.0,
                   valid_for_s=1.0, reason="")

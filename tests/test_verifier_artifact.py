@@ -1,4 +1,4 @@
-"""The verifier on real compiled artifacts of the paper's model: cache, staleness, what-if truth."""
+"""The verifier on real compiled artifacts of the shipped model: cache, staleness, what-if truth."""
 
 from __future__ import annotations
 
@@ -7,23 +7,25 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-import msgspec
 import pytest
+from msgspec.structs import replace
 from radrv.runtime import keys
 from radrv.runtime.artifact_source import shipped, verifier_artifacts
-from radrv.runtime.config import load_config
+from radrv.runtime.config import Config, load_config
 from radrv.runtime.messages import Estimate
 from radrv.services.verifier.logic import ArtifactEvaluator, VerifierLogic, VerifierSettings
 
 POINT = {"P2": 0.2, "P3": 0.3, "P4": 0.6, "P5": 0.5, "P6": 0.4, "P7": 0.6, "P8": 0.3, "P9": 0.7, "p10": 0.5}
 
 
-def section(tmp_path: Path, **over: Any) -> Any:
+def section(tmp_path: Path, **over: Any) -> Config:
+    """The default configuration with a small requirements file and a cache in ``tmp_path``."""
     props = tmp_path / "req.pctl"
     if not props.exists():
-        props.write_text('"H1": P<=0.1 [ F s=8 ];\n"esc": P=? [ F s=2 ];\n')
-    base = load_config().verifier
-    return msgspec.structs.replace(base, properties=str(props), cache_dir=str(tmp_path / "cache"), **over)
+        props.write_text('"H1": P<=0.1 [ s!=9 U s=8 ];\n"esc": P=? [ s!=9 U s=2 ];\n')
+    cfg = load_config()
+    fields = {"properties": str(props), "cache_dir": str(tmp_path / "cache"), **over}
+    return replace(cfg, verifier=replace(cfg.verifier, **fields))
 
 
 def quiet(*_a: Any, **_k: Any) -> None:
@@ -51,21 +53,23 @@ def test_verdict_values_are_the_artifact_values(artifacts: tuple[Any, Any, Path]
 
 
 def test_what_if_matches_the_closed_forms_per_snag(artifacts: tuple[Any, Any, Path]) -> None:
-    """Hand-derived per-snag success (services/verifier/logic.py) with MAX_TIME_TRAJECTORY = 2."""
+    """Hand-derived per-snag success (services/verifier/logic.py) at the configured model instance."""
     main, what_if, _ = artifacts
     logic = VerifierLogic(ArtifactEvaluator(main), VerifierSettings(samples=0),
                           what_if=ArtifactEvaluator(what_if))
     p = POINT
     got = logic.what_if(p)
     e = 1 - p["P5"] - p["P6"]
-    max_time = load_config().verifier.constants["MAX_TIME"]
-    # a fresh attempt reaches s4 via s0 -> s1 -> s4, or restarts after an escalation first
-    restart = (1 - p["P2"] - p["P9"]) * (1 + p["P9"]) + p["P2"] * (1 - p["P3"] - p["P4"])
-    q = p["P2"] * p["P4"] / (1 - restart)
-    assert got["snag_probability"] == pytest.approx(q)
+    instance = load_config().model
+    # the attempt reaches s4 from s0 (a) or s1 (b) with k segments left: b = P4 + P3 b', a = P9 a' + P2 b'
+    a = b = 0.0
+    for _ in range(instance.trajectory_steps):
+        a, b = p["P9"] * a + p["P2"] * b, p["P4"] + p["P3"] * b
+    assert got["snag_probability"] == pytest.approx(a)
     assert got["abort_share"] == pytest.approx(e)
-    hri = (1 - e) * (1 - p["P8"]) / (1 - (1 - e) * p["P8"] - e * q)
-    autonomous = (1 - e) * (1 - (1 - p["P7"]) ** max_time) / (1 - e * q)
+    # an abort ends the attempt, so the first snag's success is the decision's alone
+    hri = (1 - e) * (1 - p["P8"]) / (1 - (1 - e) * p["P8"])
+    autonomous = (1 - e) * (1 - (1 - p["P7"]) ** instance.retry_budget)
     assert got["mitigation_success_hri"] == pytest.approx(hri)
     assert got["mitigation_success_autonomous"] == pytest.approx(autonomous)
     # the floor keeps the abort share positive when the learned one vanishes
@@ -81,10 +85,10 @@ def test_cache_is_reused_and_keyed_by_the_model(artifacts: tuple[Any, Any, Path]
     assert info["requirements"]["source"] == "cache" and info["what_if"]["source"] == "cache"
     assert events == []
     changed = tmp_path / "changed.pm"
-    text = shipped("rad_snag.pm").read_text()
+    text = shipped("rad_snag_runtime.pm").read_text()
     changed.write_text(text.replace("const double P1 = 0.4;", "const double P1 = 0.4; // edited"))
     shutil.copy(tmp / "req.pctl", tmp_path / "req.pctl")
-    sec = msgspec.structs.replace(section(tmp_path), cache_dir=str(tmp / "cache"), model=str(changed))
+    sec = section(tmp_path, cache_dir=str(tmp / "cache"), model=str(changed))
     _, _, info2 = verifier_artifacts(sec, quiet)
     assert info2["requirements"]["source"] == "compiled"
     assert info2["requirements"]["model_hash"] != info["requirements"]["model_hash"]
@@ -97,11 +101,11 @@ def test_stale_artifact_is_recompiled(artifacts: tuple[Any, Any, Path], tmp_path
     raw = stale.read_text().replace(main.data.model_hash, "0" * 64)
     stale.write_text(raw)
     events: list[str] = []
-    sec = msgspec.structs.replace(section(tmp), artifact=str(stale), what_if_properties="none")
+    sec = section(tmp, artifact=str(stale), what_if_properties="none")
     got, what_if, info = verifier_artifacts(sec, lambda _lvl, ev, **_k: events.append(ev))
     assert "artifact_stale" in events and info["requirements"]["source"] == "cache"
     assert what_if is None
-    fresh = msgspec.structs.replace(sec, artifact=info["requirements"]["path"])
+    fresh = section(tmp, artifact=info["requirements"]["path"], what_if_properties="none")
     _, _, info3 = verifier_artifacts(fresh, quiet)
     assert info3["requirements"]["source"] == "artifact"
     assert math.isclose(got.evaluate(POINT)["H1"], main.evaluate(POINT)["H1"])
@@ -111,8 +115,7 @@ def test_unwritable_cache_still_gives_an_artifact(tmp_path: Path) -> None:
     blocker = tmp_path / "not-a-dir"
     blocker.write_text("")
     events: list[str] = []
-    sec = msgspec.structs.replace(section(tmp_path), cache_dir=str(blocker / "cache"),
-                                  what_if_properties="none")
+    sec = section(tmp_path, cache_dir=str(blocker / "cache"), what_if_properties="none")
     artifact, _, info = verifier_artifacts(sec, lambda _lvl, ev, **_k: events.append(ev))
     assert info["requirements"]["source"] == "compiled" and "cache_unwritable" in events
     assert math.isfinite(artifact.evaluate(POINT)["H1"])

@@ -18,8 +18,9 @@ import random
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
+from radrv.errors import RadrvError
 from radrv.runtime import keys
-from radrv.runtime.config import SimulationSection
+from radrv.runtime.config import ModelSection, SimulationSection
 from radrv.runtime.messages import (
     Command,
     ControllerMode,
@@ -60,11 +61,17 @@ class SimulatedController(Processor):
     name = "controller"
     inputs: tuple[Topic, ...] = (keys.COMMAND,)
 
-    def __init__(self, robot: str, config: SimulationSection, scenario: Scenario | None = None,
-                 seed: int | None = None) -> None:
+    def __init__(self, robot: str, config: SimulationSection, model: ModelSection,
+                 scenario: Scenario | None = None, seed: int | None = None) -> None:
         self.robot = keys.check_robot_id(robot)
         self.cfg = config
         self.scenario = scenario if scenario is not None else load_scenario(config.scenario)
+        if self.scenario.segments not in (None, model.trajectory_steps):
+            raise RadrvError(f"scenario {self.scenario.name}: segments = {self.scenario.segments} disagrees "
+                             f"with model.trajectory_steps = {model.trajectory_steps} (the model the "
+                             "verifier checks); set [model] trajectory_steps, or drop segments")
+        self.segments = model.trajectory_steps
+        self.retry_budget = model.retry_budget
         rng = random.Random(config.seed if seed is None else seed)
         self.world = DressingWorld(self.scenario, config, rng)
         self.tick_period_s = 1.0 / config.force_rate_hz
@@ -178,7 +185,7 @@ class SimulatedController(Processor):
         if self.phase != "dressing":
             return
         if self.fraction >= 1.0:
-            last = self.segment + 1 >= self.scenario.segments
+            last = self.segment + 1 >= self.segments
             self._progress(segment_done=True, complete=last)
             if last:
                 self._complete()
@@ -208,7 +215,7 @@ class SimulatedController(Processor):
         self._next_progress = self._at(1.0 / self.cfg.progress_rate_hz)
         self._out.append((keys.TRAJECTORY, TrajectoryProgress(
             robot=self.robot, stamp_ns=self.now_ns, episode=self.episode, segment=self.segment,
-            segments=self.scenario.segments, fraction=min(self.fraction, 1.0), segment_done=segment_done,
+            segments=self.segments, fraction=min(self.fraction, 1.0), segment_done=segment_done,
             complete=complete)))
 
     # -- the user --------------------------------------------------------------------------------
@@ -282,7 +289,7 @@ class SimulatedController(Processor):
                 return
             self.attempt += 1
             self._publish_state()
-            if self.attempt >= self.cfg.max_attempts:
+            if self.attempt >= self.retry_budget:
                 self._abort("")
             else:
                 self.records[-1].autonomous_attempts += 1

@@ -52,14 +52,15 @@ class Scenario(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     name: str
     description: str
     truth: Truth
-    segments: int = 8  # trajectory segments per dressing attempt (the model's MAX_TIME_TRAJECTORY)
+    # trajectory segments per attempt: [model] trajectory_steps; a scenario that states it must agree
+    segments: int | None = None
     segment_s: float = 2.0  # duration of a segment at nominal speed
     episodes: int = 6  # dressing attempts in one evaluation session
     speed_exponent: float = 2.0  # the snag rate scales with speed ** speed_exponent
     drift: list[Drift] = []
 
     def __post_init__(self) -> None:
-        if self.segments < 1 or self.segment_s <= 0 or self.episodes < 1 or self.speed_exponent < 0:
+        if (self.segments or 1) < 1 or self.segment_s <= 0 or self.episodes < 1 or self.speed_exponent < 0:
             raise ValueError("segments, segment_s and episodes must be positive, speed_exponent >= 0")
         for d in self.drift:
             self.truth_at(d.at_episode)  # validates the overrides

@@ -32,7 +32,7 @@ def artifact_paths(config: Config) -> dict[str, Path]:
         found["requirements"] = Path(section.artifact)
     for role, props in properties_by_role(section).items():
         try:
-            path = cached_path(section, props)
+            path = cached_path(config, props)
         except (RadrvError, OSError):  # a broken model or properties path: the verifier says so
             continue
         if path.is_file():

@@ -17,7 +17,8 @@ from typing import Any
 import msgspec
 
 from radrv.errors import RadrvError
-from radrv.runtime.config import Config, load_config
+from radrv.runtime.artifact_source import shipped
+from radrv.runtime.config import STRUCTURAL, Config, load_config
 
 Records = dict[str, dict[str, str]]
 
@@ -60,7 +61,7 @@ def model_metadata(config: Config) -> Records:
     section = config.verifier
     props = properties_by_role(section)["requirements"]
     try:
-        settings = settings_from(section, props)
+        settings = settings_from(config, props)
         model = load_model(str(settings.model))
         digest = model_hash(model.source, settings.constants)
         key = settings.key()
@@ -79,9 +80,30 @@ def recorded_config(records: Records, where: str) -> Config:
     if text is None:
         return load_config(None)
     try:
-        return msgspec.json.decode(text, type=Config)
+        return msgspec.convert(migrate(msgspec.json.decode(text)), Config)
     except (msgspec.DecodeError, msgspec.ValidationError) as err:
         raise RadrvError(f"{where}: metadata 'config' is not a configuration of this radrv: {err}") from err
+
+
+def migrate(data: dict[str, Any]) -> dict[str, Any]:
+    """A configuration recorded before the [model] section, as this radrv spells it: the structural
+    constants the verifier compiled with become [model], the controller's ``max_attempts`` goes
+    (it was the same budget), and an empty model path still names the model checked then."""
+    if "model" in data:
+        return data
+    verifier = dict(data.get("verifier", {}))
+    constants = dict(verifier.get("constants", {}))
+    simulation = dict(data.get("simulation", {}))
+    attempts = simulation.pop("max_attempts", 3)
+    model = {field: constants.pop(const) for field, const in STRUCTURAL.items() if const in constants}
+    model.setdefault("retry_budget", attempts)
+    if not verifier.get("model"):
+        verifier["model"] = str(shipped("rad_snag.pm"))
+    for key, name in (("properties", "rad_snag.pctl"), ("what_if_properties", "rad_snag_whatif.pctl")):
+        if not verifier.get(key):
+            verifier[key] = str(shipped(name))
+    return {**data, "model": model, "verifier": {**verifier, "constants": constants},
+            "simulation": simulation}
 
 
 def with_overrides(config: Config, overrides: dict[str, Any], where: str) -> Config:

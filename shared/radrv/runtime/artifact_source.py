@@ -1,7 +1,7 @@
 """Where the verifier's closed forms come from: a given artifact, the cache, or a fresh compile.
 
 The verifier, the recorder (which attaches the artifacts) and a recording's metadata all find them
-here, by the [verifier] configuration section.
+here, by the [verifier] and [model] configuration sections.
 
 Compiling the paper's model takes seconds, evaluating it microseconds, so the artifact is compiled
 once and cached under a key that covers everything it depends on (model text, properties text,
@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from radrv.errors import RadrvError
-from radrv.runtime.config import VerifierSection
+from radrv.runtime.config import Config, VerifierSection
 from radrv.runtime.pdtmc_map import PARAMS
 
 ARTIFACT_SUFFIX = ".artifact.json"
@@ -54,14 +54,20 @@ def _constant(value: int | float) -> int | Fraction:
     return value if isinstance(value, int) else Fraction(str(value))
 
 
-def settings_from(section: VerifierSection, properties: str) -> CompileSettings:
-    """Compile inputs from the [verifier] section, for one properties file."""
-    model = Path(section.model) if section.model else shipped("rad_snag.pm")
+MODEL = "rad_snag_runtime.pm"  # the verifier's default model, its requirements and what-if properties
+REQUIREMENTS = "rad_snag_runtime.pctl"
+WHAT_IF = "rad_snag_runtime_whatif.pctl"
+
+
+def settings_from(cfg: Config, properties: str) -> CompileSettings:
+    """Compile inputs from the [verifier] and [model] sections, for one properties file."""
+    section = cfg.verifier
+    model = Path(section.model) if section.model else shipped(MODEL)
     for what, path in (("model", model), ("properties", Path(properties))):
         if not path.is_file():
             raise RadrvError(f"[verifier] {what}: no such file {path}")
     params = tuple(section.parameters) or PARAMS
-    constants = {k: _constant(v) for k, v in section.constants.items()}
+    constants = {k: _constant(v) for k, v in cfg.compile_constants().items()}
     return CompileSettings(model, Path(properties), params, constants)
 
 
@@ -110,23 +116,24 @@ def obtain(settings: CompileSettings, cache: Path, log: Callable[..., None],
 def properties_by_role(section: VerifierSection) -> dict[str, str]:
     """The properties file of each artifact the verifier uses: the requirements, and the what-if
     choices unless disabled (``what_if_properties = "none"``)."""
-    roles = {"requirements": section.properties or str(shipped("rad_snag.pctl"))}
+    roles = {"requirements": section.properties or str(shipped(REQUIREMENTS))}
     if section.what_if_properties != "none":
-        roles["what_if"] = section.what_if_properties or str(shipped("rad_snag_whatif.pctl"))
+        roles["what_if"] = section.what_if_properties or str(shipped(WHAT_IF))
     return roles
 
 
-def cached_path(section: VerifierSection, properties: str) -> Path:
+def cached_path(cfg: Config, properties: str) -> Path:
     """Where the cache keeps the artifact of ``properties`` under this configuration."""
-    return cache_dir(section) / f"{settings_from(section, properties).key()}{ARTIFACT_SUFFIX}"
+    return cache_dir(cfg.verifier) / f"{settings_from(cfg, properties).key()}{ARTIFACT_SUFFIX}"
 
 
-def verifier_artifacts(section: VerifierSection,
+def verifier_artifacts(cfg: Config,
                        log: Callable[..., None]) -> tuple[Any, Any | None, dict[str, Any]]:
     """The requirements artifact, the what-if artifact (None when disabled) and where they came from."""
+    section = cfg.verifier
     cache = cache_dir(section)
     found, info = {}, {}
     for role, props in properties_by_role(section).items():
         given = section.artifact if role == "requirements" else ""
-        found[role], info[role] = obtain(settings_from(section, props), cache, log, given)
+        found[role], info[role] = obtain(settings_from(cfg, props), cache, log, given)
     return found["requirements"], found.get("what_if"), info

@@ -77,6 +77,26 @@ class EstimatorSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True)
             raise ValueError(f"priors: missing parameter {missing[0]!r}")
 
 
+# The model instance's structural constants: [model] field -> the PRISM constant it sets. World,
+# controller, observer and verifier all read them from [model]; nowhere else may give them a value.
+STRUCTURAL = {"trajectory_steps": "MAX_TIME_TRAJECTORY", "retry_budget": "MAX_TIME"}
+
+
+class ModelSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+    """The model instance every part of the loop shares (docs/runtime.md, "One model instance")."""
+
+    trajectory_steps: int = 4  # trajectory segments per dressing attempt (MAX_TIME_TRAJECTORY)
+    retry_budget: int = 3  # failed autonomous attempts per snag before abort (MAX_TIME)
+
+    def __post_init__(self) -> None:
+        if self.trajectory_steps < 1 or self.retry_budget < 1:
+            raise ValueError("trajectory_steps and retry_budget must be at least 1")
+
+    def constants(self) -> dict[str, int]:
+        """The structural constants by their PRISM names."""
+        return {const: getattr(self, field) for field, const in STRUCTURAL.items()}
+
+
 class VerifierSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     artifact: str = ""
     model: str = ""
@@ -89,7 +109,7 @@ class VerifierSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     min_abort: float = 0.01
     parameters: list[str] = []
     constants: dict[str, int | float] = msgspec.field(default_factory=lambda: {
-        "C_S2": 10, "C_S8": 5, "R_S7": 10, "BASE_REWARD_S3": 20, "MAX_TIME_TRAJECTORY": 2, "MAX_TIME": 3})
+        "C_S2": 10, "C_S8": 5, "R_S7": 10, "BASE_REWARD_S3": 20})
     fixed: dict[str, float] = {}
 
     def __post_init__(self) -> None:
@@ -155,7 +175,6 @@ class SimulationSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True
     user_delay_min_s: float = 1.0  # the user answers after a delay uniform in [min, max]
     user_delay_max_s: float = 3.0
     attempt_s: float = 1.5  # duration of one autonomous recovery attempt
-    max_attempts: int = 3  # failed autonomous attempts before abort (the model's MAX_TIME)
     max_mitigation_s: float = 60.0  # a snag not freed within this aborts the task
     pain_slowdown: float = 0.6  # each report of discomfort or pain multiplies the speed by this
     pain_abort_reports: int = 3  # this many reports of pain or discomfort in one episode abort it
@@ -176,19 +195,32 @@ class SimulationSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True
             raise ValueError("compliant_speed and pain_slowdown must be in (0, 1]")
         if not 0 <= self.user_delay_min_s <= self.user_delay_max_s < self.hri_timeout_s:
             raise ValueError("need 0 <= user_delay_min_s <= user_delay_max_s < hri_timeout_s")
-        if self.max_attempts < 1 or self.pain_abort_reports < 1:
-            raise ValueError("max_attempts and pain_abort_reports must be at least 1")
+        if self.pain_abort_reports < 1:
+            raise ValueError("pain_abort_reports must be at least 1")
         if not 0 <= self.rasa_fraction <= 1:
             raise ValueError("rasa_fraction must be in [0, 1]")
 
 
 class Config(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     zenoh: ZenohSection = msgspec.field(default_factory=ZenohSection)
+    model: ModelSection = msgspec.field(default_factory=ModelSection)
     observer: ObserverSection = msgspec.field(default_factory=ObserverSection)
     estimator: EstimatorSection = msgspec.field(default_factory=EstimatorSection)
     verifier: VerifierSection = msgspec.field(default_factory=VerifierSection)
     adapter: AdapterSection = msgspec.field(default_factory=AdapterSection)
     simulation: SimulationSection = msgspec.field(default_factory=SimulationSection)
+
+    def __post_init__(self) -> None:
+        for field, const in STRUCTURAL.items():
+            given, value = self.verifier.constants.get(const), getattr(self.model, field)
+            if given is not None and given != value:
+                raise ValueError(f"verifier.constants.{const} = {given} disagrees with model.{field} = "
+                                 f"{value}; set model.{field} only (world, controller and verifier "
+                                 "all follow it)")
+
+    def compile_constants(self) -> dict[str, int | float]:
+        """The verifier's constants: [verifier] constants with the model instance's structure."""
+        return {**self.verifier.constants, **self.model.constants()}
 
 
 def merge_tables(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -203,6 +235,10 @@ def default_toml() -> str:
     return resources.files("radrv").joinpath("data/config/default.toml").read_text()
 
 
+# Keys an earlier radrv read, and where the value lives now (a user file naming one is refused).
+MOVED = {("simulation", "max_attempts"): "model.retry_budget"}
+
+
 def load_config(path: str | Path | None = None) -> Config:
     """The shipped defaults, overridden by ``path`` when given."""
     data = tomllib.loads(default_toml())
@@ -210,7 +246,12 @@ def load_config(path: str | Path | None = None) -> Config:
     if path is not None:
         where = str(path)
         try:
-            data = merge_tables(data, tomllib.loads(Path(path).read_text()))
+            user = tomllib.loads(Path(path).read_text())
+            for (section, key), now in MOVED.items():
+                if key in user.get(section, {}):
+                    raise RadrvError(f"{path}: {section}.{key} is now {now} (one value for the world, the "
+                                     "controller and the verifier)")
+            data = merge_tables(data, user)
         except OSError as err:
             raise RadrvError(f"cannot read configuration {path}: {err.strerror}") from err
         except tomllib.TOMLDecodeError as err:
