@@ -108,3 +108,32 @@ def test_the_runtime_instance_explains_the_simulated_world_and_the_appendix_does
     # mitigated snag and counts the confirming step: the world completes "too early" by its count
     n, violations = world_violations("rad_snag.pm", 4, 4)
     assert violations[(0, 3)] + violations[(1, 3)] > n / 100, violations
+
+
+def test_pain_without_an_abort_is_an_event_and_the_task_goes_on() -> None:
+    """The paper's low level only slows down on pain: the observer reports it and keeps tracking
+    (it used to jump to s2, from which the model only aborts, and stayed there); every step conforms
+    and the estimator keeps learning from the segments after it."""
+    from radrv.services.estimator.bayes import EstimatorLogic
+
+    s = Script(monitor("rad_snag_runtime.pm", steps=4)).mode("nominal").force(0, 1).segment_done()
+    s.say("ouch, that hurts").force(0, 1)  # pain: the controller slows down, nothing else happens
+    assert s.transitions == [(0, 0)]
+    assert [m.kind for t, m in s.outputs if t == keys.EVENT][-1] == "pain"
+    s.segment_done().force(0, 1).segment_done().force(0, 1).segment_done(complete=True)
+    s.mode("home").mode("nominal", episode=1).force(0, 1).segment_done()
+    assert s.transitions == [(0, 0)] * 4 + [(0, 3), (3, 9), (9, 0), (0, 0)]
+    assert not [m for t, m in s.outputs if t == keys.CONFORMANCE]
+    estimator = EstimatorLogic("r1", load_config().estimator)
+    estimates = [out for t, m in s.outputs if t == keys.TRANSITION for _, out in estimator.handle(t, m)]
+    assert estimates[-1].observations["s0"] == 5 and estimator.nonconforming == 0
+
+
+def test_pain_followed_by_stop_or_repeated_reports_is_an_escalation() -> None:
+    stop = Script(monitor("rad_snag_runtime.pm", steps=4)).mode("nominal").say("ouch").say("stop!")
+    stop.mode("abort", reactive="pain_abort").mode("home")
+    assert stop.transitions == [(0, 2), (2, 8), (8, 9)]
+    reports = Script(monitor("rad_snag_runtime.pm", steps=4)).mode("nominal").say("it's too tight")
+    reports.say("it's too tight").say("it's too tight").mode("abort", reactive="discomfort_abort")
+    assert reports.transitions == [(0, 2), (2, 8)] and reports.causes[0] == "discomfort_abort"
+    assert not [m for t, m in stop.outputs + reports.outputs if t == keys.CONFORMANCE]

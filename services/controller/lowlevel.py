@@ -169,9 +169,10 @@ class SimulatedController(Processor):
         plan = self._plan
         assert plan is not None
         self.fraction += dt * self._speed() / self.scenario.segment_s
-        if self._tighten_at is not None:
-            self.fraction = min(self.fraction, 0.999)  # the snag stops the robot before the segment ends
-            if self.now_ns >= self._tighten_at:
+        if self._tighten_at is not None or self.records[-1].escalated:
+            # a tightened or escalating snag holds the garment: the segment does not end
+            self.fraction = min(self.fraction, 0.999)
+            if self._tighten_at is not None and self.now_ns >= self._tighten_at:
                 self._tighten_at = None
                 self._enter_mitigation()
                 return

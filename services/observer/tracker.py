@@ -6,9 +6,12 @@ observer sees what a real one would: force samples, trajectory progress, the con
 state and the chat; never the simulator's ground truth.
 
 Transitions and what makes them observable:
-  s0 -> s0 segment done with no event | s0 -> s1 snag suspected | s0 -> s2 pain, stop or hard limit
+  s0 -> s0 segment done with no event | s0 -> s1 snag suspected | s0 -> s2 escalation
   s1 -> s1 segment done under monitoring | s1 -> s4 snag confirmed (force, or controller stops)
-  s1 -> s2 pain, stop or hard limit | s0/s1 -> s3 trajectory complete
+  s1 -> s2 escalation | s0/s1 -> s3 trajectory complete
+     (an escalation is what the sensing missed and the user or the limits end: the hard force limit,
+     "stop", or the controller's abort on repeated reports of pain or discomfort; a report of pain
+     alone is an event, as the paper's low level only slows down on it, and the task goes on)
   s4 -> s5/s6/s8 controller starts HRI / autonomous recovery / aborts
   s5 -> s7 user freed it (chat or force) | s5 -> s4 user cannot help, or no answer (controller waits)
      (an answer counts only if stamped after the request: the chat is its own publisher and arrives
@@ -47,7 +50,7 @@ from radrv.services.observer.tagging import ForceTagger, classify
 
 DRESSING = (0, 1)
 SNAG = (4, 5, 6)  # a confirmed snag: the mitigation decision, HRI, autonomous recovery
-_ESCALATING_REACTIONS = ("force_limit", "pain_abort")
+_ESCALATING_REACTIONS = ("force_limit", "pain_abort", "discomfort_abort")
 
 
 class AbstractStateTracker:
@@ -164,7 +167,7 @@ class ObserverLogic(Processor):
         out = [self._event(msg.stamp_ns, intent.name, "chat", intent.confidence, msg.text)]
         # An answer said no later than the current request answered an earlier one, already counted.
         answers = self.tracker.state == 5 and msg.stamp_ns > self.tracker.entered_ns
-        if intent.name in ("pain", "stop"):
+        if intent.name == "stop":
             out.extend(self._escalate(msg.stamp_ns, intent.name))
         elif intent.name == "help_given" and answers:
             out.extend(self._go(7, msg.stamp_ns, "help_given"))
