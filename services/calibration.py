@@ -1,7 +1,9 @@
 """Calibration: do the simulated world's per-attempt frequencies match the model's predictions?
 
 The closed loop runs dressing attempts at one speed (the ``fixed`` policy keeps the robot at nominal
-speed, ``none`` leaves the controller compliant), and each quantity's observed frequency, with its
+speed, ``none`` leaves the controller compliant; the low level's slow-down on each report of
+discomfort, which would change the speed and with it the truth within an attempt, is off for the
+run: ``pain_slowdown = 1``), and each quantity's observed frequency, with its
 99% binomial (Wilson) interval, is set against the model evaluated (a) at the scenario's hidden
 truth at that speed and (b) at the estimator's final estimates (the mean over sessions). The model is
 the one the verifier checks (by default the runtime's instance, ``rad_snag_runtime.pm``) with the
@@ -21,6 +23,7 @@ from collections.abc import Mapping
 from fractions import Fraction
 from typing import Any
 
+import msgspec
 from radrv.errors import RadrvError
 from radrv.services.pipeline import Pipeline
 
@@ -85,6 +88,10 @@ def calibrate(pipeline: Pipeline, attempts: int, seed: int) -> dict[str, Any]:
     sim, scenario = pipeline.cfg.simulation, pipeline.scenario
     if scenario.drift:
         raise RadrvError(f"scenario {scenario.name} drifts: its truth is not one point to predict at")
+    if sim.pain_slowdown != 1.0:  # one speed throughout: reports of discomfort do not slow it down
+        steady = msgspec.structs.replace(sim, pain_slowdown=1.0)
+        pipeline = Pipeline(msgspec.structs.replace(pipeline.cfg, simulation=steady), pipeline.options,
+                            pipeline.log)
     mode, speed = ("nominal", 1.0) if policy == "fixed" else ("compliant", sim.compliant_speed)
     choice = "autonomous" if policy == "fixed" else sim.default_mitigation
     decision = {"P5": 1.0, "P6": 0.0} if choice == "hri" else {"P5": 0.0, "P6": 1.0}

@@ -27,7 +27,7 @@ from radrv.runtime.config import Config
 from radrv.runtime.processor import LocalBus, Processor, Topic
 
 if TYPE_CHECKING:
-    from radrv.runtime.conformance import Shape
+    from radrv.runtime.instance import Instance
     from radrv.services.adapter.policy import AdapterLogic
     from radrv.services.controller.lowlevel import EpisodeRecord, SimulatedController
     from radrv.services.controller.scenario import Scenario
@@ -51,6 +51,7 @@ class Options:
     """What a driver sets beyond the configuration; ``None`` keeps the configured value."""
 
     policy: Policy | None = None  # the adapter's policy instead of [adapter] policy
+    abort: bool = True  # False: the adapter never aborts on a verdict ([adapter] abort_margins = {})
     artifact: str | None = None  # the verifier's requirements artifact instead of [verifier] artifact
     pinned: Mapping[str, Path] | None = None  # artifacts by role the verifier evaluates as they are
     confidences: bool = True  # False: the verifier draws no Monte Carlo samples (nobody reads them)
@@ -111,26 +112,24 @@ class Pipeline:
         given = self.options.scenario
         return given if isinstance(given, Scenario) else load_scenario(given or self.cfg.simulation.scenario)
 
+    @functools.cached_property
+    def instance(self) -> Instance:
+        """The model instance the verifier checks, as observer, estimator and verifier use it."""
+        from radrv.runtime.instance import instance_of
+
+        return instance_of(self.cfg)
+
     def observer(self, robot: str) -> ObserverLogic:
         from radrv.runtime.conformance import ConformanceMonitor
         from radrv.services.observer.tracker import ObserverLogic
 
-        monitor = ConformanceMonitor(self._shape) if self.options.conformance else None
-        return ObserverLogic(robot, self.cfg.observer, monitor)
-
-    @functools.cached_property
-    def _shape(self) -> Shape:
-        """The structure of the model the verifier checks, with the same constants."""
-        from radrv.runtime.artifact_source import properties_by_role, settings_from
-        from radrv.runtime.conformance import model_shape
-
-        settings = settings_from(self.cfg, properties_by_role(self.cfg.verifier)["requirements"])
-        return model_shape(settings.model, settings.constants, settings.parameters)
+        monitor = ConformanceMonitor(self.instance.shape) if self.options.conformance else None
+        return ObserverLogic(robot, self.cfg.observer, self.instance, monitor)
 
     def estimator(self, robot: str) -> EstimatorLogic:
         from radrv.services.estimator.bayes import EstimatorLogic
 
-        return EstimatorLogic(robot, self.cfg.estimator)
+        return EstimatorLogic(robot, self.cfg.estimator, self.instance)
 
     def adapter(self, robot: str) -> AdapterLogic:
         from radrv.services.adapter.policy import AdapterLogic
@@ -138,6 +137,8 @@ class Pipeline:
         section = self.cfg.adapter
         if self.options.policy is not None:
             section = msgspec.structs.replace(section, policy=self.options.policy)
+        if not self.options.abort:
+            section = msgspec.structs.replace(section, abort_margins={})
         return AdapterLogic(robot, section)
 
     def verifier(self, robot: str) -> VerifierLogic:
@@ -148,7 +149,8 @@ class Pipeline:
             section = msgspec.structs.replace(section, confidence_samples=0)
         main, what_if, info = self._evaluators
         live = self.options.live
-        logic = VerifierLogic(main, settings_from(section), what_if=what_if, artifact_info=info,
+        logic = VerifierLogic(main, settings_from(section, self.instance.decision), what_if=what_if,
+                              artifact_info=info,
                               offloaded=live)
         logic.warm_up()
         if live and logic.settings.defer_confidence:

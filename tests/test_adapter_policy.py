@@ -178,13 +178,18 @@ def test_without_what_if_values_the_default_mitigation() -> None:
     assert [c.action for c in commands(a.handle(keys.CONTROLLER_STATE, state(1.0, "mitigation")))] == ["hri"]
 
 
-def test_severe_violation_aborts_once() -> None:
+def test_a_severe_violation_aborts_at_the_snag_not_while_dressing() -> None:
     a = adapter(abort_margins={"H1": 0.3})
     a.handle(keys.CONTROLLER_STATE, state(0.0, "nominal"))
     assert [c.action for c in commands(a.handle(keys.VERDICT, verdicts(1.0, 0.35)))] == ["compliant"]
-    out = commands(a.handle(keys.VERDICT, verdicts(2.0, 0.45)))
-    assert [c.action for c in out] == ["abort"] and "severe" in out[0].reason
-    assert [c.action for c in commands(a.handle(keys.VERDICT, verdicts(3.0, 0.5)))] == []
+    assert commands(a.handle(keys.VERDICT, verdicts(2.0, 0.45))) == []  # compliant already: dressing on
+    out = commands(a.handle(keys.CONTROLLER_STATE, state(3.0, "mitigation")))
+    assert [c.action for c in out] == ["abort"] and "severe" in out[0].reason and out[0].property == "H1"
+    # below the abort margin the snag is mitigated as usual
+    b = adapter(abort_margins={"H1": 0.3})
+    b.handle(keys.VERDICT, verdicts(1.0, 0.35))
+    assert [c.action for c in commands(b.handle(keys.CONTROLLER_STATE, state(3.0, "mitigation")))] == [
+        "autonomous"]
 
 
 def test_discomfort_makes_it_compliant_for_a_while() -> None:
@@ -240,3 +245,52 @@ def test_after_the_user_failed_too_often_it_recovers_autonomously() -> None:
     a.handle(keys.CONTROLLER_STATE, state(10.0, "nominal"))
     out = commands(a.handle(keys.CONTROLLER_STATE, state(11.0, "mitigation")))
     assert [c.action for c in out] == ["hri"]
+
+
+def shipped_bound(name: str) -> float:
+    """A property's bound as the default verifier reads it (rad_snag_runtime.pctl, compiled)."""
+    from radrv.runtime.config import load_config
+    from radrv.services.pipeline import Pipeline
+
+    [prop] = [p for p in Pipeline(load_config()).verifier("r1").evaluator.properties if p.name == name]
+    assert prop.bound is not None
+    return prop.bound
+
+
+def test_the_default_aborts_where_going_on_costs_more_than_stopping() -> None:
+    """H3's abort level is C_S8, the abort's own cost: beyond it, continuing is expected to cost more."""
+    from radrv.runtime.config import load_config
+
+    cfg = load_config()
+    level = shipped_bound("H3") + cfg.adapter.abort_margins["H3"]
+    assert level == pytest.approx(cfg.verifier.constants["C_S8"])
+    for h3, action in ((level - 0.01, "autonomous"), (level + 0.01, "abort")):
+        a = AdapterLogic("r1", cfg.adapter)
+        a.handle(keys.CONTROLLER_STATE, state(0.0, "nominal"))
+        guarded = commands(a.handle(keys.VERDICT, verdicts(1.0, 0.05, h3=h3)))
+        out = commands(a.handle(keys.CONTROLLER_STATE, state(2.0, "mitigation")))
+        assert [c.action for c in guarded + out] == ["compliant", action]
+
+
+def test_the_papers_example_guard_is_a_shipped_preset() -> None:
+    """``--config paper-guard``: compliant above an escalation risk of 0.5, abort above 0.8."""
+    from radrv.runtime.config import load_config
+
+    cfg = load_config("paper-guard").adapter
+    assert cfg.guard == ["escalation_risk"] and shipped_bound("escalation_risk") == 0.5
+    a = AdapterLogic("r1", msgspec.structs.replace(cfg, min_dwell_s=0.0))
+    a.handle(keys.CONTROLLER_STATE, state(0.0, "nominal"))
+
+    def risk(t_s: float, p: float) -> VerdictSet:
+        return VerdictSet(robot="r1", stamp_ns=round(t_s * S), estimate_seq=0, what_if={}, verdicts=(
+            Verdict(name="escalation_risk", text="P<=0.5 [ s!=9 U s=2 ]", value=p, bound_op="<=", bound=0.5),
+            Verdict(name="H3", text="", value=10 * p, bound_op="<=", bound=0.3)))
+
+    assert [c.action for c in commands(a.handle(keys.VERDICT, risk(1.0, 0.3)))] == ["continue"]
+    assert [c.action for c in commands(a.handle(keys.VERDICT, risk(2.0, 0.6)))] == ["compliant"]
+    assert [c.action for c in commands(a.handle(keys.CONTROLLER_STATE, state(3.0, "mitigation")))] == [
+        "autonomous"]  # a snag at risk 0.6: mitigated
+    a.handle(keys.CONTROLLER_STATE, state(4.0, "compliant"))
+    a.handle(keys.VERDICT, risk(5.0, 0.85))
+    out = commands(a.handle(keys.CONTROLLER_STATE, state(6.0, "mitigation")))
+    assert [c.action for c in out] == ["abort"] and out[0].property == "escalation_risk"

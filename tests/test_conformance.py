@@ -14,7 +14,8 @@ import msgspec
 from radrv.runtime import keys
 from radrv.runtime.artifact_source import shipped
 from radrv.runtime.config import ModelSection, load_config
-from radrv.runtime.conformance import ConformanceMonitor, model_shape
+from radrv.runtime.conformance import ConformanceMonitor
+from radrv.runtime.instance import OBSERVATION, build_instance, instance_of
 from radrv.runtime.processor import LocalBus
 from radrv.services.pipeline import Options, Pipeline
 from test_observer_tracker import Script
@@ -25,7 +26,8 @@ COSTS = {"C_S2": 10, "C_S8": 5, "R_S7": 10, "BASE_REWARD_S3": 20}
 
 
 def monitor(model: str = "rad_snag.pm", steps: int = 2, retries: int = 3) -> ConformanceMonitor:
-    shape = model_shape(shipped(model), {**COSTS, "MAX_TIME_TRAJECTORY": steps, "MAX_TIME": retries}, PARAMS)
+    constants = {**COSTS, "MAX_TIME_TRAJECTORY": steps, "MAX_TIME": retries}
+    shape = build_instance(shipped(model), constants, PARAMS, shipped(OBSERVATION)).shape
     return ConformanceMonitor(shape)
 
 
@@ -124,7 +126,7 @@ def test_pain_without_an_abort_is_an_event_and_the_task_goes_on() -> None:
     s.mode("home").mode("nominal", episode=1).force(0, 1).segment_done()
     assert s.transitions == [(0, 0)] * 4 + [(0, 3), (3, 9), (9, 0), (0, 0)]
     assert not [m for t, m in s.outputs if t == keys.CONFORMANCE]
-    estimator = EstimatorLogic("r1", load_config().estimator)
+    estimator = EstimatorLogic("r1", load_config().estimator, instance_of(load_config()))
     estimates = [out for t, m in s.outputs if t == keys.TRANSITION for _, out in estimator.handle(t, m)]
     assert estimates[-1].observations["s0"] == 5 and estimator.nonconforming == 0
 

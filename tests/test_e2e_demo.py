@@ -12,7 +12,8 @@ import pytest
 
 pytest.importorskip("zenoh", reason="eclipse-zenoh is needed for radrv demo")
 
-from radrv.runtime.pdtmc_map import PARAMS
+from radrv.runtime.config import load_config
+from radrv.runtime.instance import instance_of
 from radrv.services.controller.scenario import load_scenario, model_params
 
 
@@ -25,7 +26,7 @@ def test_demo_runs_a_session_and_summarises_it(tmp_path: Path) -> None:
     assert "== robot r1: 3 dressing attempts started" in out
     truth = model_params(load_scenario("snag_prone").truth)
     rows = {m[1]: m for m in re.finditer(r"^(P\d+|p10)\s+(\d\.\d{3})\s+(\S+)", out, re.M)}
-    assert set(rows) == set(PARAMS)
+    assert set(rows) == set(instance_of(load_config()).params)
     for p, m in rows.items():
         assert 0 <= float(m[2]) <= 1
         assert m[3] == ("(policy)" if p not in truth else f"{truth[p]:.3f}")  # the hidden truth, shown

@@ -29,6 +29,7 @@ pytest.importorskip("zenoh", reason="eclipse-zenoh is needed for the end-to-end 
 from radrv import load_artifact
 from radrv.cli.demo import DemoOptions, DemoResult, run_session
 from radrv.runtime.config import load_config
+from radrv.runtime.instance import instance_of
 from radrv.runtime.messages import (
     Command,
     ControllerState,
@@ -36,7 +37,6 @@ from radrv.runtime.messages import (
     Transition,
     VerdictSet,
 )
-from radrv.runtime.pdtmc_map import BRANCHES
 from radrv.services.controller.scenario import load_scenario, snag_rate
 
 SCENARIO = Path(__file__).parent / "data" / "snag_prone_steady.toml"
@@ -101,8 +101,9 @@ def test_estimates_converge_to_the_hidden_probabilities(session: tuple[DemoResul
     per_segment = segment_truths(result)
     transitions = messages(result, Transition)
     # the estimator counted every observed branch the observer published: nothing lost on the way
-    for state in BRANCHES:
-        seen = sum(1 for t in transitions if t.src == state and any(b.dst == t.dst for b in BRANCHES[state]))
+    branches = instance_of(load_config()).branches
+    for state in branches:
+        seen = sum(1 for t in transitions if t.src == state and any(b.dst == t.dst for b in branches[state]))
         assert final.observations[f"s{state}"] == seen, state
     assert len(per_segment) == final.observations["s0"] >= 20
     for p in ("P9", "P2"):

@@ -10,12 +10,14 @@ import pytest
 from radrv.errors import RadrvError
 from radrv.runtime import keys
 from radrv.runtime.config import EstimatorSection, load_config
+from radrv.runtime.instance import instance_of
 from radrv.runtime.messages import Estimate, Transition
-from radrv.runtime.pdtmc_map import BRANCHES
 from radrv.services.estimator.bayes import EstimatorLogic
 
 PRIORS = {"P2": 0.3, "P3": 0.3, "P4": 0.6, "P5": 0.5, "P6": 0.45, "P7": 0.6, "P8": 0.3, "P9": 0.5,
           "p10": 0.5}
+
+INSTANCE = instance_of(load_config())
 
 
 def transition(src: int, dst: int, stamp_s: float = 0.0, seq: int = 0) -> Transition:
@@ -34,7 +36,7 @@ def feed(est: EstimatorLogic, steps: list[tuple[int, int, float]]) -> Estimate:
 
 
 def make(alpha: float, c0: float = 2.0, unit: str = "observations") -> EstimatorLogic:
-    return EstimatorLogic("r1", EstimatorSection(c0=c0, alpha=alpha, time_unit=unit, priors=PRIORS))
+    return EstimatorLogic("r1", EstimatorSection(c0=c0, alpha=alpha, time_unit=unit, priors=PRIORS), INSTANCE)
 
 
 def test_no_ageing_hand_computed() -> None:
@@ -102,8 +104,8 @@ def test_branches_of_a_state_stay_a_distribution() -> None:
     rng = random.Random(3)
     est = make(1.3, c0=5.0)
     for _ in range(500):
-        src = rng.choice(list(BRANCHES))
-        dst = rng.choice([b.dst for b in BRANCHES[src]])
+        src = rng.choice(list(INSTANCE.branches))
+        dst = rng.choice([b.dst for b in INSTANCE.branches[src]])
         est.handle(keys.TRANSITION, transition(src, dst))
     for state, belief in est.beliefs.items():
         estimate = belief.estimate(5.0)
@@ -157,14 +159,17 @@ def test_config_rejects_alpha_below_one_and_bad_priors(tmp_path) -> None:
     bad.write_text("[estimator]\nalpha = 0.9\n")
     with pytest.raises(RadrvError, match="alpha must be >= 1"):
         load_config(bad)
-    with pytest.raises(msgspec.ValidationError, match="s0"):
-        msgspec.convert({"priors": {**PRIORS, "P2": 0.6}}, EstimatorSection)
+    # a state's branches summing to more than one: the model instance knows which belong together
+    with pytest.raises(RadrvError, match=r"estimator.priors: the branches of dressingProcess \(s0\)"):
+        EstimatorLogic("r1", msgspec.convert({"priors": {**PRIORS, "P2": 0.6}}, EstimatorSection), INSTANCE)
+    with pytest.raises(RadrvError, match=r"estimator.priors: unknown parameter 'P1'"):
+        EstimatorLogic("r1", EstimatorSection(priors={**PRIORS, "P1": 0.4}), INSTANCE)
 
 
 def test_published_estimates_pass_the_wire_range_checks() -> None:
     # Priors summing to 1 up to the tolerance the configuration allows, and many updates.
     priors = {**PRIORS, "P5": 0.5, "P6": 0.5 + 5e-13}
-    est = EstimatorLogic("r1", EstimatorSection(c0=3.0, alpha=1.1, priors=priors))
+    est = EstimatorLogic("r1", EstimatorSection(c0=3.0, alpha=1.1, priors=priors), INSTANCE)
     rng = random.Random(5)
     published = est.tick(0)
     for _ in range(200):  # the abort branch is never observed: its prior alone must stay >= 0

@@ -5,11 +5,13 @@ from __future__ import annotations
 from typing import Any
 
 from radrv.runtime import keys
-from radrv.runtime.config import ObserverSection
+from radrv.runtime.config import ObserverSection, load_config
 from radrv.runtime.conformance import ConformanceMonitor
+from radrv.runtime.instance import instance_of
 from radrv.runtime.messages import ControllerState, TrajectoryProgress, Utterance, Vector3, Wrench
-from radrv.runtime.pdtmc_map import STATE_NAMES
 from radrv.services.observer.tracker import ObserverLogic
+
+INSTANCE = instance_of(load_config())
 
 
 class Script:
@@ -19,7 +21,7 @@ class Script:
     """
 
     def __init__(self, monitor: ConformanceMonitor | None = None) -> None:
-        self.obs = ObserverLogic("r1", ObserverSection(), monitor)
+        self.obs = ObserverLogic("r1", ObserverSection(), INSTANCE, monitor)
         self.outputs: list[Any] = []  # everything published, in order
         self.t = 0
         self.episode = 0
@@ -32,7 +34,7 @@ class Script:
         for top, out in self.obs.handle(topic, msg):
             self.outputs.append((top, out))
             if top == keys.TRANSITION:
-                assert (out.src_name, out.dst_name) == (STATE_NAMES[out.src], STATE_NAMES[out.dst])
+                assert (out.src_name, out.dst_name) == (INSTANCE.names[out.src], INSTANCE.names[out.dst])
                 self.transitions.append((out.src, out.dst))
                 self.causes.append(out.cause)
 

@@ -1,5 +1,5 @@
-"""The shipped defaults of the observer, estimator, adapter and simulation sections: the TOML file and
-the Structs agree, and every value in the file is documented."""
+"""The shipped defaults of every section: the TOML file and the Structs agree, every value in the file
+is documented, and a user file overrides them as documented."""
 
 from __future__ import annotations
 
@@ -11,13 +11,16 @@ import pytest
 from radrv.runtime.config import (
     AdapterSection,
     EstimatorSection,
+    ModelSection,
     ObserverSection,
     SimulationSection,
+    VerifierSection,
     default_toml,
+    load_config,
 )
 
-SECTIONS = {"observer": ObserverSection, "estimator": EstimatorSection, "adapter": AdapterSection,
-            "simulation": SimulationSection}
+SECTIONS = {"model": ModelSection, "observer": ObserverSection, "estimator": EstimatorSection,
+            "verifier": VerifierSection, "adapter": AdapterSection, "simulation": SimulationSection}
 
 
 @pytest.mark.parametrize("name", sorted(SECTIONS))
@@ -41,3 +44,13 @@ def test_every_value_is_commented(name: str) -> None:
             while key.match(lines[j]):
                 j -= 1
             assert lines[j].startswith("#"), lines[i]
+
+
+def test_a_user_file_overrides_values_and_replaces_the_abort_margins_whole(tmp_path) -> None:
+    path = tmp_path / "radrv.toml"
+    path.write_text("[estimator]\npriors = { P2 = 0.05, P9 = 0.9 }\n\n[adapter]\nabort_margins = {}\n")
+    cfg = load_config(path)
+    assert cfg.estimator.priors == {**EstimatorSection().priors, "P2": 0.05, "P9": 0.9}  # merged
+    assert cfg.adapter.abort_margins == {}  # no aborts, as written
+    path.write_text("[adapter]\nabort_margins = { H1 = 0.3 }\n")
+    assert load_config(path).adapter.abort_margins == {"H1": 0.3}

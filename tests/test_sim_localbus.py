@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import pytest
-from radrv.runtime.config import EstimatorSection
+from radrv.runtime.config import EstimatorSection, load_config
+from radrv.runtime.instance import instance_of
 from radrv.runtime.messages import Message
 from radrv.runtime.processor import LocalBus, Output, Processor, Topic
 from radrv.services.estimator.bayes import EstimatorLogic
@@ -50,7 +51,7 @@ def test_the_base_declares_every_hook_with_a_default() -> None:
 
 
 def test_run_ticks_on_the_grid_until_done_or_the_step_limit() -> None:
-    est = EstimatorLogic("r1", EstimatorSection())  # publishes the priors at its first tick
+    est = EstimatorLogic("r1", EstimatorSection(), instance_of(load_config()))  # priors at its first tick
     bus = LocalBus([est], record=True)
     seen: list[int] = []
     assert bus.run(2.5e6, lambda: len(seen) >= 3, 10, seen.append) == 3

@@ -98,7 +98,9 @@ def test_estimates_converge_to_the_hidden_truth(session) -> None:
     ctl, est, _ = session
     truth = ctl.truth()
     params = est.params()
-    from radrv.runtime.pdtmc_map import state_of_param
+    from radrv.runtime.instance import instance_of
+
+    state_of_param = instance_of(load_config()).state_of_param
 
     for name in ("P2", "P3", "P4", "P7", "P8", "P9", "p10"):
         n = est.beliefs[state_of_param(name)].count

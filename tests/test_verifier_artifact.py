@@ -55,7 +55,7 @@ def test_verdict_values_are_the_artifact_values(artifacts: tuple[Any, Any, Path]
 def test_what_if_matches_the_closed_forms_per_snag(artifacts: tuple[Any, Any, Path]) -> None:
     """Hand-derived per-snag success (services/verifier/logic.py) at the configured model instance."""
     main, what_if, _ = artifacts
-    logic = VerifierLogic(ArtifactEvaluator(main), VerifierSettings(samples=0),
+    logic = VerifierLogic(ArtifactEvaluator(main), VerifierSettings(samples=0, decision=("P5", "P6")),
                           what_if=ArtifactEvaluator(what_if))
     p = POINT
     got = logic.what_if(p)

@@ -11,6 +11,8 @@ from radrv.runtime import keys
 from radrv.runtime.messages import BranchPosterior, Estimate, VerdictSet
 from radrv.services.verifier.logic import PropertyInfo, VerifierLogic, VerifierSettings
 
+DECISION = ("P5", "P6")  # the shipped model's decision parameters (HRI, autonomous)
+
 
 class HandEvaluator:
     """Q = P2 (bound <= 0.3), R = P2 * P4 (bound >= 0.2), M = P5 + 2 * P6 (no bound)."""
@@ -113,7 +115,8 @@ class HandWhatIf:
 
 
 def test_what_if_keeps_the_learned_abort_share_in_both_choices() -> None:
-    logic = VerifierLogic(HandEvaluator(), VerifierSettings(samples=0), what_if=HandWhatIf())
+    logic = VerifierLogic(HandEvaluator(), VerifierSettings(samples=0, decision=DECISION),
+                          what_if=HandWhatIf())
     [(_, msg)] = logic.handle(keys.ESTIMATE, estimate())
     e = 1 - 0.5 - 0.3
     assert msg.what_if["abort_share"] == pytest.approx(e)
@@ -125,7 +128,8 @@ def test_what_if_keeps_the_learned_abort_share_in_both_choices() -> None:
 
 
 def test_warm_up_publishes_nothing_and_changes_no_state() -> None:
-    logic = VerifierLogic(HandEvaluator(), VerifierSettings(samples=100), what_if=HandWhatIf())
+    logic = VerifierLogic(HandEvaluator(), VerifierSettings(samples=100, decision=DECISION),
+                          what_if=HandWhatIf())
     logic.warm_up()
     assert logic.last is None and not logic.pending and logic.tick(0) == []
 

@@ -2,14 +2,17 @@
 
 The paper's adaptation mechanism. A standing command (``continue`` or ``compliant``) is re-sent every
 ``reissue_s`` so it never goes stale while the adapter lives; a violated guard bound makes it
-compliant (reduced speed and force), a severe one (``abort_margins``) aborts. When the controller
-stops at a snag and waits (mode ``mitigation``), the adapter compares the verifier's what-if values
-of mitigation success for "HRI now" and "autonomous now" and picks the better, or aborts when
-neither is good enough. Hysteresis: a guard trips below -enter_margin and clears above
-+leave_margin; compliant mode is held at least ``min_dwell_s``; the mitigation choice only changes
-for an advantage of ``choice_margin``. Every command names the property, value and bound that
-caused it, and its reason explains the command actually issued: a guard held by hysteresis says what
-value clears it, a compliant mode held for its dwell says so. Time is the message stamps' (and
+compliant (reduced speed and force). When the controller stops at a snag and waits (mode
+``mitigation``), the adapter aborts if a bound is severely violated (``abort_margins``), else
+compares the verifier's what-if values of mitigation success for "HRI now" and "autonomous now"
+and picks the better, or aborts when neither is good enough. Aborting at the decision is a branch
+of the model (s4 -> s8); aborting in the middle of dressing is not, and would leave no evidence
+to lift the next attempt's verdict (every attempt aborted at its start), so the adapter never
+does. Hysteresis: a guard trips below -enter_margin and clears above +leave_margin; compliant
+mode is held at least ``min_dwell_s``; the mitigation choice only changes for an advantage of
+``choice_margin``. Every command names the property, value and bound that caused it, and its
+reason explains the command actually issued: a guard held by hysteresis says what value clears
+it, a compliant mode held for its dwell says so. Time is the message stamps' (and
 tick's), so the same inputs give the same commands.
 
 Policies: ``adaptive`` (the above), ``fixed`` (always continue at nominal speed, always autonomous
@@ -36,7 +39,6 @@ from radrv.runtime.processor import Output, Processor, Topic
 WHAT_IF_HRI = "mitigation_success_hri"
 WHAT_IF_AUTONOMOUS = "mitigation_success_autonomous"
 _DISCOMFORT = ("discomfort", "pain")
-_RUNNING = ("nominal", "compliant", "mitigation", "hri", "autonomous")
 
 
 class Decision(NamedTuple):
@@ -104,8 +106,6 @@ class AdapterLogic(Processor):
         self.compliant_since: int | None = None
         self.discomfort_until = -1
         self.controller_mode = ""
-        self.episode = -1
-        self.aborted_episode = -2
         self.last_choice: CommandAction = config.default_mitigation
         self.hri_failures = 0  # requests the user could not answer, in the current snag
         self.history: list[Decision] = []  # every distinct decision, for the service's state query
@@ -149,10 +149,6 @@ class AdapterLogic(Processor):
                 continue
             was = self.tripped.get(v.name, False)
             self.tripped[v.name] = margin <= cfg.leave_margin if was else margin < -cfg.enter_margin
-        severe = self._severe()
-        if severe is not None and self.controller_mode in _RUNNING and self.aborted_episode != self.episode:
-            self.aborted_episode = self.episode
-            return [self._command(severe)]
         return self._update_standing()
 
     def _controller(self, st: ControllerState) -> list[Output]:
@@ -162,7 +158,6 @@ class AdapterLogic(Processor):
         elif st.mode in ("nominal", "compliant", "abort", "home"):
             self.hri_failures = 0
         self.controller_mode = st.mode
-        self.episode = st.episode
         return [self._command(self._mitigation())] if entering else []
 
     # -- decisions ---------------------------------------------------------------------------------
@@ -179,8 +174,8 @@ class AdapterLogic(Processor):
             v = self.verdicts.get(name)
             margin = None if v is None else margin_of(v)
             if v is not None and margin is not None and margin < -limit:
-                return Decision("abort", f"severe: {describe(v, margin)}, beyond the abort margin {limit:g}",
-                                v.name, v.value, v.bound)
+                return Decision("abort", f"snag, and severe: {describe(v, margin)}, beyond the abort margin "
+                                f"{limit:g}: abort rather than mitigate", v.name, v.value, v.bound)
         return None
 
     def _wanted(self) -> Decision:
@@ -227,6 +222,9 @@ class AdapterLogic(Processor):
         cfg = self.config
         if cfg.policy == "fixed":
             return Decision("autonomous", "fixed policy: always autonomous recovery")
+        severe = self._severe()
+        if severe is not None:
+            return severe
         hri, auto = self.what_if.get(WHAT_IF_HRI), self.what_if.get(WHAT_IF_AUTONOMOUS)
         if hri is None or auto is None:
             return Decision(cfg.default_mitigation,

@@ -17,8 +17,8 @@ from typing import Any
 
 from radrv.runtime import keys
 from radrv.runtime.config import EstimatorSection
+from radrv.runtime.instance import Branch, Instance, label
 from radrv.runtime.messages import BranchPosterior, Estimate, Message, Transition
-from radrv.runtime.pdtmc_map import BRANCHES, PARAMS, branch_index, state_label
 from radrv.runtime.processor import Output, Processor, Topic
 
 
@@ -57,10 +57,10 @@ class StateBelief:
         return [c0 * p0 + s for p0, s in zip(self.priors, self.sums, strict=True)]
 
 
-def _state_priors(priors: dict[str, float], state: int) -> tuple[float, ...]:
-    named = [priors[b.param] for b in BRANCHES[state] if b.param]
+def _state_priors(priors: dict[str, float], branches: tuple[Branch, ...]) -> tuple[float, ...]:
+    named = [priors[b.param] for b in branches if b.param]
     # The configuration allows the named priors to exceed 1 by rounding; the complement stays >= 0.
-    return tuple(priors[b.param] if b.param else max(0.0, 1.0 - sum(named)) for b in BRANCHES[state])
+    return tuple(priors[b.param] if b.param else max(0.0, 1.0 - sum(named)) for b in branches)
 
 
 class EstimatorLogic(Processor):
@@ -73,10 +73,13 @@ class EstimatorLogic(Processor):
     inputs: tuple[Topic, ...] = (keys.TRANSITION,)
     tick_period_s = 1.0
 
-    def __init__(self, robot: str, config: EstimatorSection) -> None:
+    def __init__(self, robot: str, config: EstimatorSection, instance: Instance) -> None:
         self.robot = keys.check_robot_id(robot)
+        instance.check_priors(config.priors)
         self.config = config
-        self.beliefs = {s: StateBelief(_state_priors(config.priors, s)) for s in BRANCHES}
+        self.instance = instance
+        self.beliefs = {s: StateBelief(_state_priors(config.priors, branches))
+                        for s, branches in instance.branches.items()}
         self.seq = 0
         self.published = False
         self.ignored = 0  # transitions that are not evidence for a parameter (deterministic ones)
@@ -93,7 +96,7 @@ class EstimatorLogic(Processor):
     def handle(self, topic: Topic, msg: Message) -> list[Output]:
         assert isinstance(msg, Transition)
         self.nonconforming += not msg.conforms
-        index = branch_index(msg.src, msg.dst)
+        index = self.instance.branch_index(msg.src, msg.dst)
         if index is None:
             self.ignored += 1
             return []
@@ -109,20 +112,21 @@ class EstimatorLogic(Processor):
     def params(self) -> dict[str, float]:
         out: dict[str, float] = {}
         for state, belief in self.beliefs.items():
-            for branch, p in zip(BRANCHES[state], belief.estimate(self.config.c0), strict=True):
+            for branch, p in zip(self.instance.branches[state], belief.estimate(self.config.c0), strict=True):
                 if branch.param:
                     out[branch.param] = p
-        return {p: out[p] for p in PARAMS}
+        return {p: out[p] for p in self.instance.params}
 
     def _estimate(self, stamp_ns: int) -> Output:
         self.published = True
+        branches = self.instance.branches
         posteriors = tuple(
-            BranchPosterior(state=s, targets=tuple(b.dst for b in BRANCHES[s]),
-                            params=tuple(b.param for b in BRANCHES[s]),
+            BranchPosterior(state=s, targets=tuple(b.dst for b in branches[s]),
+                            params=tuple(b.param for b in branches[s]),
                             alpha=tuple(belief.dirichlet(self.config.c0)))
             for s, belief in self.beliefs.items())
         msg = Estimate(robot=self.robot, stamp_ns=stamp_ns, seq=self.seq, params=self.params(),
-                       observations={state_label(s): b.count for s, b in self.beliefs.items()},
+                       observations={label(s): b.count for s, b in self.beliefs.items()},
                        posteriors=posteriors)
         self.seq += 1
         return keys.ESTIMATE, msg
@@ -134,17 +138,17 @@ class EstimatorLogic(Processor):
             "params": self.params(),
             "ignored": self.ignored,
             "nonconforming": self.nonconforming,
-            "beliefs": {state_label(s): {"sums": b.sums, "weight": b.weight, "count": b.count,
+            "beliefs": {label(s): {"sums": b.sums, "weight": b.weight, "count": b.count,
                                           "last_t": b.last_t} for s, b in self.beliefs.items()},
         }
 
     def restore(self, snap: dict[str, Any]) -> None:
         """Resume from ``snapshot()``; the priors stay those of the current configuration."""
         for s, belief in self.beliefs.items():
-            saved = snap["beliefs"][state_label(s)]
+            saved = snap["beliefs"][label(s)]
             sums = [float(x) for x in saved["sums"]]
             if len(sums) != len(belief.sums) or not all(math.isfinite(x) and x >= 0 for x in sums):
-                raise ValueError(f"snapshot beliefs.{state_label(s)}.sums: need {len(belief.sums)} "
+                raise ValueError(f"snapshot beliefs.{label(s)}.sums: need {len(belief.sums)} "
                                  "finite non-negative numbers")
             belief.sums = sums
             belief.weight = float(saved["weight"])

@@ -5,25 +5,23 @@ observable as a Transition (self-loops included: a segment done with no snag is 
 observer sees what a real one would: force samples, trajectory progress, the controller's published
 state and the chat; never the simulator's ground truth.
 
-Transitions and what makes them observable:
-  s0 -> s0 segment done with no event | s0 -> s1 snag suspected | s0 -> s2 escalation
-  s1 -> s1 segment done under monitoring | s1 -> s4 snag confirmed (force, or controller stops)
-  s1 -> s2 escalation | s0/s1 -> s3 trajectory complete
-     (an escalation is what the sensing missed and the user or the limits end: the hard force limit,
-     "stop", or the controller's abort on repeated reports of pain or discomfort; a report of pain
-     alone is an event, as the paper's low level only slows down on it, and the task goes on)
-  s4 -> s5/s6/s8 controller starts HRI / autonomous recovery / aborts
-  s5 -> s7 user freed it (chat or force) | s5 -> s4 user cannot help, or no answer (controller waits)
-     (an answer counts only if stamped after the request: the chat is its own publisher and arrives
-     late, so "I can't" to one request may come after the controller has asked again)
-  s6 -> s7 force back to baseline | s6 -> s6 a further attempt | s6 -> s8 abort
-  s7 -> s0 dressing resumes | s2, s8 -> ..., s3 -> s9, s8 -> s9 the robot moves home
-  s9 -> s9 one model step at home | s9 -> s0 a new dressing attempt starts
-The observer publishes what it sees, also steps the model cannot make (an abort commanded during
-dressing, s0/s1 -> s8; the controller's own abort of a snag not freed in time, s5 -> s8; autonomous
-recovery started while the user is asked, s5 -> s6; a trajectory completed at a snag): with a
-conformance monitor (``radrv.runtime.conformance``) each transition says whether the verified model
-can make it, and each one it cannot is also published on ``observer/conformance``.
+The observer recognises events in its inputs; the model instance's observation file
+(``rad_snag.observe.toml``) says which abstract step each event makes from which state, and an
+event with no rule for the current state moves nothing. The events:
+  snag_suspected, snag_detected, snag_cleared   excess force held above / below its thresholds
+  escalation      the hard force limit, the user's "stop", or the controller's abort on repeated
+                  reports of pain or discomfort (a report of pain alone only slows the robot down)
+  segment_done    a segment ended with no other step in it | trajectory_complete
+  help_given, cannot_help   the user's answer, counted only if said after the current state began
+                  (the chat is its own publisher and arrives late: "I can't" to one request may
+                  come after the controller has asked again)
+  mitigation, hri, autonomous, abort, home   the controller's mode, as it changes to it
+  attempt_failed  a further autonomous attempt | resumed  dressing again | new_episode
+The observer publishes what it sees, also steps the model cannot make (rules the observation file
+marks as such: an abort commanded during dressing, autonomous recovery started while the user is
+asked, a trajectory completed at a snag): with a conformance monitor
+(``radrv.runtime.conformance``) each transition says whether the verified model can make it, and
+each one it cannot is also published on ``observer/conformance``.
 """
 
 from __future__ import annotations
@@ -31,9 +29,11 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from radrv.errors import RadrvError
 from radrv.runtime import keys
 from radrv.runtime.config import ObserverSection
 from radrv.runtime.conformance import ConformanceMonitor
+from radrv.runtime.instance import Instance
 from radrv.runtime.messages import (
     Conformance,
     ControllerState,
@@ -44,24 +44,28 @@ from radrv.runtime.messages import (
     Utterance,
     Wrench,
 )
-from radrv.runtime.pdtmc_map import STATE_NAMES
 from radrv.runtime.processor import Output, Processor, Topic
 from radrv.services.observer.tagging import ForceTagger, classify
 
-DRESSING = (0, 1)
-SNAG = (4, 5, 6)  # a confirmed snag: the mitigation decision, HRI, autonomous recovery
+EVENTS = frozenset({
+    "snag_suspected", "snag_detected", "snag_cleared", "escalation", "segment_done", "trajectory_complete",
+    "help_given", "cannot_help", "mitigation", "hri", "autonomous", "attempt_failed", "abort", "home",
+    "resumed", "new_episode"})  # what the observer recognises; the observation file's rules say what they do
 _ESCALATING_REACTIONS = ("force_limit", "pain_abort", "discomfort_abort")
+_CAUSES = {"snag_cleared": "force_cleared", "home": "at_home", "hri": "hri_requested",
+           "autonomous": "autonomous_started", "mitigation": "controller_stopped"}  # an event's own cause
 
 
 class AbstractStateTracker:
     """The abstract state and the bookkeeping that turns events into exactly one step per segment."""
 
-    def __init__(self) -> None:
-        self.state = 0
+    def __init__(self, instance: Instance) -> None:
+        self.instance = instance
+        self.state = instance.initial
         self.seq = 0
         self.episode: int | None = None
-        self.segment_stepped = False  # this segment already made its s0/s1 step
-        self.attempt = 0  # last autonomous attempt number seen in s6
+        self.segment_stepped = False  # this segment already made its step out of a dressing state
+        self.attempt = 0  # last autonomous attempt number seen in autonomous recovery
         self.mode = ""
         self.entered_ns = 0  # stamp of the transition into the current state
 
@@ -69,12 +73,14 @@ class AbstractStateTracker:
         src = self.state
         self.state = dst
         self.entered_ns = stamp_ns
-        if src in DRESSING:
+        dressing = self.instance.dressing
+        if src in dressing:
             self.segment_stepped = True
-        if dst == 0 and src != 0:
+        elif dst in dressing:
             self.segment_stepped = False
+        name = self.instance.name
         msg = Transition(robot=robot, stamp_ns=stamp_ns, seq=self.seq, src=src, dst=dst,
-                         src_name=STATE_NAMES[src], dst_name=STATE_NAMES[dst], cause=cause, conforms=conforms)
+                         src_name=name(src), dst_name=name(dst), cause=cause, conforms=conforms)
         self.seq += 1
         return msg
 
@@ -85,12 +91,17 @@ class ObserverLogic(Processor):
     name = "observer"
     inputs: tuple[Topic, ...] = (keys.WRENCH, keys.TRAJECTORY, keys.CONTROLLER_STATE, keys.UTTERANCE)
 
-    def __init__(self, robot: str, config: ObserverSection,
+    def __init__(self, robot: str, config: ObserverSection, instance: Instance,
                  monitor: ConformanceMonitor | None = None) -> None:
         self.robot = keys.check_robot_id(robot)
+        unknown = sorted({event for event, _ in instance.rules} - EVENTS)
+        if unknown:
+            raise RadrvError(f"observation file: the observer recognises no event {unknown[0]!r} "
+                             f"(it does: {', '.join(sorted(EVENTS))})")
         self.config = config
         self.force = ForceTagger(config)
-        self.tracker = AbstractStateTracker()
+        self.tracker = AbstractStateTracker(instance)
+        self.rules = instance.rules
         self.monitor = monitor  # None: every step is taken to conform (nothing to check it against)
         self.events = 0
 
@@ -111,11 +122,22 @@ class ObserverLogic(Processor):
                                                       src=src, dst=dst, expected=expected, cause=cause)))
         return out
 
+    def _ruled(self, event: str) -> bool:
+        return (event, self.tracker.state) in self.rules
+
+    def _apply(self, event: str, stamp_ns: int, cause: str = "") -> list[Output]:
+        """The steps the rule for ``event`` in the current state makes (none without a rule)."""
+        rule = self.rules.get((event, self.tracker.state))
+        if rule is None:
+            return []
+        cause = rule.cause or cause or _CAUSES.get(event, event)
+        return [out for dst in rule.path for out in self._go(dst, stamp_ns, cause)]
+
     def _escalate(self, stamp_ns: int, cause: str) -> list[Output]:
-        if self.tracker.state not in DRESSING:
+        if not self._ruled("escalation"):
             return []
         return [self._event(stamp_ns, "escalation", "force" if cause == "hard_limit" else "chat",
-                            detail=cause), *self._go(2, stamp_ns, cause)]
+                            detail=cause), *self._apply("escalation", stamp_ns, cause)]
 
     # -- inputs --------------------------------------------------------------------------------
     def handle(self, topic: Topic, msg: Message) -> list[Output]:
@@ -135,18 +157,12 @@ class ObserverLogic(Processor):
         if not math.isfinite(magnitude):
             raise ValueError("force: components must be finite")
         out: list[Output] = []
-        state = self.tracker.state
         for ev in self.force.update(msg.stamp_ns, magnitude):
             out.append(self._event(msg.stamp_ns, ev.kind, "force", ev.excess_n))
-            state = self.tracker.state
-            if ev.kind == "snag_suspected" and state == 0:
-                out.extend(self._go(1, msg.stamp_ns, "snag_suspected"))
-            elif ev.kind == "snag_detected" and state == 1:
-                out.extend(self._go(4, msg.stamp_ns, "snag_detected"))
-            elif ev.kind == "hard_limit":
+            if ev.kind == "hard_limit":
                 out.extend(self._escalate(msg.stamp_ns, "hard_limit"))
-            elif ev.kind == "snag_cleared" and state in (5, 6):
-                out.extend(self._go(7, msg.stamp_ns, "force_cleared"))
+            else:
+                out.extend(self._apply(ev.kind, msg.stamp_ns))
         return out
 
     def _progress(self, msg: TrajectoryProgress) -> list[Output]:
@@ -154,25 +170,21 @@ class ObserverLogic(Processor):
         tr = self.tracker
         if msg.segment_done:
             out.append(self._event(msg.stamp_ns, "segment_done", "trajectory", float(msg.segment)))
-            if tr.state in DRESSING and not tr.segment_stepped:
-                out.extend(self._go(tr.state, msg.stamp_ns, "segment_done"))
+            if not tr.segment_stepped:
+                out.extend(self._apply("segment_done", msg.stamp_ns))
             tr.segment_stepped = False
-        if msg.complete and tr.state in (*DRESSING, *SNAG):  # at a snag: a step the model cannot make
+        if msg.complete and self._ruled("trajectory_complete"):
             out.append(self._event(msg.stamp_ns, "trajectory_complete", "trajectory"))
-            out.extend(self._go(3, msg.stamp_ns, "trajectory_complete"))
+            out.extend(self._apply("trajectory_complete", msg.stamp_ns))
         return out
 
     def _utterance(self, msg: Utterance) -> list[Output]:
         intent = classify(msg, self.config.intent_confidence)
         out = [self._event(msg.stamp_ns, intent.name, "chat", intent.confidence, msg.text)]
-        # An answer said no later than the current request answered an earlier one, already counted.
-        answers = self.tracker.state == 5 and msg.stamp_ns > self.tracker.entered_ns
         if intent.name == "stop":
             out.extend(self._escalate(msg.stamp_ns, intent.name))
-        elif intent.name == "help_given" and answers:
-            out.extend(self._go(7, msg.stamp_ns, "help_given"))
-        elif intent.name == "cannot_help" and answers:
-            out.extend(self._go(4, msg.stamp_ns, "cannot_help"))
+        elif intent.name in ("help_given", "cannot_help") and msg.stamp_ns > self.tracker.entered_ns:
+            out.extend(self._apply(intent.name, msg.stamp_ns))
         return out
 
     def _controller(self, msg: ControllerState) -> list[Output]:
@@ -184,45 +196,29 @@ class ObserverLogic(Processor):
         new_episode = tr.episode is not None and msg.episode > tr.episode
         tr.episode = msg.episode
         tr.mode = msg.mode
-        go = self._go
-        s, t, mode = tr.state, msg.stamp_ns, msg.mode
+        t, mode = msg.stamp_ns, msg.mode
         if mode == "abort":
-            if s in DRESSING and msg.reactive in _ESCALATING_REACTIONS:
+            if msg.reactive in _ESCALATING_REACTIONS:
                 out.extend(self._escalate(t, msg.reactive))
-                s = tr.state
-            if s != 8 and s not in (3, 7, 9):
-                out.extend(go(8, t, "commanded_abort" if s in DRESSING else "abort"))
-        elif mode == "home":
-            if s in (3, 8, 9):
-                out.extend(go(9, t, "at_home"))
-        elif mode == "mitigation":
-            if s == 0:
-                out.extend(go(1, t, "controller_stopped"))
-                s = 1
-            if s in (1, 5):
-                out.extend(go(4, t, "controller_stopped" if s == 1 else "no_answer"))
-        elif mode == "hri" and s == 4:
-            out.extend(go(5, t, "hri_requested"))
+            out.extend(self._apply("abort", t))
+        elif mode in ("home", "mitigation", "hri"):
+            out.extend(self._apply(mode, t))
         elif mode == "autonomous":
-            if s in (4, 5):  # from s5 (the user still asked) a step the model cannot make
+            if self._ruled("autonomous"):
                 tr.attempt = msg.attempt
-                out.extend(go(6, t, "autonomous_started"))
-            elif s == 6 and msg.attempt > tr.attempt:
+                out.extend(self._apply("autonomous", t))
+            elif msg.attempt > tr.attempt and self._ruled("attempt_failed"):
                 tr.attempt = msg.attempt
-                out.extend(go(6, t, "attempt_failed"))
+                out.extend(self._apply("attempt_failed", t))
         elif mode in ("nominal", "compliant"):
-            if s in (5, 6):
-                out.extend(go(7, t, "resumed"))
-                s = 7
-            if s == 7:
-                out.extend(go(0, t, "resumed"))
-            elif s == 9 and new_episode:
-                out.extend(go(0, t, "new_episode"))
+            out.extend(self._apply("resumed", t))
+            if new_episode:
+                out.extend(self._apply("new_episode", t))
         return out
 
     def snapshot(self) -> dict[str, Any]:
         tr = self.tracker
-        return {"state": tr.state, "state_name": STATE_NAMES[tr.state], "episode": tr.episode,
+        return {"state": tr.state, "state_name": tr.instance.name(tr.state), "episode": tr.episode,
                 "transitions": tr.seq, "events": self.events, "excess_n": self.force.excess,
                 "baseline_n": self.force.baseline, "controller_mode": tr.mode,
                 "nonconforming": self.monitor.violations if self.monitor is not None else None}

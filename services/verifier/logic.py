@@ -9,19 +9,17 @@ Why each number is there:
   so a replay gives the same confidences.
 - ``sensitive_to`` is the parameter with the largest ``|d value / d p|`` at the point.
 - ``what_if`` answers the adapter's question at a snag, "ask the user or try autonomously?". A
-  second artifact holds ``"mitigation": P=? [F s=7]`` and ``"snag": P=? [F s=4]``; the first is
-  evaluated twice with the decision parameters set: HRI now is ``P5 = 1 - e, P6 = 0``, autonomous
-  now is ``P5 = 0, P6 = 1 - e``, where ``e`` is the learned share of the abort branch at s4
-  (``1 - P5 - P6``, floored at ``min_abort``). Keeping the abort share makes the comparison fair
-  and non-degenerate: with ``e = 0`` and ``P8 < 1`` asking the user again and again succeeds with
-  probability 1, which is no information. Every path to s7 passes s4, whose first visit has
-  ``t = 0`` and whose future ignores ``time_step``, and reaching s4 does not depend on P5 or P6, so
-  ``P[F s=7] = P[F s=4] * P(success | at s4)``: the ratio is the success per snag, the number the
-  adapter compares with its thresholds. In the paper's model, where an abort sends the robot home
-  and a new attempt reaches s4 again with probability ``q = P[F s=4]`` (the retry counter ``t`` is
-  never reset, so autonomous recovery gets one series of ``MAX_TIME`` attempts per session), it is
-  ``(1-e)(1-P8) / (1 - (1-e)P8 - e q)`` for HRI and ``(1-e)(1-(1-P7)^MAX_TIME) / (1 - e q)`` for
-  autonomous recovery (tests/test_verifier_artifact.py checks the artifact against both).
+  second artifact holds ``"mitigation": P=? [s!=9 U s=7]`` and ``"snag": P=? [s!=9 U s=4]``; the
+  first is evaluated twice with the decision parameters (the instance's, read off the chain: P5
+  and P6 in the shipped model) set: HRI now is ``P5 = 1 - e, P6 = 0``, autonomous now is ``P5 =
+  0, P6 = 1 - e``, where ``e`` is the learned share of the abort branch at s4 (``1 - P5 - P6``,
+  floored at ``min_abort``). Keeping the abort share makes the comparison fair and
+  non-degenerate: with ``e = 0`` and ``P8 < 1`` asking the user again and again succeeds with
+  probability 1, which is no information. Every path to s7 passes s4, whose first visit in an
+  attempt has ``t = 0``, and reaching s4 does not depend on P5 or P6, so the ratio is the success
+  of the attempt's first snag, the number the adapter compares with its thresholds. An abort ends
+  the attempt, so it is ``(1-e)(1-P8) / (1 - (1-e)P8)`` for HRI and ``(1-e)(1-(1-P7)^MAX_TIME)``
+  for autonomous recovery (tests/test_verifier_artifact.py checks the artifact against both).
 """
 
 from __future__ import annotations
@@ -39,8 +37,6 @@ from radrv.runtime import keys
 from radrv.runtime.messages import Estimate, Message, Verdict, VerdictSet
 from radrv.runtime.processor import Job, Output, Processor, Topic
 
-DECISION_HRI = "P5"
-DECISION_AUTONOMOUS = "P6"
 WHAT_IF_PROPERTIES = {"mitigation", "snag"}
 Statistics = tuple[dict[str, float], dict[str, dict[str, float]]]  # confidences, gradients
 DEFERRED_TICK_S = 0.02  # in-process drivers: how soon a deferred confidence follows (bursts go first)
@@ -125,6 +121,8 @@ class VerifierSettings:
     min_abort: float = 0.01  # floor of the abort share e kept in the what-if choices
     fixed: Mapping[str, float] | None = None  # values of parameters the estimator does not provide
     defer_confidence: bool = True  # publish at once, confidences in a second set from the next tick
+    # the parameters of "HRI now" and "autonomous now" at the decision (the instance's); () no what-if
+    decision: tuple[str, ...] = ()
 
 
 class VerifierLogic(Processor):
@@ -291,16 +289,17 @@ class VerifierLogic(Processor):
 
     def what_if(self, point: Mapping[str, float]) -> dict[str, float]:
         """Mitigation success per snag if the adapter chose HRI now, or autonomous recovery now."""
-        ev = self.what_if_evaluator
-        if ev is None or DECISION_HRI not in ev.parameters or DECISION_AUTONOMOUS not in ev.parameters:
+        ev, decision = self.what_if_evaluator, self.settings.decision
+        if ev is None or len(decision) != 2 or not set(decision) <= set(ev.parameters):
             return {}
-        learned_abort = 1.0 - point[DECISION_HRI] - point[DECISION_AUTONOMOUS]
+        hri, autonomous = self.settings.decision
+        learned_abort = 1.0 - point[hri] - point[autonomous]
         e = min(1.0, max(self.settings.min_abort, learned_abort))
         choices = {"hri": (1.0 - e, 0.0), "autonomous": (0.0, 1.0 - e)}
         out: dict[str, float] = {}
         snag = math.nan
-        for choice, (p5, p6) in choices.items():
-            values = ev.evaluate({**point, DECISION_HRI: p5, DECISION_AUTONOMOUS: p6})
+        for choice, (p_hri, p_autonomous) in choices.items():
+            values = ev.evaluate({**point, hri: p_hri, autonomous: p_autonomous})
             snag = values["snag"]
             per_snag = values["mitigation"] / snag if snag else math.nan
             if math.isfinite(per_snag):
@@ -310,9 +309,10 @@ class VerifierLogic(Processor):
         return out
 
 
-def settings_from(section: Any) -> VerifierSettings:
-    """The [verifier] config section as settings (kept apart so tests need no config)."""
+def settings_from(section: Any, decision: tuple[str, str]) -> VerifierSettings:
+    """The [verifier] config section and the instance's decision parameters as settings (kept apart
+    so tests need no config)."""
     return VerifierSettings(samples=section.confidence_samples, seed=section.seed,
                             min_abort=section.min_abort, fixed=dict(section.fixed),
-                            defer_confidence=section.defer_confidence)
+                            defer_confidence=section.defer_confidence, decision=decision)
 

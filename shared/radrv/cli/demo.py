@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from radrv.runtime.instance import label
 from radrv.runtime.messages import (
     Command,
     Conformance,
@@ -133,14 +134,15 @@ def summary_lines(watcher: Watcher, truth: dict[str, float], compliant_truth: di
         out.append("")
         out.append(f"{'param':<6} {'estimate':>9} {'truth':>9} {'truth@compliant':>16}  observations")
         obs = v.estimate.observations if v.estimate else {}
-        from radrv.runtime.pdtmc_map import state_label, state_of_param
-
+        # each parameter's state, as the estimate's posteriors name them
+        posteriors = v.estimate.posteriors if v.estimate else ()
+        state_of = {p: post.state for post in posteriors for p in post.params}
         for p in sorted((v.estimate.params if v.estimate else {}) | truth):
             est = v.estimate.params.get(p) if v.estimate else None
             t = truth.get(p)
             tc = compliant_truth.get(p)
             same = tc is None or t is None or abs(tc - t) < 1e-12
-            n = obs.get(state_label(state_of_param(p)), 0)
+            n = obs.get(label(state_of[p]), 0) if p in state_of else 0
             t_text = _fmt(t) if t is not None else "(policy)"
             out.append(f"{p:<6} {_fmt(est):>9} {t_text:>9} {'' if same else _fmt(tc):>16}  {n}")
         out.append("")
@@ -287,7 +289,8 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     parser.add_argument("--scenario", default=d.scenario, help="simulation scenario (default %(default)s)")
     parser.add_argument("--robots", type=int, default=d.robots, help="robots in the session (default 1)")
     parser.add_argument("--seed", type=int, default=d.seed, help="simulation seed (default %(default)s)")
-    parser.add_argument("--config", metavar="FILE", help="TOML configuration passed to every service")
+    parser.add_argument("--config", metavar="FILE",
+                        help="TOML configuration passed to every service, or a shipped preset (paper-guard)")
     parser.add_argument("--listen", metavar="ENDPOINT",
                         help="router endpoint (default: a free loopback port, so it never clashes)")
     parser.add_argument("--timeout", type=float, default=d.timeout_s, help="give up after this many seconds")

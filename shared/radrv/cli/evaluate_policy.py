@@ -35,13 +35,17 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         help="sessions to run (default 20)")
     parser.add_argument("--policy", choices=POLICIES, default="adaptive",
                         help="adapter policy (default adaptive)")
+    parser.add_argument("--no-abort", action="store_true",
+                        help="the adaptive policy without its aborts on severe violations "
+                        "([adapter] abort_margins = {})")
     parser.add_argument("--seed", type=int, default=0, metavar="K",
                         help="session i uses world seed K+i (default 0)")
     parser.add_argument("--episodes", type=int, default=None, metavar="E",
                         help="dressing attempts per session (default: the scenario's)")
     parser.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ, metavar="HZ",
                         help=f"force samples per simulated second (default {DEFAULT_RATE_HZ:g})")
-    parser.add_argument("--config", metavar="FILE", help="TOML configuration overriding the defaults")
+    parser.add_argument("--config", metavar="FILE",
+                        help="TOML configuration overriding the defaults, or a shipped preset (paper-guard)")
     parser.add_argument("--calibration", action="store_true",
                         help="compare the world's per-attempt frequencies with the model's predictions at "
                         "the hidden truth and at the final estimates (with --policy fixed or none)")
@@ -80,10 +84,12 @@ def evaluate(pipeline: Pipeline, sessions: int, seed: int, episodes: int) -> dic
         per_session["escalation"].append(sum(r.escalated for r in records) / n)
         durations.append(sum(r.end_s - r.start_s for r in records if r.end_s is not None) / n)
     cfg = pipeline.cfg
+    aborts = bool(cfg.adapter.abort_margins) and pipeline.options.abort
     out: dict[str, Any] = {"policy": pipeline.options.policy or cfg.adapter.policy,
-                           "scenario": pipeline.scenario.name, "sessions": sessions,
-                           "episodes_per_session": episodes, "force_rate_hz": cfg.simulation.force_rate_hz,
-                           "seed": seed, "unfinished_episodes": unfinished}
+                           "aborts_on_verdicts": aborts, "scenario": pipeline.scenario.name,
+                           "sessions": sessions, "episodes_per_session": episodes,
+                           "force_rate_hz": cfg.simulation.force_rate_hz, "seed": seed,
+                           "unfinished_episodes": unfinished}
     for key, name in (("completion", "completion_rate"), ("abort", "abort_rate"),
                       ("escalation", "escalation_rate")):
         out[name], out[f"{name}_ci95"] = mean_ci(per_session[key], clip=True) if per_session[key] \
@@ -130,8 +136,9 @@ def run(args: argparse.Namespace) -> int:
         raise RadrvError("--sessions and --episodes must be at least 1")
     if not args.rate > 0:
         raise RadrvError("--rate must be positive")
-    pipeline = Pipeline(load_config(args.config), Options(policy=args.policy, confidences=False,
-                                                          scenario=args.scenario, rate_hz=args.rate))
+    pipeline = Pipeline(load_config(args.config), Options(policy=args.policy, abort=not args.no_abort,
+                                                          confidences=False, scenario=args.scenario,
+                                                          rate_hz=args.rate))
     if args.calibration:
         return _calibration(pipeline, args)
     episodes = args.episodes or pipeline.scenario.episodes
@@ -140,7 +147,8 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(summary))
         return 0
     last_seed = args.seed + args.sessions - 1
-    print(f"radrv evaluate: scenario {summary['scenario']}, policy {args.policy}, {args.sessions} sessions "
+    policy = f"{args.policy}{' without aborts' if args.policy == 'adaptive' and args.no_abort else ''}"
+    print(f"radrv evaluate: scenario {summary['scenario']}, policy {policy}, {args.sessions} sessions "
           f"x {episodes} attempts, {args.rate:g} Hz force samples, seeds {args.seed}..{last_seed}")
     print(f"{'':<28}{'mean':>9}   95% CI (over sessions)")
     print(_row("completion rate", summary["completion_rate"], summary["completion_rate_ci95"], ".3f"))

@@ -12,7 +12,8 @@ SERVICES = ("observer", "estimator", "verifier", "adapter", "controller")
 
 
 def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
-    parser.add_argument("--config", metavar="FILE", help="TOML configuration overriding the defaults")
+    parser.add_argument("--config", metavar="FILE",
+                        help="TOML configuration overriding the defaults, or a shipped preset (paper-guard)")
     parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                         help="Zenoh endpoint to connect to, e.g. tcp/router:7447 (repeatable; default: "
                         "[zenoh] connect, else tcp/127.0.0.1:7447)")

@@ -105,7 +105,8 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         help="simulation scenario (default: [simulation] scenario)")
     parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                         help="router endpoint (repeatable; default: [zenoh] router_listen)")
-    parser.add_argument("--config", metavar="FILE", help="TOML configuration passed to every service")
+    parser.add_argument("--config", metavar="FILE",
+                        help="TOML configuration passed to every service, or a shipped preset (paper-guard)")
     parser.add_argument("--speedup", type=float, default=1.0, help="simulated time per wall time (default 1)")
     parser.add_argument("--seed", type=int, default=None,
                         help="simulation seed: r1 gets SEED, r2 SEED + 1, ... (default: every controller "

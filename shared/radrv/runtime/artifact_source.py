@@ -14,7 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
 from importlib import resources
@@ -23,7 +23,6 @@ from typing import Any
 
 from radrv.errors import RadrvError
 from radrv.runtime.config import Config, VerifierSection
-from radrv.runtime.pdtmc_map import PARAMS
 
 ARTIFACT_SUFFIX = ".artifact.json"
 
@@ -66,9 +65,17 @@ def settings_from(cfg: Config, properties: str) -> CompileSettings:
     for what, path in (("model", model), ("properties", Path(properties))):
         if not path.is_file():
             raise RadrvError(f"[verifier] {what}: no such file {path}")
-    params = tuple(section.parameters) or PARAMS
     constants = {k: _constant(v) for k, v in cfg.compile_constants().items()}
+    params = tuple(section.parameters) or open_parameters(model, list(constants))
     return CompileSettings(model, Path(properties), params, constants)
+
+
+def open_parameters(model_path: Path, fixed: Sequence[str]) -> tuple[str, ...]:
+    """The model's undefined constants that ``fixed`` gives no value: the parameters left open."""
+    from radrv.prism import load_model
+
+    return tuple(c.name for c in load_model(str(model_path)).constants
+                 if c.value is None and c.name not in fixed)
 
 
 def cache_dir(section: VerifierSection) -> Path:

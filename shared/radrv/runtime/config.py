@@ -63,18 +63,8 @@ class EstimatorSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True)
             raise ValueError("c0 must be positive")
         if self.alpha < 1:
             raise ValueError("alpha must be >= 1")
-        from radrv.runtime.pdtmc_map import BRANCHES, PARAMS
-
-        unknown = sorted(set(self.priors) - set(PARAMS))
-        if unknown:
-            raise ValueError(f"priors: unknown parameter {unknown[0]!r} (known: {', '.join(PARAMS)})")
-        for state, branches in BRANCHES.items():
-            given = [self.priors.get(b.param, 0.0) for b in branches if b.param]
-            if any(not 0 <= p <= 1 for p in given) or sum(given) > 1 + 1e-12:
-                raise ValueError(f"priors of s{state}'s branches must be in [0, 1] and sum to <= 1")
-        missing = sorted(set(PARAMS) - set(self.priors))
-        if missing:
-            raise ValueError(f"priors: missing parameter {missing[0]!r}")
+        if any(not 0 <= p <= 1 for p in self.priors.values()):
+            raise ValueError("priors must be probabilities (each branch's sum is checked against the model)")
 
 
 # The model instance's structural constants: [model] field -> the PRISM constant it sets. World,
@@ -87,6 +77,7 @@ class ModelSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
 
     trajectory_steps: int = 4  # trajectory segments per dressing attempt (MAX_TIME_TRAJECTORY)
     retry_budget: int = 3  # failed autonomous attempts per snag before abort (MAX_TIME)
+    observation: str = ""  # how the observer sees the model; "": the shipped rad_snag.observe.toml
 
     def __post_init__(self) -> None:
         if self.trajectory_steps < 1 or self.retry_budget < 1:
@@ -128,7 +119,8 @@ class AdapterSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     enter_margin: float = 0.0  # a guard trips when its margin falls below -enter_margin ...
     leave_margin: float = 0.02  # ... and clears only when the margin rises above +leave_margin
     min_dwell_s: float = 5.0  # least time in compliant mode before going back to nominal
-    abort_margins: dict[str, float] = {}  # property -> margin below -value that aborts the task at once
+    # property -> margin below -value that aborts at the next snag (H3: expected escalation cost > C_S8)
+    abort_margins: dict[str, float] = msgspec.field(default_factory=lambda: {"H3": 4.7})
     nominal_speed: float = 1.0  # speed scale of "continue"
     nominal_force_n: float = 30.0  # force limit of "continue" (excess newtons)
     compliant_speed: float = 0.5  # speed scale of "compliant"
@@ -223,11 +215,18 @@ class Config(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
         return {**self.verifier.constants, **self.model.constants()}
 
 
-def merge_tables(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+# Tables whose keys are a choice, not values of fixed keys: a user's table replaces the default whole
+# (``abort_margins = {}`` means no aborts, not "the defaults and nothing more").
+WHOLE = {("adapter", "abort_margins")}
+
+
+def merge_tables(base: dict[str, Any], over: dict[str, Any], where: tuple[str, ...] = ()) -> dict[str, Any]:
     """``over`` on top of ``base``, table by table: a user file overrides single values, not sections."""
     out = dict(base)
     for k, v in over.items():
-        out[k] = merge_tables(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        path = (*where, k)
+        nested = isinstance(v, dict) and isinstance(out.get(k), dict) and path not in WHOLE
+        out[k] = merge_tables(out[k], v, path) if nested else v
     return out
 
 
@@ -239,10 +238,15 @@ def default_toml() -> str:
 MOVED = {("simulation", "max_attempts"): "model.retry_budget"}
 
 
+PRESETS = ("paper-guard",)  # shipped configuration files, by name (radrv/data/config/<name>.toml)
+
+
 def load_config(path: str | Path | None = None) -> Config:
-    """The shipped defaults, overridden by ``path`` when given."""
+    """The shipped defaults, overridden by ``path`` (a file, or a shipped preset's name) when given."""
     data = tomllib.loads(default_toml())
     where = "default.toml"
+    if path is not None and str(path) in PRESETS:
+        path = Path(str(resources.files("radrv").joinpath(f"data/config/{path}.toml")))
     if path is not None:
         where = str(path)
         try:

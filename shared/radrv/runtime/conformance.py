@@ -8,18 +8,14 @@ its counters do not allow, such as more trajectory segments than ``MAX_TIME_TRAJ
 violation. The set then starts again from every model state with ``s = j``, so one violation does
 not hide the next.
 
-The chain is built with the parameters left open (rational functions), so a branch exists when its
-probability is not identically zero: the structure holds for every parameter value.
+The chain (``radrv.runtime.instance``) is built with the parameters left open (rational
+functions), so a branch exists when its probability is not identically zero: the structure holds
+for every parameter value.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from fractions import Fraction
-from pathlib import Path
-
-from radrv.errors import RadrvError
 
 
 @dataclass(frozen=True)
@@ -32,22 +28,6 @@ class Shape:
 
     def states_at(self, abstract: int) -> frozenset[int]:
         return frozenset(k for k, a in enumerate(self.abstract) if a == abstract)
-
-
-def model_shape(model_path: Path, constants: Mapping[str, int | Fraction], parameters: Sequence[str],
-                variable: str = "s") -> Shape:
-    """The shape of ``model_path`` with ``constants`` fixed and ``parameters`` left open."""
-    from radrv.param.ratfunc import Ring
-    from radrv.prism import build_dtmc, load_model
-
-    model = load_model(str(model_path))
-    dtmc = build_dtmc(model, dict(constants), parameters=Ring(list(parameters)).gens())
-    if variable not in dtmc.variables:
-        raise RadrvError(f"{model_path}: no variable {variable!r} to observe the model through "
-                         f"(it has {', '.join(dtmc.variables)})")
-    column = dtmc.variables.index(variable)
-    return Shape(abstract=tuple(state[column] for state in dtmc.states),
-                 successors=tuple(tuple(row) for row in dtmc.rows), initial=frozenset(dtmc.initial))
 
 
 class ConformanceMonitor:
