@@ -9,7 +9,9 @@ from pathlib import Path
 import msgspec
 import pytest
 from radrv.errors import RadrvError
-from radrv.runtime.config import ModelSection, load_config
+from radrv.runtime import keys
+from radrv.runtime.artifact_source import shipped
+from radrv.runtime.config import Config, ModelSection, load_config
 from radrv.runtime.conformance import ConformanceMonitor
 from radrv.services.controller.scenario import load_scenario
 from radrv.services.pipeline import Options, Pipeline
@@ -78,3 +80,83 @@ def test_the_old_key_for_the_retry_budget_is_refused(tmp_path: Path) -> None:
     path.write_text("[simulation]\nmax_attempts = 5\n")
     with pytest.raises(RadrvError, match=r"simulation.max_attempts is now model.retry_budget"):
         load_config(path)
+
+
+# The appendix's branch table, by hand from models/rad_snag.pm (Appendix A): state -> (target,
+# parameter) in command order, "" for the complement.
+APPENDIX_BRANCHES = {
+    0: ((0, "P9"), (1, "P2"), (2, "")), 1: ((1, "P3"), (4, "P4"), (2, "")),
+    4: ((5, "P5"), (6, "P6"), (8, "")), 5: ((4, "P8"), (7, "")), 6: ((7, "P7"), (6, "")),
+    9: ((9, "p10"), (0, "")),
+}
+
+
+def variant(model: str, steps: int, retries: int, **verifier: str) -> Config:
+    """The defaults with another model, trajectory length and retry budget: configuration only."""
+    cfg = load_config()
+    return msgspec.structs.replace(cfg, model=ModelSection(trajectory_steps=steps, retry_budget=retries),
+                                   verifier=msgspec.structs.replace(cfg.verifier, model=str(shipped(model)),
+                                                                    **verifier))
+
+
+def test_the_branch_table_is_read_off_the_chain() -> None:
+    from radrv.runtime.instance import instance_of
+
+    for model in ("rad_snag_runtime.pm", "rad_snag.pm"):
+        inst = instance_of(variant(model, 3, 3))
+        assert {s: tuple(tuple(b) for b in bs) for s, bs in inst.branches.items()} == APPENDIX_BRANCHES
+        assert inst.params == ("P9", "P2", "P3", "P4", "P5", "P6", "P8", "P7", "p10")
+        assert inst.decision == ("P5", "P6") and inst.initial == 0 and inst.dressing == {0, 1}
+        assert inst.names[4] == "mitigationStrategy" and inst.branch_index(6, 6) == 1
+    # a parameter fixed by a constant is no branch to learn: s9 is deterministic without p10
+    cfg = load_config()
+    cfg = msgspec.structs.replace(cfg, verifier=msgspec.structs.replace(
+        cfg.verifier, constants={**cfg.verifier.constants, "p10": 0.25}))
+    assert 9 not in instance_of(cfg).branches and "p10" not in instance_of(cfg).params
+
+
+def test_a_variant_runs_with_configuration_changes_only(tmp_path: Path) -> None:
+    """Another trajectory length and retry budget, and the appendix's model: the whole closed loop
+    runs, every observed step conforms but the ones the model lacks, and the estimator learns."""
+    for model, steps, retries in (("rad_snag_runtime.pm", 6, 2), ("rad_snag.pm", 3, 3)):
+        cfg = variant(model, steps, retries, cache_dir=str(tmp_path))
+        loop = Pipeline(cfg, Options(scenario="nominal", seed=1, rate_hz=50.0)).closed_loop("r1", record=True)
+        records = loop.run(3)
+        assert len(records) == 3
+        steps_seen = [m for t, m in loop.bus.log if t == keys.TRANSITION]
+        segments = [m for m in steps_seen if m.src == 0 and m.dst == 0]
+        assert len(segments) >= 3 * (steps - 2)
+        assert loop.estimator.instance.params and loop.estimator.beliefs[0].count == len(
+            [m for m in steps_seen if m.src == 0 and m.dst in (0, 1, 2)])
+        verdicts = [m for t, m in loop.bus.log if t == keys.VERDICT]
+        assert verdicts and all(v.value is not None for v in verdicts[-1].verdicts if v.name == "H1")
+
+
+@pytest.mark.parametrize(("edit", "message"), [
+    (('to = ["snagMitigated"]', 'to = ["snagFreed"]'), r"rule\[\d+\]\.to: 'snagFreed' is not a state"),
+    (('on = "cannot_help"', 'on = "help_given"'),
+     r"rule\[\d+\]: a second rule for 'help_given' in requestHRI"),
+    (("moveHome = 9\n", "moveHome = 19\n"), r"states: no name for s = 9"),
+    (('variable = "s"', 'variable = "stage"'), r"variable: the model .* has no variable 'stage'"),
+])
+def test_a_broken_observation_file_is_refused_naming_the_place(tmp_path: Path, edit: tuple[str, str],
+                                                              message: str) -> None:
+    from radrv.runtime.instance import OBSERVATION, instance_of
+
+    path = tmp_path / "broken.observe.toml"
+    path.write_text(shipped(OBSERVATION).read_text().replace(*edit, 1))
+    cfg = load_config()
+    cfg = msgspec.structs.replace(cfg, model=msgspec.structs.replace(cfg.model, observation=str(path)))
+    with pytest.raises(RadrvError, match=f"{path}: {message}"):
+        instance_of(cfg)
+
+
+def test_an_event_the_observer_does_not_recognise_is_refused(tmp_path: Path) -> None:
+    from radrv.runtime.instance import OBSERVATION
+
+    path = tmp_path / "typo.observe.toml"
+    path.write_text(shipped(OBSERVATION).read_text().replace('on = "snag_detected"', 'on = "snag_detectd"'))
+    cfg = load_config()
+    cfg = msgspec.structs.replace(cfg, model=msgspec.structs.replace(cfg.model, observation=str(path)))
+    with pytest.raises(RadrvError, match="recognises no event 'snag_detectd'"):
+        Pipeline(cfg).observer("r1")

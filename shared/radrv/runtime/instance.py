@@ -3,11 +3,11 @@
 Observer, estimator and verifier agree through one ``Instance`` on which observed step ``s_i ->
 s_j`` is evidence for which parameter. That table is read off the built parametric chain (the
 verifier's model, constants and open parameters): a branch whose probability is one parameter is
-evidence for it, and the one other branch of a state is its complement; a state whose rows are all
-deterministic is not learnt. A model variant thus brings its own table. The names of the abstract
-states, their roles and the observer's event -> transition rules come from the observation file
-(``radrv/data/models/rad_snag.observe.toml`` by default): they say how the world is seen, which
-the chain cannot.
+evidence for it, and the one other branch of a state is its complement; a state whose rows name no
+parameter (deterministic, or numbers) is not learnt. A model variant thus brings its own table.
+The names of the abstract states, their roles and the observer's event -> transition rules come
+from the observation file (``radrv/data/models/rad_snag.observe.toml`` by default): they say how
+the world is seen, which the chain cannot.
 """
 
 from __future__ import annotations
@@ -136,9 +136,9 @@ def _branch_table(rows: Sequence[Mapping[int, Any]], abstract: Sequence[int], pa
     """Per abstract state, its branches: the same in every model state with a parametric row."""
     table: dict[int, tuple[Branch, ...]] = {}
     for i, row in enumerate(rows):
-        if len(row) < 2:
-            continue  # deterministic: no evidence in it
         named = [(abstract[j], _parameter(p, parameters)) for j, p in row.items()]
+        if not any(param for _, param in named):
+            continue  # deterministic, or fixed numbers: nothing to learn
         if sum(not param for _, param in named) > 1 or len({dst for dst, _ in named}) < len(named):
             where = abstract[i]
             raise RadrvError(f"{model}: the branches of s={where} are not one parameter each and a "

@@ -18,7 +18,7 @@ ENCODING = "application/json"
 NonNegInt = Annotated[int, msgspec.Meta(ge=0)]
 NonNeg = Annotated[float, msgspec.Meta(ge=0)]
 Probability = Annotated[float, msgspec.Meta(ge=0, le=1)]
-StateIndex = Annotated[int, msgspec.Meta(ge=0, le=9)]
+StateIndex = NonNegInt  # an abstract state: the model instance says which exist (runtime/instance.py)
 
 
 class Message(msgspec.Struct, kw_only=True, frozen=True):
