@@ -119,3 +119,33 @@ def test_unwritable_cache_still_gives_an_artifact(tmp_path: Path) -> None:
     artifact, _, info = verifier_artifacts(sec, lambda _lvl, ev, **_k: events.append(ev))
     assert info["requirements"]["source"] == "compiled" and "cache_unwritable" in events
     assert math.isfinite(artifact.evaluate(POINT)["H1"])
+
+
+def test_the_shipped_verifier_is_checked_on_the_shipped_region_and_exact_outside_it(tmp_path: Path) -> None:
+    """rad_snag.toml's box is where compile proved the chain well defined; the nominal world's P9
+    (0.92) and P4 (0.65) lie outside it, and the closed forms still equal the numeric checker there."""
+    from fractions import Fraction
+
+    from radrv.check.engine import Checker
+    from radrv.check.linear import Exact
+    from radrv.param.settings import shipped_settings
+    from radrv.prism import build_dtmc, load_model, load_properties
+    from radrv.runtime.artifact_source import MODEL, REQUIREMENTS
+
+    cfg = section(tmp_path, properties="")
+    main, _, _ = verifier_artifacts(cfg, quiet)
+    box = shipped_settings().region
+    assert main.region == {p: (float(r[0]), float(r[1])) for p, r in box.items() if r is not None}
+    point = {"P2": "0.072", "P3": "0.3", "P4": "0.65", "P5": "0", "P6": "0.99", "P7": "0.7", "P8": "0.15",
+             "P9": "0.92", "p10": "0.3"}
+    logic = VerifierLogic(ArtifactEvaluator(main), VerifierSettings(samples=0))
+    vs = logic.handle(keys.ESTIMATE, Estimate(robot="r1", stamp_ns=1, seq=1, observations={},
+                                              params={k: float(v) for k, v in point.items()}))[0][1]
+    # the world's P9 and P4, and the policy's P5 = 0 and P6 = 0.99
+    assert set(vs.outside_region) == {"P9", "P4", "P5", "P6"}
+    model = load_model(str(shipped(MODEL)))
+    exact = {k: Fraction(v) for k, v in point.items()}
+    checker = Checker(build_dtmc(model, {**cfg.compile_constants(), **exact}), Exact())
+    for prop in load_properties(str(shipped(REQUIREMENTS)), model):
+        got = {v.name: v.value for v in vs.verdicts}[prop.name]
+        assert got == pytest.approx(float(checker.check(prop).value), rel=1e-12), prop.name

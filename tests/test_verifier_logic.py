@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ class HandEvaluator:
     """Q = P2 (bound <= 0.3), R = P2 * P4 (bound >= 0.2), M = P5 + 2 * P6 (no bound)."""
 
     parameters = ("P2", "P4", "P5", "P6")
+    region: ClassVar[dict[str, tuple[float, float]]] = {"P2": (0.0, 0.5)}  # R's range only
     properties = (
         PropertyInfo("Q", "P=? [ X s=1 ]", "<=", 0.3),
         PropertyInfo("R", "P=? [ F s=4 ]", ">=", 0.2),
@@ -173,3 +175,13 @@ def test_a_forked_confidence_process_gives_the_same_numbers() -> None:
         child.close()
     with pytest.raises(RuntimeError, match="gone"):
         child(msg, point)
+
+
+def test_an_estimate_outside_the_checked_region_is_marked_and_still_evaluated() -> None:
+    logic = VerifierLogic(HandEvaluator(), VerifierSettings(samples=0))
+    inside = logic.handle(keys.ESTIMATE, estimate())[0][1]
+    outside_msg = Estimate(robot="r1", stamp_ns=1, seq=4, observations={},
+                           params={"P2": 0.7, "P4": 0.5, "P5": 0.5, "P6": 0.3})
+    outside = logic.handle(keys.ESTIMATE, outside_msg)[0][1]
+    assert inside.outside_region == () and outside.outside_region == ("P2",)
+    assert verdicts([(keys.VERDICT, outside)])["Q"].value == pytest.approx(0.7)

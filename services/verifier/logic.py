@@ -55,6 +55,7 @@ class Evaluator(Protocol):
 
     parameters: tuple[str, ...]
     properties: tuple[PropertyInfo, ...]
+    region: Mapping[str, tuple[float, float]]  # the checked range of each parameter that has one
 
     def evaluate(self, point: Mapping[str, float]) -> dict[str, float]:
         """Every property's value at ``point`` (``inf`` where infinite, ``nan`` where undefined)."""
@@ -83,6 +84,7 @@ class ArtifactEvaluator:
     def __init__(self, artifact: Any) -> None:
         self.artifact = artifact
         self.parameters: tuple[str, ...] = tuple(artifact.parameters)
+        self.region: Mapping[str, tuple[float, float]] = dict(artifact.region)
         self.properties: tuple[PropertyInfo, ...] = tuple(
             PropertyInfo(p.key, p.text, p.bound[0] if p.bound else "", p.bound[1] if p.bound else None)
             for p in artifact.properties)
@@ -178,9 +180,10 @@ class VerifierLogic(Processor):
             self.skipped[str(msg.seq)] = f"no value for {', '.join(missing)}"
             return []
         defer = self.settings.defer_confidence and self.settings.samples > 0 and bool(msg.posteriors)
+        outside = tuple(p for p, (low, high) in self.evaluator.region.items() if not low <= point[p] <= high)
         verdicts = VerdictSet(robot=msg.robot, stamp_ns=msg.stamp_ns, estimate_seq=msg.seq,
                               verdicts=tuple(self._verdicts(point)), what_if=self.what_if(point),
-                              confidence_pending=defer)
+                              confidence_pending=defer, outside_region=outside)
         if defer:
             self.pending.append((msg, point, verdicts))
         else:

@@ -52,6 +52,7 @@ class RobotView:
     reasons: dict[str, str] = field(default_factory=dict)  # action -> its latest reason
     verdict_history: dict[str, list[bool | None]] = field(default_factory=dict)
     values: dict[str, list[float | None]] = field(default_factory=dict)
+    outside_region: Counter[str] = field(default_factory=Counter)  # parameters outside the checked box
     messages: list[tuple[tuple[str, str], Message]] = field(default_factory=list)
 
 
@@ -86,6 +87,7 @@ class Watcher:
             view.verdicts = msg
             if msg.confidence_pending:
                 return  # the same verdicts follow with their confidences: count those
+            view.outside_region.update(msg.outside_region)
             for v in msg.verdicts:
                 view.verdict_history.setdefault(v.name, []).append(v.satisfied)
                 view.values.setdefault(v.name, []).append(v.value)
@@ -146,14 +148,18 @@ def summary_lines(watcher: Watcher, truth: dict[str, float], compliant_truth: di
             t_text = _fmt(t) if t is not None else "(policy)"
             out.append(f"{p:<6} {_fmt(est):>9} {t_text:>9} {'' if same else _fmt(tc):>16}  {n}")
         out.append("")
-        out.append(f"{'verdict':<11} {'checks':>6} {'held':>5} {'violated':>8} {'first':>8} {'last':>8}")
+        out.append(f"{'verdict':<15} {'checks':>6} {'held':>5} {'violated':>8} {'first':>8} {'last':>8}")
         for name, hist in v.verdict_history.items():
             vals = v.values[name]
             bounded = any(h is not None for h in hist)
             held = str(sum(1 for h in hist if h)) if bounded else "-"
             violated = str(sum(1 for h in hist if h is False)) if bounded else "-"
             first, last = _fmt(vals[0]), _fmt(vals[-1])
-            out.append(f"{name:<11} {len(hist):>6} {held:>5} {violated:>8} {first:>8} {last:>8}")
+            out.append(f"{name:<15} {len(hist):>6} {held:>5} {violated:>8} {first:>8} {last:>8}")
+        if v.outside_region:
+            params = ", ".join(f"{p} x{n}" for p, n in sorted(v.outside_region.items()))
+            out.append(f"estimates outside the region compile checked (evaluated exactly all the same): "
+                       f"{params}")
         out.append("")
         if v.nonconforming:
             total = sum(v.nonconforming.values())

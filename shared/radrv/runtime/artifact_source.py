@@ -33,12 +33,14 @@ class CompileSettings:
     properties: Path
     parameters: tuple[str, ...]
     constants: dict[str, int | Fraction]
+    region: dict[str, tuple[Fraction, Fraction] | None]  # per parameter, its checked range (or None)
 
     def key(self) -> str:
         """Hash of every input of the compile: a change in any of them means a new artifact."""
         h = hashlib.sha256()
+        region = {p: None if r is None else [str(r[0]), str(r[1])] for p, r in self.region.items()}
         for part in (self.model.read_bytes(), self.properties.read_bytes(),
-                     json.dumps(list(self.parameters)).encode(),
+                     json.dumps(list(self.parameters)).encode(), json.dumps(region).encode(),
                      json.dumps({k: str(v) for k, v in sorted(self.constants.items())}).encode()):
             h.update(len(part).to_bytes(8, "big"))
             h.update(part)
@@ -67,7 +69,22 @@ def settings_from(cfg: Config, properties: str) -> CompileSettings:
             raise RadrvError(f"[verifier] {what}: no such file {path}")
     constants = {k: _constant(v) for k, v in cfg.compile_constants().items()}
     params = tuple(section.parameters) or open_parameters(model, list(constants))
-    return CompileSettings(model, Path(properties), params, constants)
+    return CompileSettings(model, Path(properties), params, constants, checked_region(section.region, params))
+
+
+def checked_region(text: str, params: Sequence[str]) -> dict[str, tuple[Fraction, Fraction] | None]:
+    """Each parameter's checked range: from ``text`` (PRISM's -param spelling), the shipped
+    rad_snag.toml's when empty, none at all for "none"."""
+    from radrv.param.settings import shipped_settings
+    from radrv.prism import parse_param_ranges
+
+    if text == "none":
+        return dict.fromkeys(params)
+    try:
+        ranges = parse_param_ranges(text) if text else shipped_settings().region
+    except RadrvError as err:
+        raise RadrvError(f"[verifier] region: {err.message}") from err
+    return {p: ranges.get(p) for p in params}
 
 
 def open_parameters(model_path: Path, fixed: Sequence[str]) -> tuple[str, ...]:
@@ -107,8 +124,7 @@ def obtain(settings: CompileSettings, cache: Path, log: Callable[..., None],
             log("warning", "cache_unreadable", path=str(path), error=str(err))
     log("info", "compiling", model=str(settings.model), properties=str(settings.properties),
         parameters=list(settings.parameters))
-    artifact = compile_properties(settings.model, settings.properties, list(settings.parameters),
-                                  settings.constants)
+    artifact = compile_properties(settings.model, settings.properties, settings.region, settings.constants)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{os.getpid()}.tmp")

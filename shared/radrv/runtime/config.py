@@ -99,6 +99,7 @@ class VerifierSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     defer_confidence: bool = True
     min_abort: float = 0.01
     parameters: list[str] = []
+    region: str = ""  # where compile proves the chain well defined; "": rad_snag.toml's, "none": nowhere
     constants: dict[str, int | float] = msgspec.field(default_factory=lambda: {
         "C_S2": 10, "C_S8": 5, "R_S7": 10, "BASE_REWARD_S3": 20})
     fixed: dict[str, float] = {}

@@ -162,6 +162,9 @@ class VerdictSet(Message, kw_only=True, frozen=True):
     # True on the fast first set for an estimate: the same set with confidences follows
     confidence_pending: bool = False
     # e.g. {"mitigation_success_hri": 0.9, "mitigation_success_autonomous": 0.7}
+    # the parameters whose estimate lies outside the region compile checked the chain on (the values
+    # are exact there too, if not proven so symbolically)
+    outside_region: tuple[str, ...] = ()
 
 
 CommandAction = Literal["continue", "compliant", "hri", "autonomous", "abort"]
