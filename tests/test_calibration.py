@@ -28,11 +28,15 @@ def point(**over: float) -> dict[str, float]:
 
 
 def test_predictions_on_hand_computed_cases() -> None:
-    pipeline = Pipeline(load_config(), Options(scenario="nominal"))  # 8 segments, 3 autonomous attempts
+    cfg = load_config()
+    pipeline = Pipeline(cfg, Options(scenario="nominal"))  # [model]: 4 segments, 3 autonomous attempts
     calm = predictions(pipeline, point(P2=0.0, P9=1.0))
     assert calm["abort"] == 0 and calm["escalation"] == 0 and calm["completion"] == pytest.approx(1)
     doomed = predictions(pipeline, point(P2=0.0, P9=0.0))  # the first segment escalates, unseen
     assert doomed["escalation"] == pytest.approx(1) and doomed["abort"] == pytest.approx(1)
+    # no snag is ever seen: each of the trajectory's segments escalates with 1 - P9
+    unseen = predictions(pipeline, point(P2=0.0, P9=0.9))
+    assert unseen["escalation"] == pytest.approx(1 - 0.9**cfg.model.trajectory_steps)
     # a snag freed only autonomously, each attempt succeeding with 1/2, three attempts
     assert predictions(pipeline, point())["mitigation_success"] == pytest.approx(1 - 0.5**3)
 
