@@ -1,7 +1,7 @@
 """The layering holds: every import of every module, read from the source (imports inside functions
 and ``importlib.import_module("...")`` included), goes to its own layer or a lower one.
 
-    radrv.errors  <  radrv.prism, radrv.dtmc  <  radrv.check, radrv.param  <  radrv.runtime,
+    radrv.errors, radrv.tomlfile  <  radrv.prism, radrv.dtmc  <  radrv.check, radrv.param  <  radrv.runtime,
     radrv.record  <  the services (radrv.services.<name>)  <  their composition and its in-process
     drivers (radrv.services.pipeline, .sessions, .calibration)  <  radrv.cli
 
@@ -18,7 +18,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("radrv.errors",),
+    ("radrv.errors", "radrv.tomlfile"),
     ("radrv.prism", "radrv.dtmc"),
     ("radrv.check", "radrv.param"),
     ("radrv.runtime", "radrv.record"),

@@ -3,12 +3,12 @@ so the shipped defaults (``radrv/data/models/rad_snag.toml``) are one file, not 
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
 
 from radrv.errors import RadrvError
+from radrv.tomlfile import read_toml
 
 
 @dataclass(frozen=True)
@@ -24,12 +24,7 @@ def load_settings(path: str | Path) -> Settings:
     from radrv.prism import parse_const_assignments, parse_param_ranges
 
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except OSError as err:
-        raise RadrvError(f"cannot read settings {path}: {err.strerror}") from None
-    except tomllib.TOMLDecodeError as err:
-        raise RadrvError(f"{path}: {err}") from None
+    data = read_toml(path, "settings")
     for key in ("model", "properties", "param", "const"):
         if not isinstance(data.get(key), str):
             raise RadrvError(f"{path}: {key}: expected a string")

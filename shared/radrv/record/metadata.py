@@ -118,12 +118,7 @@ def with_overrides(config: Config, overrides: dict[str, Any], where: str) -> Con
 
 def override_file(config: Config, path: str | Path) -> Config:
     """``config`` with the values of a TOML file on top (``replay --check --config FILE``)."""
-    import tomllib
+    from radrv.tomlfile import read_toml
 
-    try:
-        data = tomllib.loads(Path(path).read_text())
-    except OSError as err:
-        raise RadrvError(f"cannot read configuration {path}: {err.strerror}") from err
-    except tomllib.TOMLDecodeError as err:
-        raise RadrvError(f"{path}: {err}") from err
+    data = read_toml(path, "configuration")
     return with_overrides(config, data, str(path))

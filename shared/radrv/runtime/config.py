@@ -15,6 +15,7 @@ from typing import Any, Literal
 import msgspec
 
 from radrv.errors import RadrvError
+from radrv.tomlfile import read_toml
 
 
 class ZenohSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
@@ -250,17 +251,12 @@ def load_config(path: str | Path | None = None) -> Config:
         path = Path(str(resources.files("radrv").joinpath(f"data/config/{path}.toml")))
     if path is not None:
         where = str(path)
-        try:
-            user = tomllib.loads(Path(path).read_text())
-            for (section, key), now in MOVED.items():
-                if key in user.get(section, {}):
-                    raise RadrvError(f"{path}: {section}.{key} is now {now} (one value for the world, the "
-                                     "controller and the verifier)")
-            data = merge_tables(data, user)
-        except OSError as err:
-            raise RadrvError(f"cannot read configuration {path}: {err.strerror}") from err
-        except tomllib.TOMLDecodeError as err:
-            raise RadrvError(f"{path}: {err}") from err
+        user = read_toml(path, "configuration")
+        for (section, key), now in MOVED.items():
+            if key in user.get(section, {}):
+                raise RadrvError(f"{path}: {section}.{key} is now {now} (one value for the world, the "
+                                 "controller and the verifier)")
+        data = merge_tables(data, user)
     try:
         return msgspec.convert(data, Config)
     except msgspec.ValidationError as err:

@@ -13,7 +13,6 @@ the world is seen, which the chain cannot.
 from __future__ import annotations
 
 import functools
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
@@ -24,6 +23,7 @@ from radrv.errors import RadrvError
 from radrv.runtime.artifact_source import properties_by_role, settings_from, shipped
 from radrv.runtime.config import Config
 from radrv.runtime.conformance import Shape
+from radrv.tomlfile import read_toml
 
 OBSERVATION = "rad_snag.observe.toml"  # the shipped observation file, for both shipped models
 
@@ -173,12 +173,7 @@ def _decision(seen: dict[str, Any], branches: Mapping[int, tuple[Branch, ...]],
 
 def _read_observation(path: Path) -> dict[str, Any]:
     """The observation file, checked: every name a state, every (event, state) ruled once."""
-    try:
-        data = tomllib.loads(path.read_text())
-    except OSError as err:
-        raise RadrvError(f"cannot read the observation file {path}: {err.strerror}") from err
-    except tomllib.TOMLDecodeError as err:
-        raise RadrvError(f"{path}: {err}") from err
+    data = read_toml(path, "the observation file")
 
     def field(table: dict[str, Any], key: str, kind: type, where: str) -> Any:
         value = table.get(key)
