@@ -90,3 +90,16 @@ def test_every_message_of_a_session_survives_the_wire() -> None:
             assert decode(encode(msg), TOPIC_TYPES[topic]) == msg
         except msgspec.ValidationError as err:  # pragma: no cover - the failure message
             pytest.fail(f"{'/'.join(topic)}: {err}: {msg}")
+
+
+def test_compare_runs_the_three_policies_on_the_same_sessions(capsys) -> None:
+    assert main(["evaluate", "--compare", "--scenario", "snag-prone", "--sessions", "2", "--episodes", "2",
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    rows = {r["label"]: r for r in out["comparison"]}
+    assert list(rows) == ["fixed", "adaptive without aborts", "adaptive"] and out["scenario"] == "snag_prone"
+    assert [r["aborts_on_verdicts"] for r in rows.values()] == [False, False, True]
+    assert rows["fixed"]["policy"] == "fixed" and rows["adaptive"]["policy"] == "adaptive"
+    for r in rows.values():  # each attempt ends in exactly one of completion and abort
+        assert r["abort_rate"] + r["completion_rate"] == pytest.approx(1)
+        assert r["sessions"] == 2 and r["episodes_per_session"] == 2

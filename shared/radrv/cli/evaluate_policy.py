@@ -38,6 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     parser.add_argument("--no-abort", action="store_true",
                         help="the adaptive policy without its aborts on severe violations "
                         "([adapter] abort_margins = {})")
+    parser.add_argument("--compare", action="store_true",
+                        help="run the policy comparison instead of one policy: fixed, adaptive without "
+                        "aborts, adaptive (same sessions, same seeds), one row each")
     parser.add_argument("--seed", type=int, default=0, metavar="K",
                         help="session i uses world seed K+i (default 0)")
     parser.add_argument("--episodes", type=int, default=None, metavar="E",
@@ -84,8 +87,9 @@ def evaluate(pipeline: Pipeline, sessions: int, seed: int, episodes: int) -> dic
         per_session["escalation"].append(sum(r.escalated for r in records) / n)
         durations.append(sum(r.end_s - r.start_s for r in records if r.end_s is not None) / n)
     cfg = pipeline.cfg
-    aborts = bool(cfg.adapter.abort_margins) and pipeline.options.abort
-    out: dict[str, Any] = {"policy": pipeline.options.policy or cfg.adapter.policy,
+    policy = pipeline.options.policy or cfg.adapter.policy
+    aborts = policy == "adaptive" and bool(cfg.adapter.abort_margins) and pipeline.options.abort
+    out: dict[str, Any] = {"policy": policy,
                            "aborts_on_verdicts": aborts, "scenario": pipeline.scenario.name,
                            "sessions": sessions, "episodes_per_session": episodes,
                            "force_rate_hz": cfg.simulation.force_rate_hz, "seed": seed,
@@ -127,6 +131,33 @@ def _calibration(pipeline: Pipeline, args: argparse.Namespace) -> int:
     return 0
 
 
+COMPARED = (("fixed", "fixed", True), ("adaptive without aborts", "adaptive", False),
+            ("adaptive", "adaptive", True))  # (label, policy, aborts on verdicts)
+
+
+def _interval(summary: dict[str, Any], key: str, fmt: str) -> str:
+    ci = summary[f"{key}_ci95"]
+    return f"{summary[key]:{fmt}} [{ci[0]:{fmt}}, {ci[1]:{fmt}}]" if ci else f"{summary[key]:{fmt}}"
+
+
+def _compare(pipeline_of: Any, args: argparse.Namespace, episodes: int) -> int:
+    rows = [(label, evaluate(pipeline_of(policy, abort), args.sessions, args.seed, episodes))
+            for label, policy, abort in COMPARED]
+    if args.json:
+        print(json.dumps({"scenario": rows[0][1]["scenario"], "comparison": [
+            {"label": label, **summary} for label, summary in rows]}))
+        return 0
+    print(f"radrv evaluate --compare: scenario {rows[0][1]['scenario']}, {args.sessions} sessions x "
+          f"{episodes} attempts per policy, seeds {args.seed}..{args.seed + args.sessions - 1}; "
+          "mean [95% CI over sessions]")
+    print(f"{'policy':<25}{'abort':<22}{'escalation':<22}{'completion':<22}{'duration (s)':<20}")
+    for label, s in rows:
+        rates = "".join(f"{_interval(s, key, '.3f'):<22}" for key in ("abort_rate", "escalation_rate",
+                                                                       "completion_rate"))
+        print(f"{label:<25}{rates}{_interval(s, 'mean_duration_s', '.1f')}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from radrv.errors import RadrvError
     from radrv.runtime.config import load_config
@@ -136,12 +167,18 @@ def run(args: argparse.Namespace) -> int:
         raise RadrvError("--sessions and --episodes must be at least 1")
     if not args.rate > 0:
         raise RadrvError("--rate must be positive")
-    pipeline = Pipeline(load_config(args.config), Options(policy=args.policy, abort=not args.no_abort,
-                                                          confidences=False, scenario=args.scenario,
-                                                          rate_hz=args.rate))
+    cfg = load_config(args.config)
+
+    def pipeline_of(policy: str, abort: bool) -> Pipeline:
+        return Pipeline(cfg, Options(policy=policy, abort=abort, confidences=False, scenario=args.scenario,
+                                     rate_hz=args.rate))
+
+    pipeline = pipeline_of(args.policy, not args.no_abort)
     if args.calibration:
         return _calibration(pipeline, args)
     episodes = args.episodes or pipeline.scenario.episodes
+    if args.compare:
+        return _compare(pipeline_of, args, episodes)
     summary = evaluate(pipeline, args.sessions, args.seed, episodes)
     if args.json:
         print(json.dumps(summary))
