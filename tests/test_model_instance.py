@@ -160,3 +160,38 @@ def test_an_event_the_observer_does_not_recognise_is_refused(tmp_path: Path) -> 
     cfg = msgspec.structs.replace(cfg, model=msgspec.structs.replace(cfg.model, observation=str(path)))
     with pytest.raises(RadrvError, match="recognises no event 'snag_detectd'"):
         Pipeline(cfg).observer("r1")
+
+
+def test_no_abstract_state_is_a_dead_end_for_the_observer() -> None:
+    """From every state some event leads back to dressing, so the observer follows the world
+    whatever it does (and reports what the model cannot explain), never stuck while it goes on."""
+    from radrv.runtime.instance import instance_of
+
+    inst = instance_of(load_config())
+    step: dict[int, set[int]] = {}
+    for (_event, src), rule in inst.rules.items():
+        step.setdefault(src, set()).add(rule.path[-1])
+    for state in inst.names:
+        seen, todo = {state}, [state]
+        while todo:
+            for nxt in step.get(todo.pop(), ()):
+                if nxt not in seen:
+                    seen.add(nxt)
+                    todo.append(nxt)
+        assert inst.initial in seen, inst.names[state]
+
+
+def test_an_escalation_the_controller_does_not_abort_does_not_stick_the_observer() -> None:
+    """A hard force peak with no abort after it (a robot whose limits are elsewhere): the model says
+    an escalation ends in an abort, so what follows is reported as non-conforming, and tracked."""
+    from radrv.runtime.conformance import ConformanceMonitor
+    from radrv.runtime.instance import instance_of
+    from test_observer_tracker import Script
+
+    inst = instance_of(load_config())
+    s = Script(ConformanceMonitor(inst.shape)).mode("nominal").force(40, 0.2).force(0, 1)
+    s.segment_done().segment_done().segment_done().segment_done(complete=True)
+    s.mode("home").mode("nominal", episode=1).force(0, 1).segment_done()
+    assert s.transitions == [(0, 2), (2, 3), (3, 9), (9, 0), (0, 0)]
+    violations = [(m.src, m.dst) for t, m in s.outputs if t == keys.CONFORMANCE]
+    assert violations == [(2, 3)]
