@@ -19,7 +19,8 @@ event with no rule for the current state moves nothing. The events:
   attempt_failed  a further autonomous attempt | resumed  dressing again | new_episode
 The observer publishes what it sees, also steps the model cannot make (rules the observation file
 marks as such: an abort commanded during dressing, autonomous recovery started while the user is
-asked, a trajectory completed at a snag): with a conformance monitor
+asked, a trajectory completed at a snag, an escalation the controller does not abort; no state is
+a dead end while the world goes on): with a conformance monitor
 (``radrv.runtime.conformance``) each transition says whether the verified model can make it, and
 each one it cannot is also published on ``observer/conformance``.
 """
