@@ -8,11 +8,12 @@ run: ``pain_slowdown = 1``), and each quantity's observed frequency, with its
 truth at that speed and (b) at the estimator's final estimates (the mean over sessions). The model is
 the one the verifier checks (by default the runtime's instance, ``rad_snag_runtime.pm``) with the
 [model] trajectory length and retry budget the world runs;
-the mitigation choice (P5, P6) is the policy's: always the one mitigation it uses.
+the mitigation choice (the decision parameters, P5 and P6) is the policy's: always the one
+mitigation it uses. The states the quantities are about are the observation file's roles.
 
 Per attempt, from a fresh start until the robot is home: ``abort`` ``P[s!=9 U s=8]``, ``escalation``
 (undetected) ``P[s!=9 U s=2]``, ``completion`` ``P[s!=9 U s=3]``; per snag the robot stopped at,
-``mitigation_success`` ``P[s!=8 U s=7]`` from the decision state with no attempt used.
+``mitigation_success`` ``P[s!=9 U s=7] / P[s!=9 U s=4]``, the verifier's what-if ratio.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from radrv.errors import RadrvError
 from radrv.services.pipeline import Pipeline
 
 Z99 = 2.5758293035489004
-PER_ATTEMPT = {"abort": "s=8", "escalation": "s=2", "completion": "s=3"}
+PER_ATTEMPT = {"abort": "abort", "escalation": "escalation", "completion": "complete"}  # quantity: role
 QUANTITIES = (*PER_ATTEMPT, "mitigation_success")
 
 
@@ -43,13 +44,20 @@ def wilson(k: int, n: int, z: float = Z99) -> list[float]:
 
 
 @functools.cache
-def _model(path: str) -> tuple[Any, tuple[Any, ...]]:
-    """The model and the four queries, parsed once (calibration evaluates a point per session)."""
+def _model(path: str, text: str) -> tuple[Any, tuple[Any, ...]]:
+    """The model and the queries, parsed once (calibration evaluates a point per session)."""
     from radrv.prism import load_model, parse_properties
 
     model = load_model(path)
-    text = "".join(f"P=? [ s!=9 U {target} ];" for target in PER_ATTEMPT.values()) + "P=? [ s!=8 U s=7 ];"
     return model, tuple(parse_properties(text, None, model))
+
+
+def _queries(pipeline: Pipeline) -> str:
+    """Per attempt (until home): reaching each outcome's state, the mitigated and the decision state."""
+    inst = pipeline.instance
+    v, roles = inst.variable, inst.roles
+    targets = [*(roles[role] for role in PER_ATTEMPT.values()), roles["mitigated"], roles["decision"]]
+    return "".join(f"P=? [ {v}!={roles['home']} U {v}={target} ];" for target in targets)
 
 
 def predictions(pipeline: Pipeline, point: Mapping[str, float]) -> dict[str, float]:
@@ -57,22 +65,18 @@ def predictions(pipeline: Pipeline, point: Mapping[str, float]) -> dict[str, flo
     from radrv.check.engine import Checker
     from radrv.check.linear import Floating
     from radrv.prism import build_dtmc
-    from radrv.prism.ast import ProbQuery
     from radrv.runtime.artifact_source import properties_by_role, settings_from
 
     cfg = pipeline.cfg
     verified = settings_from(cfg, properties_by_role(cfg.verifier)["requirements"]).model
-    model, (*attempt, mitigation) = _model(str(verified))
-    constants = cfg.compile_constants()
+    model, queries = _model(str(verified), _queries(pipeline))
     exact = {k: Fraction(str(v)) for k, v in point.items()}
-    dtmc = build_dtmc(model, {**constants, **exact})
-    checker = Checker(dtmc, Floating())
-    out = {name: float(checker.check(prop).value) for name, prop in zip(PER_ATTEMPT, attempt, strict=True)}
-    s, t = dtmc.variables.index("s"), dtmc.variables.index("t")
-    at_snag = next((k for k, v in enumerate(dtmc.states) if v[s] == 4 and v[t] == 0), None)
-    assert isinstance(mitigation.expr, ProbQuery)
-    values = checker.values(mitigation.expr)
-    out["mitigation_success"] = math.nan if at_snag is None else float(values[at_snag])  # no snag, ever
+    checker = Checker(build_dtmc(model, {**cfg.compile_constants(), **exact}), Floating())
+    *attempt, mitigated, snag = (float(checker.check(q).value) for q in queries)
+    out = dict(zip(PER_ATTEMPT, attempt, strict=True))
+    # every path to a mitigation passes the decision, whose first visit in an attempt starts a fresh
+    # snag, and each snag starts the same way: the ratio is the success per snag
+    out["mitigation_success"] = mitigated / snag if snag else math.nan  # no snag, ever
     return out
 
 
@@ -94,7 +98,8 @@ def calibrate(pipeline: Pipeline, attempts: int, seed: int) -> dict[str, Any]:
                             pipeline.log)
     mode, speed = ("nominal", 1.0) if policy == "fixed" else ("compliant", sim.compliant_speed)
     choice = "autonomous" if policy == "fixed" else sim.default_mitigation
-    decision = {"P5": 1.0, "P6": 0.0} if choice == "hri" else {"P5": 0.0, "P6": 1.0}
+    hri, autonomous = pipeline.instance.decision
+    decision = {hri: 1.0, autonomous: 0.0} if choice == "hri" else {hri: 0.0, autonomous: 1.0}
     records: list[Any] = []
     estimates: list[dict[str, float]] = []
     session = seed

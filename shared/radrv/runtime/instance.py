@@ -26,6 +26,7 @@ from radrv.runtime.conformance import Shape
 from radrv.tomlfile import read_toml
 
 OBSERVATION = "rad_snag.observe.toml"  # the shipped observation file, for both shipped models
+ROLES = ("decision", "hri", "autonomous", "home", "abort", "complete", "escalation", "mitigated")
 
 
 class Branch(NamedTuple):
@@ -48,6 +49,8 @@ class Instance:
     dressing: frozenset[int]  # states in which trajectory segments advance
     decision: tuple[str, str]  # the parameters of "HRI now" and "autonomous now" at the decision
     rules: Mapping[tuple[str, int], Rule]  # (event, state) -> what it does
+    variable: str  # the model variable the abstract state is
+    roles: Mapping[str, int]  # decision, hri, autonomous, home, abort, complete, escalation, mitigated
 
     def name(self, state: int) -> str:
         return self.names.get(state, label(state))
@@ -128,7 +131,8 @@ def build_instance(model: Path, constants: Mapping[str, int | Fraction], paramet
     if len(initial) != 1:
         raise RadrvError(f"{model}: the initial states differ in {variable} ({sorted(initial)})")
     return Instance(names=seen["names"], branches=branches, params=params, shape=shape,
-                    initial=initial.pop(), dressing=seen["dressing"], decision=decision, rules=seen["rules"])
+                    initial=initial.pop(), dressing=seen["dressing"], decision=decision, rules=seen["rules"],
+                    variable=variable, roles=seen["roles"])
 
 
 def _branch_table(rows: Sequence[Mapping[int, Any]], abstract: Sequence[int], parameters: set[str],
@@ -163,7 +167,8 @@ def _parameter(probability: Any, parameters: set[str]) -> str:
 
 def _decision(seen: dict[str, Any], branches: Mapping[int, tuple[Branch, ...]],
               where: Path) -> tuple[str, str]:
-    state, hri, autonomous = seen["decision"]
+    roles = seen["roles"]
+    state, hri, autonomous = roles["decision"], roles["hri"], roles["autonomous"]
     by_dst = {b.dst: b.param for b in branches.get(state, ())}
     if not by_dst.get(hri) or not by_dst.get(autonomous):
         raise RadrvError(f"{where}: roles: the decision state's branches to hri and autonomous must each "
@@ -193,8 +198,7 @@ def _read_observation(path: Path) -> dict[str, Any]:
 
     roles = field(data, "roles", dict, "")
     dressing = frozenset(state(n, "roles.dressing") for n in field(roles, "dressing", list, "roles."))
-    decision = tuple(state(field(roles, k, str, "roles."), f"roles.{k}")
-                     for k in ("decision", "hri", "autonomous"))
+    single = {k: state(field(roles, k, str, "roles."), f"roles.{k}") for k in ROLES}
     rules: dict[tuple[str, int], Rule] = {}
     for k, rule in enumerate(field(data, "rule", list, "")):
         where = f"rule[{k}]"
@@ -212,4 +216,4 @@ def _read_observation(path: Path) -> dict[str, Any]:
             rules[key] = Rule(path_, cause)
     names = {v: k for k, v in states.items()}
     return {"variable": field(data, "variable", str, ""), "names": dict(sorted(names.items())),
-            "dressing": dressing, "decision": decision, "rules": rules}
+            "dressing": dressing, "roles": single, "rules": rules}
