@@ -294,3 +294,36 @@ def test_the_papers_example_guard_is_a_shipped_preset() -> None:
     a.handle(keys.VERDICT, risk(5.0, 0.85))
     out = commands(a.handle(keys.CONTROLLER_STATE, state(6.0, "mitigation")))
     assert [c.action for c in out] == ["abort"] and out[0].property == "escalation_risk"
+
+
+def test_a_lost_dependency_makes_it_compliant_at_once_then_stops_then_resumes_with_a_dwell() -> None:
+    a = adapter(min_dwell_s=2.0, dependency_stop_s=5.0)
+    a.handle(keys.CONTROLLER_STATE, state(0.0, "nominal"))
+    assert [c.action for c in commands(a.handle(keys.VERDICT, verdicts(1.0, 0.05)))] == ["continue"]
+    assert a.dependency("estimator", True, round(1.5 * S)) == []  # first seen: nothing was lost
+    [lost] = commands(a.dependency("estimator", False, 2 * S))
+    assert lost.action == "compliant" and "estimator lost" in lost.reason and lost.stamp_ns == 2 * S
+    # fresh verdicts from before the loss change nothing while it lasts
+    assert commands(a.handle(keys.VERDICT, verdicts(3.0, 0.05))) == []
+    assert commands(a.tick(round(6.9 * S)))[0].action == "compliant"  # re-sent
+    [stop] = commands(a.tick(7 * S))
+    assert stop.action == "abort" and "controlled stop" in stop.reason
+    [back] = commands(a.dependency("estimator", True, 9 * S))
+    assert back.action == "compliant" and "estimator back after 7.0 s" in back.reason
+    assert reissued(a, 10.0).action == "compliant"  # the dwell counts from the return
+    assert [c.action for c in commands(a.tick(round(11.1 * S)))] == ["continue"]
+
+
+def test_a_lost_verifier_at_a_snag_leaves_the_choice_to_the_default() -> None:
+    a = adapter(default_mitigation="autonomous")
+    a.handle(keys.VERDICT, verdicts(0.0, 0.05, what_if={"mitigation_success_hri": 0.9,
+                                                        "mitigation_success_autonomous": 0.5}))
+    a.dependency("verifier", False, S)
+    [c] = commands(a.handle(keys.CONTROLLER_STATE, state(1.0, "mitigation")))
+    assert c.action == "autonomous" and "verifier lost" in c.reason
+
+
+def test_the_fixed_policy_depends_on_nothing() -> None:
+    a = adapter(policy="fixed")
+    a.handle(keys.CONTROLLER_STATE, state(0.0, "nominal"))
+    assert a.dependency("verifier", False, S) == []

@@ -202,3 +202,45 @@ def test_bad_scenarios_are_reported_with_their_place(tmp_path) -> None:
         load_scenario(str(bad))
     with pytest.raises(msgspec.ValidationError, match="snag"):
         msgspec.convert({**msgspec.structs.asdict(load_scenario("nominal").truth), "snag": 2.0}, Truth)
+
+
+def test_a_lost_adapter_is_a_silent_one_and_an_abort_in_force_holds_the_robot_home() -> None:
+    ctl = controller(scenario(snag=0.0), seed=1)
+    run(ctl, 1.0)
+    go = Command(robot="r1", stamp_ns=ctl.now_ns, seq=1, action="continue", reason="test", speed_scale=1.0,
+                 force_limit_n=30.0, valid_for_s=1.0)
+    ctl.handle(keys.COMMAND, go)
+    assert ctl._set_point()[0] == "nominal"
+    out = ctl.dependency("adapter", False, ctl.now_ns)
+    states = [m for t, m in out if t == keys.CONTROLLER_STATE]
+    assert ctl._set_point()[0] == "compliant" and states and states[-1].speed_scale == SIM.compliant_speed
+    # the validity runs on the controller's own clock: a command stamped long ago is valid on arrival
+    late = msgspec.structs.replace(go, seq=2, stamp_ns=0)
+    ctl.handle(keys.COMMAND, late)
+    assert ctl._set_point()[0] == "nominal"
+
+
+def test_an_abort_in_force_holds_the_robot_at_home_until_it_is_lifted() -> None:
+    ctl = controller(scenario(snag=0.0, stay_home=0.0), seed=2)
+    clock = {"k": 0}
+
+    def drive(seconds: float, action: str) -> list:
+        """Tick on from where the last call ended, the command re-sent every 0.4 s."""
+        out = []
+        for _ in range(round(seconds * ctl.cfg.force_rate_hz)):
+            now = round(clock["k"] * 1e9 / ctl.cfg.force_rate_hz)
+            if clock["k"] % 20 == 0:
+                out += ctl.handle(keys.COMMAND, Command(
+                    robot="r1", stamp_ns=now, seq=clock["k"], action=action, reason="test",
+                    speed_scale=1.0 if action == "continue" else 0.5, force_limit_n=30.0, valid_for_s=1.0))
+            out += ctl.tick(now)
+            clock["k"] += 1
+        return out
+
+    drive(1.0, "continue")
+    drive(9.0, "abort")  # aborted in its first segment, backed off, home: held there
+    assert ctl.phase == "home" and ctl.episode == 0
+    held = drive(10.0, "abort")
+    assert ctl.phase == "home" and ctl.episode == 0 and not [m for t, m in held if t == keys.TRAJECTORY]
+    drive(3.0, "continue")
+    assert ctl.episode == 1 and ctl.phase == "dressing"  # stay_home = 0: the next attempt at once

@@ -91,6 +91,7 @@ class AdapterLogic(Processor):
     name = "adapter"
     inputs: tuple[Topic, ...] = (keys.VERDICT, keys.EVENT, keys.CONTROLLER_STATE)
     tick_period_s = 0.1
+    watches = ("observer", "estimator", "verifier")  # what the verdicts come from
 
     def __init__(self, robot: str, config: AdapterSection) -> None:
         self.robot = keys.check_robot_id(robot)
@@ -109,6 +110,8 @@ class AdapterLogic(Processor):
         self.last_choice: CommandAction = config.default_mitigation
         self.hri_failures = 0  # requests the user could not answer, in the current snag
         self.history: list[Decision] = []  # every distinct decision, for the service's state query
+        self.lost: dict[str, int] = {}  # watched services whose liveliness went, since when
+        self.note = ""  # said in the reasons while the dwell after a dependency's return lasts
 
     # -- inputs ------------------------------------------------------------------------------------
     def handle(self, topic: Topic, msg: Message) -> list[Output]:
@@ -136,6 +139,22 @@ class AdapterLogic(Processor):
                 self.now_ns - self.last_issue_ns >= round(self.config.reissue_s * 1e9):
             out = [self._command(self.standing)]
         return out
+
+    def dependency(self, service: str, alive: bool, now_ns: int) -> list[Output]:
+        """A lost observer, estimator or verifier means verdicts that no longer describe the robot:
+        compliant at once, a controlled stop if the loss lasts; back, compliant for the dwell."""
+        if self.config.policy != "adaptive":
+            return []
+        self.now_ns = self.cause_ns = max(self.now_ns, now_ns)
+        if not alive:
+            self.lost.setdefault(service, self.now_ns)
+            return self._update_standing()
+        since = self.lost.pop(service, None)
+        if since is None:
+            return []  # seen for the first time: nothing was lost
+        self.note = f"{service} back after {(self.now_ns - since) / 1e9:.1f} s; "
+        self.compliant_since = self.now_ns  # the dwell counts from the return
+        return self._update_standing()
 
     def _verdicts(self, vs: VerdictSet) -> list[Output]:
         self.what_if = dict(vs.what_if)
@@ -183,6 +202,14 @@ class AdapterLogic(Processor):
         cfg = self.config
         if cfg.policy == "fixed":
             return Decision("continue", "fixed policy: always continue at nominal speed")
+        if self.lost:
+            names = ", ".join(sorted(self.lost))
+            lasted = (self.now_ns - min(self.lost.values())) / 1e9
+            if lasted >= cfg.dependency_stop_s:
+                return Decision("abort", f"{names} lost for {lasted:.1f} s: controlled stop, held until "
+                                "it is back")
+            return Decision("compliant", f"{names} lost (liveliness) {lasted:.1f} s ago: the verdicts no "
+                            f"longer describe the robot; a controlled stop after {cfg.dependency_stop_s:g} s")
         violated = [(m, v) for m, v in self._guard_margins() if self.tripped[v.name]]
         if violated:
             m, v = violated[0]
@@ -206,10 +233,17 @@ class AdapterLogic(Processor):
                 self.compliant_since is not None and \
                 self.now_ns - self.compliant_since < round(self.config.min_dwell_s * 1e9):
             # hold compliant mode for the minimum dwell time; the re-sent command says so
-            self.standing = Decision("compliant", f"staying compliant for the minimum "
+            self.standing = Decision("compliant", f"{self.note}staying compliant for the minimum "
                                      f"{self.config.min_dwell_s:g} s, then: {wanted.reason}",
                                      wanted.property, wanted.value, wanted.bound)
             return []
+        if current is not None and current.action == "abort" and wanted.action == "continue" and \
+                self.compliant_since is not None:  # back from a controlled stop: compliant first
+            wanted = Decision("compliant", f"{self.note}staying compliant for the minimum "
+                              f"{self.config.min_dwell_s:g} s, then: {wanted.reason}",
+                              wanted.property, wanted.value, wanted.bound)
+        if wanted.action == "continue":
+            self.note = ""
         if current is not None and wanted.action == current.action:
             self.standing = wanted  # same command, fresher reason; re-sent by tick
             return []
@@ -222,6 +256,9 @@ class AdapterLogic(Processor):
         cfg = self.config
         if cfg.policy == "fixed":
             return Decision("autonomous", "fixed policy: always autonomous recovery")
+        if self.lost:
+            return Decision(cfg.default_mitigation, f"snag: {', '.join(sorted(self.lost))} lost, no "
+                            f"current what-if values: default {cfg.default_mitigation}")
         severe = self._severe()
         if severe is not None:
             return severe
@@ -272,5 +309,5 @@ class AdapterLogic(Processor):
         return {"policy": self.config.policy, "seq": self.seq,
                 "standing": None if self.standing is None else self.standing._asdict(),
                 "tripped": dict(self.tripped), "what_if": dict(self.what_if),
-                "controller_mode": self.controller_mode,
+                "controller_mode": self.controller_mode, "lost": dict(self.lost),
                 "recent": [d._asdict() for d in self.history[-10:]]}

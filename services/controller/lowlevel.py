@@ -60,6 +60,7 @@ class SimulatedController(Processor):
 
     name = "controller"
     inputs: tuple[Topic, ...] = (keys.COMMAND,)
+    watches = ("adapter",)
 
     def __init__(self, robot: str, config: SimulationSection, model: ModelSection,
                  scenario: Scenario | None = None, seed: int | None = None) -> None:
@@ -143,6 +144,10 @@ class SimulatedController(Processor):
             return "compliant", self.cfg.compliant_speed, self.cfg.compliant_force_limit_n
         nominal = cmd.action != "compliant" and cmd.speed_scale >= 1
         return ("nominal" if nominal else "compliant"), cmd.speed_scale, cmd.force_limit_n
+
+    def _stopped(self) -> bool:
+        """A valid ``abort`` in force: the adapter holds the robot at home (a controlled stop)."""
+        return self.command is not None and self.command.action == "abort" and self.now_ns <= self._expiry_ns
 
     def _speed(self) -> float:
         return self._set_point()[1] * self._pain_factor
@@ -305,7 +310,9 @@ class SimulatedController(Processor):
         elif self.phase in ("abort", "complete"):
             self._go_home()
         elif self.phase == "home":
-            if self.world.stays_home():
+            if self._stopped():
+                self._deadline = self._at(self.cfg.home_step_s)  # held: no model step, no new attempt
+            elif self.world.stays_home():
                 self._deadline = self._at(self.cfg.home_step_s)
                 self._publish_state(force=True)
             else:
@@ -386,13 +393,22 @@ class SimulatedController(Processor):
             raise ValueError("force_limit_n and valid_for_s must be positive")
         self._out = []
         self.command = msg
-        self._expiry_ns = msg.stamp_ns + round(msg.valid_for_s * 1e9)
+        self._expiry_ns = self.now_ns + round(msg.valid_for_s * 1e9)  # on its own clock, from arrival
         if msg.action == "abort" and self.phase in ("dressing", "mitigation", "hri", "autonomous"):
             self._abort("")
         elif msg.action in ("hri", "autonomous") and self.phase == "mitigation":
             self._start_mitigation(msg.action)
         else:
             self._publish_state()
+        return self._out
+
+    def dependency(self, service: str, alive: bool, now_ns: int) -> list[Output]:
+        """A lost adapter is a silent one: the command in force expires now (compliant)."""
+        if alive:
+            return []
+        self._out = []
+        self._expiry_ns = min(self._expiry_ns, self.now_ns - 1)
+        self._publish_state()
         return self._out
 
     # -- inspection ------------------------------------------------------------------------------

@@ -134,6 +134,7 @@ class AdapterSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     hri_retries: int = 1  # ask the user again at most this often per snag, then recover autonomously
     default_mitigation: Literal["hri", "autonomous"] = "autonomous"  # when no what-if value is known
     discomfort_hold_s: float = 10.0  # stay compliant this long after the user reports discomfort
+    dependency_stop_s: float = 5.0  # observer, estimator or verifier lost this long: a controlled stop
 
     def __post_init__(self) -> None:
         if min(self.enter_margin, self.leave_margin, self.min_dwell_s, self.hri_retries) < 0:

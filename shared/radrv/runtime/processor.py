@@ -35,11 +35,16 @@ class Processor:
       whose state is worth keeping across a restart, the estimator) the way back from it.
     - ``close()``: called once when the driver stops, after the last input; e.g. the verifier
       releases its confidence process.
+    - ``watches``/``dependency()``: services of the same robot whose liveliness the logic depends
+      on, and what it does when one goes or comes back (the adapter goes safe, the controller
+      treats a lost adapter as a silent one). The service runner follows their liveliness tokens;
+      in-process drivers have no liveliness and never call it: there, every service is alive.
     """
 
     name: str  # service name: "observer", "estimator", ...
     inputs: tuple[Topic, ...] = ()  # topics it subscribes to (for its own robot)
     tick_period_s: float | None = None
+    watches: tuple[str, ...] = ()  # services (same robot) whose liveliness it depends on
 
     def handle(self, topic: Topic, msg: Message) -> list[Output]:
         """React to one input message; return what to publish, in order."""
@@ -63,6 +68,11 @@ class Processor:
 
     def close(self) -> None:
         """Release what the processor holds; called once, after the last input."""
+
+    def dependency(self, service: str, alive: bool, now_ns: int) -> list[Output]:
+        """A watched service's liveliness token appeared (``alive``) or went, at ``now_ns`` in the
+        processor's clock; return what to publish."""
+        return []
 
 
 class LocalBus:

@@ -36,6 +36,10 @@ from radrv.runtime.processor import Output, Processor, Topic
 from radrv.runtime.supervise import serve_until_signal
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+# A session silent this long is dead to its peers (Zenoh's default is 10 s): a hung service's
+# liveliness token goes after at most this, which bounds how long a hang can go unnoticed. Keep-alives
+# (a quarter of it) come from Zenoh's own threads, so a busy Python process still sends them.
+LEASE_MS = 1000
 _QUEUE_POLL_S = 0.2  # worker wake-up when idle: bounds the delay of a stop request
 SAVE_PERIOD_S = 1.0  # a state file is written at most this often (and at stop)
 
@@ -60,12 +64,15 @@ class Log:
 
 
 def zenoh_config(mode: str, connect: Sequence[str] = (), listen: Sequence[str] = ()) -> Any:
-    """A Zenoh config with explicit endpoints and multicast scouting off (docker drops multicast)."""
+    """A Zenoh config with explicit endpoints, multicast scouting off (docker drops multicast) and
+    the short lease that makes a hang visible."""
     import zenoh
 
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("transport/link/tx/lease", str(LEASE_MS))
+    conf.insert_json5("transport/link/tx/keep_alive", "4")
     if connect:
         conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     if listen:
@@ -217,7 +224,11 @@ class ServiceRunner:
             self._declared.append(self._session.declare_subscriber(key_expr, self._on_sample))
         self._declared.append(self._session.declare_queryable(keys.state(self.robot, name),
                                                               self._on_query))
-        self._declared.append(self._session.liveliness().declare_token(keys.alive(self.robot, name)))
+        liveliness = self._session.liveliness()
+        for service in self.processor.watches:  # with history: the tokens alive now come at once
+            self._declared.append(liveliness.declare_subscriber(
+                keys.alive(self.robot, service), self._on_liveliness(service), history=True))
+        self._declared.append(liveliness.declare_token(keys.alive(self.robot, name)))
         self._helper = threading.Thread(target=self._run_jobs, name=f"{name}-offload", daemon=True)
         self._helper.start()
         self._worker = threading.Thread(target=self._work, name=f"{name}-worker", daemon=True)
@@ -273,6 +284,13 @@ class ServiceRunner:
     def _on_query(self, query: Any) -> None:
         self._queue.put(("query", query))
 
+    def _on_liveliness(self, service: str) -> Any:
+        def callback(sample: Any) -> None:
+            import zenoh
+
+            self._queue.put(("alive", service, sample.kind == zenoh.SampleKind.PUT))
+        return callback
+
     # -- the worker ------------------------------------------------------------------------------
 
     def _work(self) -> None:
@@ -318,6 +336,8 @@ class ServiceRunner:
         elif kind == "failed":
             self.counters.errors += 1
             self.log("error", "offload_failed", error=item[1])
+        elif kind == "alive":
+            self._dependency(item[1], item[2])
         else:
             self._answer(item[1])
 
@@ -370,6 +390,18 @@ class ServiceRunner:
         self.counters.rejected[label] += 1
         self.log("warning", "rejected", key=key_expr, field=fld, reason=reason,
                  count=self.counters.rejected[label])
+
+    def _dependency(self, service: str, alive: bool) -> None:
+        """A watched service came or went: say so, and publish what the processor makes of it."""
+        self.log("info" if alive else "warning", "dependency_back" if alive else "dependency_lost",
+                 dependency=service)
+        try:
+            outputs = self.processor.dependency(service, alive, self.clock())
+        except Exception as err:
+            self.counters.errors += 1
+            self.log("error", "dependency_failed", dependency=service, error=f"{type(err).__name__}: {err}")
+            return
+        self.publish(outputs)
 
     def _tick(self) -> int:
         """Tick the processor; returns the monotonic time at which its "now" was read."""

@@ -1,0 +1,135 @@
+"""Safe when parts die: a service of ``radrv up`` killed or hung, and the time until the controller
+is in safe mode (compliant), measured against the loss of the service's liveliness token.
+
+The session runs the nominal scenario with the paper's guard (``--config paper-guard``), under which
+the robot dresses at nominal speed; a watcher on the router sees the controller's state and the
+tokens. The adapter depends on observer, estimator and verifier; the controller on the adapter.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+zenoh = pytest.importorskip("zenoh", reason="eclipse-zenoh is needed for radrv up")
+
+from radrv.cli.up import PER_ROBOT_SERVICES  # noqa: E402
+from radrv.runtime import keys  # noqa: E402
+from radrv.runtime.messages import ControllerState, decode  # noqa: E402
+from radrv.runtime.router import free_tcp_endpoint  # noqa: E402
+from radrv.runtime.service import LEASE_MS, zenoh_config  # noqa: E402
+from radrv.runtime.supervise import live_tokens  # noqa: E402
+
+KILL_BOUND_S = 0.1  # the issue's bound after the liveliness loss of a killed service
+HANG_BOUND_S = LEASE_MS / 1000 + 0.5  # a hung one is found dead by its lease; then as a kill
+
+
+class Watcher:
+    """The controller's states and the services' tokens, stamped on arrival (monotonic)."""
+
+    def __init__(self, session: Any) -> None:
+        self.lock = threading.Lock()
+        self.states: list[tuple[float, ControllerState]] = []
+        self.gone: dict[str, float] = {}
+        self.subs = [
+            session.declare_subscriber(keys.key("r1", keys.CONTROLLER_STATE), self._state),
+            session.liveliness().declare_subscriber(keys.alive("r1", "*"), self._token, history=True)]
+
+    def _state(self, sample: Any) -> None:
+        msg = decode(sample.payload.to_bytes(), ControllerState)
+        with self.lock:
+            self.states.append((time.monotonic(), msg))
+
+    def _token(self, sample: Any) -> None:
+        if sample.kind == zenoh.SampleKind.DELETE:
+            with self.lock:
+                self.gone.setdefault(str(sample.key_expr).rsplit("/", 1)[-1], time.monotonic())
+
+    def nominal_now(self) -> bool:
+        with self.lock:
+            return bool(self.states) and self.states[-1][1].speed_scale >= 1.0
+
+    def first_safe_after(self, t: float) -> float | None:
+        with self.lock:
+            return next((at for at, m in self.states if at >= t and m.speed_scale < 1.0), None)
+
+
+def records(path: Path) -> list[dict[str, Any]]:
+    return [json.loads(line) for line in path.read_text().splitlines() if line.startswith("{")]
+
+
+@pytest.mark.parametrize("fault", [signal.SIGKILL, signal.SIGSTOP], ids=["kill", "hang"])
+@pytest.mark.parametrize("service", ["observer", "estimator", "verifier", "adapter"])
+def test_a_lost_dependency_puts_the_controller_in_safe_mode(tmp_path: Path, service: str,
+                                                           fault: signal.Signals,
+                                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    endpoint = free_tcp_endpoint()
+    stderr = tmp_path / "up.err"
+    with open(stderr, "w") as err:
+        up = subprocess.Popen([sys.executable, "-m", "radrv.cli", "up", "--listen", endpoint, "--scenario",
+                               "nominal", "--config", "paper-guard", "--log-dir", str(tmp_path / "logs")],
+                              stderr=err)
+    session = watcher = None
+    pid = None
+    try:
+        deadline = time.monotonic() + 60
+        wanted = {keys.alive("r1", s) for s in PER_ROBOT_SERVICES}
+        while time.monotonic() < deadline:
+            try:
+                session = session or zenoh.open(zenoh_config("client", [endpoint]))
+            except zenoh.ZError:
+                time.sleep(0.2)
+                continue
+            if live_tokens(session, keys.alive("r1", "*")) >= wanted:
+                break
+            time.sleep(0.2)
+        watcher = Watcher(session)
+        while time.monotonic() < deadline and not watcher.nominal_now():
+            time.sleep(0.1)
+        assert watcher.nominal_now(), f"never at nominal speed; logs in {tmp_path}"
+        time.sleep(1.0)  # steady at nominal speed
+        assert watcher.nominal_now()
+        pids = {r["child"]: r["pid"] for r in records(stderr) if r["event"] == "child_started"}
+        pid = pids[f"{service}[r1]"]
+        faulted = time.monotonic()
+        os.kill(pid, fault)
+        end = faulted + HANG_BOUND_S + 3.0
+        while time.monotonic() < end and watcher.first_safe_after(faulted) is None:
+            time.sleep(0.02)
+        safe = watcher.first_safe_after(faulted)
+        lost = watcher.gone.get(service)
+        assert safe is not None and lost is not None, f"safe {safe}, token lost {lost}; logs in {tmp_path}"
+        after_loss = safe - lost
+        print(f"{service} {fault.name}: token lost after {lost - faulted:.3f} s, controller safe "
+              f"{safe - faulted:.3f} s after the fault ({after_loss * 1000:.0f} ms after the loss)")
+        assert after_loss <= KILL_BOUND_S
+        assert safe - faulted <= (KILL_BOUND_S if fault == signal.SIGKILL else HANG_BOUND_S)
+        watcher_log = tmp_path / "logs" / ("controller-r1.log" if service == "adapter" else "adapter-r1.log")
+        time.sleep(0.3)
+        lost_logged = [r for r in records(watcher_log) if r["event"] == "dependency_lost"]
+        assert [r["dependency"] for r in lost_logged] == [service]
+    finally:
+        if pid is not None and fault == signal.SIGSTOP:
+            os.kill(pid, signal.SIGCONT)
+        if watcher is not None:
+            for sub in watcher.subs:
+                sub.undeclare()
+        if up.poll() is None:
+            up.send_signal(signal.SIGTERM)
+            try:
+                up.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                up.kill()
+                up.wait()
+        if session is not None:
+            session.close()
