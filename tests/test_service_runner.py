@@ -329,3 +329,54 @@ def test_a_state_file_is_restored_at_start_and_written_at_stop(endpoint: str, cl
         ServiceRunner(Remembering(), ROBOT, connect=[endpoint], state_file=path)
     with pytest.raises(RadrvError, match="the tagger keeps no state to restore"):
         ServiceRunner(Tagger(), ROBOT, connect=[endpoint], state_file=path)
+
+
+def test_a_second_service_of_the_same_name_for_the_same_robot_is_refused(endpoint: str) -> None:
+    from radrv.errors import RadrvError
+
+    first, _ = start(Tagger(), endpoint)
+    try:
+        time.sleep(0.3)
+        second = ServiceRunner(Tagger(), ROBOT, connect=[endpoint], log=Log("tagger", ROBOT, io.StringIO()))
+        with pytest.raises(RadrvError, match=r"the tagger of robot t1 is already running"):
+            second.start()
+        other_robot = ServiceRunner(Tagger(), "t2", connect=[endpoint],
+                                    log=Log("tagger", "t2", io.StringIO()))
+        other_robot.start()  # the same service for another robot is no double
+        other_robot.stop()
+    finally:
+        first.stop()
+
+
+class Watching(Tagger):
+    """Follows the liveliness of the tagger of its robot."""
+
+    name = "watcher"
+    watches = ("tagger",)
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.heard: list[tuple[str, bool]] = []
+
+    def dependency(self, service: str, alive: bool, now_ns: int) -> list[Output]:
+        self.heard.append((service, alive))
+        return [(keys.EVENT, TaggedEvent(robot=ROBOT, stamp_ns=now_ns, kind=f"{service}_{alive}",
+                                         source="controller"))]
+
+
+def test_a_watched_services_liveliness_reaches_the_processor_and_is_logged(endpoint: str,
+                                                                          client: Any) -> None:
+    tagger, _ = start(Tagger(), endpoint)
+    time.sleep(0.3)
+    proc = Watching()
+    got = collect(client, keys.EVENT)
+    runner, logs = start(proc, endpoint)
+    try:
+        assert wait_for(lambda: proc.heard == [("tagger", True)])  # alive before: seen at start
+        tagger.stop()
+        assert wait_for(lambda: proc.heard == [("tagger", True), ("tagger", False)])
+        assert wait_for(lambda: [e.kind for _, e in got] == ["tagger_True", "tagger_False"])
+        events = [json.loads(line)["event"] for line in logs.getvalue().splitlines()]
+        assert "dependency_alive" in events and "dependency_lost" in events
+    finally:
+        runner.stop()

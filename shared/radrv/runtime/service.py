@@ -33,7 +33,7 @@ from radrv.errors import RadrvError
 from radrv.runtime import keys
 from radrv.runtime.messages import ENCODING, TOPIC_TYPES, Message, decode, encode
 from radrv.runtime.processor import Output, Processor, Topic
-from radrv.runtime.supervise import serve_until_signal
+from radrv.runtime.supervise import live_tokens, serve_until_signal
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 # A session silent this long is dead to its peers (Zenoh's default is 10 s): a hung service's
@@ -217,6 +217,13 @@ class ServiceRunner:
             if topic not in TOPIC_TYPES:
                 raise ValueError(f"{name}: input {topic} is not a topic of the wire contract")
         self._session = open_session(self.mode, self.connect, self.listen)
+        token = keys.alive(self.robot, name)
+        if live_tokens(self._session, token, timeout_s=0.5):
+            self._session.close()
+            self._session = None
+            self.processor.close()
+            raise RadrvError(f"the {name} of robot {self.robot} is already running (its liveliness token "
+                             f"{token} is alive): not starting a second one")
         # Zenoh runs each subscription's callback on a Python thread of its own: one subscription's
         # samples keep their order, two subscriptions' reach the queue in any order; inputs whose
         # order matters share a stage, and the whole stage is one subscription.
@@ -228,7 +235,7 @@ class ServiceRunner:
         for service in self.processor.watches:  # with history: the tokens alive now come at once
             self._declared.append(liveliness.declare_subscriber(
                 keys.alive(self.robot, service), self._on_liveliness(service), history=True))
-        self._declared.append(liveliness.declare_token(keys.alive(self.robot, name)))
+        self._declared.append(liveliness.declare_token(token))
         self._helper = threading.Thread(target=self._run_jobs, name=f"{name}-offload", daemon=True)
         self._helper.start()
         self._worker = threading.Thread(target=self._work, name=f"{name}-worker", daemon=True)
@@ -393,7 +400,7 @@ class ServiceRunner:
 
     def _dependency(self, service: str, alive: bool) -> None:
         """A watched service came or went: say so, and publish what the processor makes of it."""
-        self.log("info" if alive else "warning", "dependency_back" if alive else "dependency_lost",
+        self.log("info" if alive else "warning", "dependency_alive" if alive else "dependency_lost",
                  dependency=service)
         try:
             outputs = self.processor.dependency(service, alive, self.clock())

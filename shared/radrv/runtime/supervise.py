@@ -18,14 +18,18 @@ from typing import IO, Any
 
 STOP_GRACE_S = 5.0
 _POLL_S = 0.5
+# Set by the Supervisor for its children: a child whose parent is no longer this process (the
+# supervisor was killed, the child re-parented) stops within a poll period: no orphans.
+SUPERVISOR_ENV = "RADRV_SUPERVISOR_PID"
 
 LogFn = Callable[..., None]
 
 
 def serve_until_signal(start: Callable[[], None], stop: Callable[[], None], log: LogFn,
                        healthy: Callable[[], bool] = lambda: True) -> int:
-    """``start()``, then wait for SIGINT/SIGTERM (exit 0) or until ``healthy()`` fails (exit 1);
-    ``stop()`` always, and the previous signal handlers restored."""
+    """``start()``, then wait for SIGINT/SIGTERM (exit 0), until ``healthy()`` fails or the
+    supervisor that started this process is gone (exit 1); ``stop()`` always, and the previous
+    signal handlers restored."""
     done = threading.Event()
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:
@@ -36,6 +40,9 @@ def serve_until_signal(start: Callable[[], None], stop: Callable[[], None], log:
     try:
         start()
         while not done.wait(_POLL_S):
+            if supervisor_gone():
+                log("error", "supervisor_gone", supervisor=os.environ[SUPERVISOR_ENV], action="stopping")
+                return 1
             if not healthy():
                 return 1
     finally:
@@ -45,13 +52,20 @@ def serve_until_signal(start: Callable[[], None], stop: Callable[[], None], log:
     return 0
 
 
+def supervisor_gone() -> bool:
+    """Started by a Supervisor that is no longer this process's parent."""
+    supervisor = os.environ.get(SUPERVISOR_ENV)
+    return supervisor is not None and os.getppid() != int(supervisor)
+
+
 class Supervisor:
     """Starts, watches and stops a set of child processes; says so when one dies.
 
     Children run in a process group of their own, so a Ctrl-C at the terminal reaches only the
     supervisor, which decides the shutdown order. Not in a session of their own: Linux schedules
     each session as one group (autogroup), which would give the router's many threads the share of
-    one process (measured: ten robots' pipeline queued for seconds behind the router). With
+    one process (measured: ten robots' pipeline queued for seconds behind the router). A child
+    stops by itself when the supervisor is gone (``SUPERVISOR_ENV``), however it ended. With
     ``log_dir`` each child's stderr (and stdout, unless asked for) goes to ``<label>.log`` there.
     """
 
@@ -68,7 +82,7 @@ class Supervisor:
         if self.log_dir is not None:
             err = open(self.log_dir / f"{label.replace('[', '-').rstrip(']')}.log", "wb")  # noqa: SIM115
             self._files.append(err)
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", SUPERVISOR_ENV: str(os.getpid())}
         proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=stdout if stdout is not None else err,
                                 stderr=err, process_group=0, env=env)
         self.children[label] = proc
