@@ -113,3 +113,58 @@ def test_up_runs_all_reports_a_dead_child_and_stops(tmp_path: Path, monkeypatch:
             up.wait()
         if session is not None:
             session.close()
+
+
+def test_no_doubles_and_no_orphans(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A second ``up`` on the same router, or a second observer for the same robot, is refused; after
+    SIGKILL of ``up`` no child outlives it for more than a few poll periods."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    endpoint = free_tcp_endpoint()
+    stderr = tmp_path / "up.err"
+    with open(stderr, "w") as err:
+        up = subprocess.Popen([sys.executable, "-m", "radrv.cli", "up", "--listen", endpoint,
+                               "--log-dir", str(tmp_path / "logs")], stderr=err)
+    session = None
+    try:
+        deadline = time.monotonic() + 60
+        wanted = {keys.alive("r1", s) for s in PER_ROBOT_SERVICES}
+        while time.monotonic() < deadline:
+            try:
+                session = session or zenoh.open(zenoh_config("client", [endpoint]))
+            except zenoh.ZError:
+                time.sleep(0.2)
+                continue
+            if alive(session) >= wanted:
+                break
+            time.sleep(0.2)
+        assert alive(session) >= wanted, stderr.read_text()
+        again = subprocess.run([sys.executable, "-m", "radrv.cli", "up", "--listen", endpoint],
+                               capture_output=True, text=True, timeout=60)
+        assert again.returncode == 2 and "Address already in use" in again.stderr
+        double = subprocess.run([sys.executable, "-m", "radrv.cli", "observer", "--robot", "r1", "--connect",
+                                 endpoint], capture_output=True, text=True, timeout=60)
+        assert double.returncode == 2 and "the observer of robot r1 is already running" in double.stderr
+        children = [r["pid"] for r in records(stderr) if r["event"] == "child_started"]
+        up.kill()
+        up.wait()
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and any(_exists(pid) for pid in children):
+            time.sleep(0.1)
+        assert not [pid for pid in children if _exists(pid)]
+        logs = (tmp_path / "logs").glob("*.log")
+        gone = [r for f in logs for r in records(f) if r["event"] == "supervisor_gone"]
+        assert len(gone) == len(children)
+    finally:
+        if up.poll() is None:
+            up.kill()
+            up.wait()
+        if session is not None:
+            session.close()
+
+
+def _exists(pid: int) -> bool:
+    """The process is there and not a zombie (a child of ``up``, reaped by init once ``up`` is gone)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
+    except (OSError, IndexError):
+        return False
