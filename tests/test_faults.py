@@ -133,3 +133,62 @@ def test_a_lost_dependency_puts_the_controller_in_safe_mode(tmp_path: Path, serv
                 up.wait()
         if session is not None:
             session.close()
+
+
+def test_the_loop_survives_a_router_restart_safe_in_between(tmp_path: Path,
+                                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    """The router killed under running services and started again: every service logs both, the
+    controller went safe at the loss (its adapter's token went with the router), and the loop runs
+    on by itself, back at nominal speed."""
+    from radrv.cli.up import Launch, service_commands
+    from radrv.runtime.supervise import Supervisor
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    endpoint = free_tcp_endpoint()
+    router_cmd = [sys.executable, "-m", "radrv.cli", "router", "--listen", endpoint]
+    (tmp_path / "logs").mkdir()
+    sup = Supervisor(lambda *_a, **_k: None, tmp_path / "logs")
+    session = watcher = None
+    try:
+        router = sup.start("router", router_cmd)
+        deadline = time.monotonic() + 60
+        while session is None and time.monotonic() < deadline:
+            try:
+                session = zenoh.open(zenoh_config("client", [endpoint]))
+            except zenoh.ZError:
+                time.sleep(0.2)
+        for label, cmd in service_commands(["r1"], Launch(connect=endpoint, config="paper-guard",
+                                                          scenario="nominal")):
+            sup.start(label, cmd)
+        wanted = {keys.alive("r1", s) for s in PER_ROBOT_SERVICES}
+        while time.monotonic() < deadline and live_tokens(session, keys.alive("r1", "*")) < wanted:
+            time.sleep(0.2)
+        watcher = Watcher(session)
+        while time.monotonic() < deadline and not watcher.nominal_now():
+            time.sleep(0.1)
+        assert watcher.nominal_now(), f"never at nominal speed; logs in {tmp_path}"
+        router.kill()
+        router.wait()
+        time.sleep(2.0)
+        restarted = time.monotonic()
+        sup.start("router", router_cmd)
+        while time.monotonic() < restarted + 40 and not (
+                watcher.first_safe_after(restarted) and watcher.nominal_now()):
+            time.sleep(0.1)
+        assert watcher.first_safe_after(restarted) is not None  # compliant first, for the dwell
+        assert watcher.nominal_now(), f"the loop did not come back to nominal speed; logs in {tmp_path}"
+        for service in PER_ROBOT_SERVICES:
+            events = [r["event"] for r in records(tmp_path / "logs" / f"{service}-r1.log")]
+            assert "router_lost" in events and "router_back" in events, (service, events)
+            assert events.index("router_lost") < events.index("router_back")
+        controller = records(tmp_path / "logs" / "controller-r1.log")
+        lost = [r for r in controller if r["event"] == "dependency_lost"]
+        router_lost = next(r for r in controller if r["event"] == "router_lost")
+        assert lost and lost[0]["dependency"] == "adapter" and lost[0]["ts"] <= router_lost["ts"]
+    finally:
+        if watcher is not None:
+            for sub in watcher.subs:
+                sub.undeclare()
+        sup.stop()
+        if session is not None:
+            session.close()

@@ -192,6 +192,7 @@ class ServiceRunner:
         self._helper: threading.Thread | None = None
         self._received_lock = threading.Lock()  # each subscription's callback has a thread of its own
         self._dirty = False  # outputs since the state file was last written
+        self._connected = True  # a client's router, as last seen by the health check
         self._saved_at = time.monotonic()
         if state_file is not None and state_file.exists():
             try:
@@ -272,12 +273,20 @@ class ServiceRunner:
 
     def run_until_signal(self) -> int:
         """Start, then block until SIGINT or SIGTERM; the CLI's main loop."""
-        return serve_until_signal(self.start, self.stop, self.log, self._worker_alive)
+        return serve_until_signal(self.start, self.stop, self.log, self._healthy)
 
-    def _worker_alive(self) -> bool:
+    def _healthy(self) -> bool:
+        """The worker lives (else the service stops); a client's router coming and going is logged
+        (Zenoh reconnects by itself; meanwhile every watched token is gone, so the logic is safe)."""
         if self._worker is not None and not self._worker.is_alive():
             self.log("error", "worker_died")
             return False
+        if self.mode == "client" and self._session is not None:
+            connected = bool(list(self._session.info.routers_zid()))
+            if connected != self._connected:
+                self._connected = connected
+                self.log("info" if connected else "error", "router_back" if connected else "router_lost",
+                         connect=self.connect)
         return True
 
     # -- Zenoh threads: enqueue only -------------------------------------------------------------
