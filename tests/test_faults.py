@@ -192,3 +192,64 @@ def test_the_loop_survives_a_router_restart_safe_in_between(tmp_path: Path,
         sup.stop()
         if session is not None:
             session.close()
+
+
+def test_a_killed_estimator_is_restarted_and_continues_from_its_beliefs(tmp_path: Path,
+                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """Under ``radrv up`` the estimator keeps its beliefs in its state file (written before each
+    estimate leaves); killed, it is restarted and its first estimate continues its last one."""
+    from radrv.runtime.messages import Estimate
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    endpoint = free_tcp_endpoint()
+    stderr = tmp_path / "up.err"
+    with open(stderr, "w") as err:
+        up = subprocess.Popen([sys.executable, "-m", "radrv.cli", "up", "--listen", endpoint, "--speedup",
+                               "4", "--scenario", "snag_prone", "--log-dir", str(tmp_path / "logs"),
+                               "--state-dir", str(tmp_path / "state")], stderr=err)
+    session = None
+    estimates: list[tuple[float, Estimate]] = []
+    try:
+        deadline = time.monotonic() + 60
+        while session is None and time.monotonic() < deadline:
+            try:
+                session = zenoh.open(zenoh_config("client", [endpoint]))
+            except zenoh.ZError:
+                time.sleep(0.2)
+        assert session is not None
+        sub = session.declare_subscriber(keys.key("r1", keys.ESTIMATE), lambda s: estimates.append(
+            (time.monotonic(), decode(s.payload.to_bytes(), Estimate))))
+        while time.monotonic() < deadline and (not estimates or estimates[-1][1].seq < 8):
+            time.sleep(0.1)
+        assert estimates and estimates[-1][1].seq >= 8, stderr.read_text()[-2000:]
+        pids = {r["child"]: r["pid"] for r in records(stderr) if r["event"] == "child_started"}
+        pid = pids["estimator[r1]"]
+        os.kill(pid, signal.SIGKILL)
+        killed = time.monotonic()
+        last = [e for at, e in estimates if at < killed][-1]
+        while time.monotonic() < killed + 30 and not [e for at, e in estimates if at > killed + 0.2]:
+            time.sleep(0.1)
+        after = [e for at, e in estimates if at > killed + 0.2]
+        assert after, stderr.read_text()[-2000:]
+        first = after[0]
+        # the restored beliefs, published at once: the last estimate's observations (not the priors'
+        # zero), the sequence going on; or, killed between saving an estimate and publishing it,
+        # that estimate's (one observation more, one sequence number skipped, never repeated)
+        skipped = first.seq - last.seq - 1
+        assert skipped in (0, 1), (last, first)
+        assert sum(first.observations.values()) == sum(last.observations.values()) + skipped
+        assert all(first.observations[s] >= n for s, n in last.observations.items())
+        assert sum(last.observations.values()) > 0
+        events = [(r["event"], r.get("child")) for r in records(stderr)]
+        assert ("child_restarting", "estimator[r1]") in events
+        sub.undeclare()
+    finally:
+        if up.poll() is None:
+            up.send_signal(signal.SIGTERM)
+            try:
+                up.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                up.kill()
+                up.wait()
+        if session is not None:
+            session.close()

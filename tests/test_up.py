@@ -1,5 +1,5 @@
-"""``radrv up``: the process list, and a real run: every service alive, a dead child reported,
-SIGTERM stops everything cleanly."""
+"""``radrv up``: the process list, and a real run: every service alive, a dead child reported and
+restarted, SIGTERM stops everything cleanly; no doubles, no orphans."""
 
 from __future__ import annotations
 
@@ -83,14 +83,20 @@ def test_up_runs_all_reports_a_dead_child_and_stops(tmp_path: Path, monkeypatch:
             time.sleep(0.1)
         [dead] = [r for r in records(stderr) if r["event"] == "child_exited"]
         assert dead["child"] == "verifier[r2]" and dead["returncode"] == -signal.SIGKILL
-        assert keys.alive("r2", "verifier") not in alive(session)
+        # ... and restarted, after its backoff: its token is back
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and keys.alive("r2", "verifier") not in alive(session):
+            time.sleep(0.2)
+        assert keys.alive("r2", "verifier") in alive(session)
+        events = [(r["event"], r.get("child")) for r in records(stderr)]
+        assert ("child_restarting", "verifier[r2]") in events
+        assert [c for e, c in events if e == "child_started"].count("verifier[r2]") == 2
 
         up.send_signal(signal.SIGTERM)
         assert up.wait(timeout=20) == 0
         [stopped] = [r for r in records(stderr) if r["event"] == "children_stopped"]
         codes = stopped["returncodes"]
-        assert codes.pop("verifier[r2]") == -signal.SIGKILL
-        assert set(codes.values()) == {0}, codes  # every other child shut down cleanly on SIGTERM
+        assert set(codes.values()) == {0}, codes  # every child (the restarted one too) stopped cleanly
         for r in ("r1", "r2"):
             log = records(tmp_path / "logs" / f"observer-{r}.log")
             assert log[-1]["event"] == "stopped" and log[-1]["handled"]["sensor/wrench"] > 0

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -34,6 +35,7 @@ class Launch:
     speedup: float = 1.0
     epoch_ns: int = field(default_factory=time.time_ns)
     seed: int | None = None
+    state_dir: str | None = None  # where the estimators keep their beliefs across a restart
 
 
 def robot_ids(n: int) -> list[str]:
@@ -48,6 +50,8 @@ def service_command(service: str, robot: str | None, launch: Launch, extra: Sequ
         cmd += ["--robot", robot, "--speedup", repr(launch.speedup), "--epoch-ns", str(launch.epoch_ns)]
     if launch.config:
         cmd += ["--config", launch.config]
+    if service == "estimator" and launch.state_dir is not None and robot is not None:
+        cmd += ["--state", str(Path(launch.state_dir) / f"estimator-{robot}.json")]
     if service == WORLD:
         if launch.scenario:
             cmd += ["--scenario", launch.scenario]
@@ -112,6 +116,9 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         help="simulation seed: r1 gets SEED, r2 SEED + 1, ... (default: every controller "
                         "uses [simulation] seed)")
     parser.add_argument("--log-dir", metavar="DIR", help="write each child's log there instead of stderr")
+    parser.add_argument("--state-dir", metavar="DIR",
+                        help="where a restarted estimator finds its beliefs (default: a new temporary "
+                        "directory, so each session starts from the priors)")
     parser.add_argument("--record", metavar="FILE.mcap", help="also run the recorder, writing every message")
 
 
@@ -133,8 +140,10 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     listen = args.listen or cfg.zenoh.router_listen
     log = Log("up", "-")
+    state_dir = args.state_dir or tempfile.mkdtemp(prefix="radrv-up-state-")
+    Path(state_dir).mkdir(parents=True, exist_ok=True)
     launch = Launch(connect=client_endpoint(listen[0]), config=args.config, scenario=args.scenario,
-                    speedup=args.speedup, seed=args.seed)
+                    speedup=args.speedup, seed=args.seed, state_dir=state_dir)
     robots = robot_ids(args.robots)
     log_dir = Path(args.log_dir) if args.log_dir else None
     if log_dir:
@@ -152,8 +161,8 @@ def run(args: argparse.Namespace) -> int:
             log("info", "ready", robots=robots, router=listen, watch=keys.all_keys())
 
     def healthy() -> bool:
-        supervisor.check()
-        if supervisor.alive() == 0:
+        supervisor.restart_dead()  # with backoff; one that keeps dying is given up on, loudly
+        if set(supervisor.children) <= supervisor.given_up:
             log("error", "all_children_exited")
             return False
         return True

@@ -9,7 +9,8 @@ at once and handles them in arrival order. Slow work a processor hands over (``o
 verifier's Monte Carlo) runs on a helper thread, its results published by the worker in order, so it
 never holds up the next input. Bad messages are logged with key, field and reason, counted, and
 dropped: a service never dies of its input. With a state file the processor's snapshot is restored
-at start, saved at most once a second after new outputs, and at stop."""
+at start and saved before each batch of outputs is published (and at stop), so a killed service
+restarted on it continues from what it last said."""
 
 from __future__ import annotations
 
@@ -41,7 +42,6 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 # (a quarter of it) come from Zenoh's own threads, so a busy Python process still sends them.
 LEASE_MS = 1000
 _QUEUE_POLL_S = 0.2  # worker wake-up when idle: bounds the delay of a stop request
-SAVE_PERIOD_S = 1.0  # a state file is written at most this often (and at stop)
 
 
 class Log:
@@ -191,9 +191,7 @@ class ServiceRunner:
         self._jobs: queue.SimpleQueue[Any] = queue.SimpleQueue()  # offloaded work
         self._helper: threading.Thread | None = None
         self._received_lock = threading.Lock()  # each subscription's callback has a thread of its own
-        self._dirty = False  # outputs since the state file was last written
         self._connected = True  # a client's router, as last seen by the health check
-        self._saved_at = time.monotonic()
         if state_file is not None and state_file.exists():
             try:
                 processor.restore(json.loads(state_file.read_text()))
@@ -311,7 +309,7 @@ class ServiceRunner:
 
     def _work(self) -> None:
         period_ns = int(self.tick_period_s * 1e9) if self.tick_period_s else None
-        next_tick = time.monotonic_ns() + period_ns if period_ns else None
+        next_tick = time.monotonic_ns() if period_ns else None  # the first tick at once: say who we are
         anchored = False
         while True:
             wait_s = _QUEUE_POLL_S
@@ -325,9 +323,6 @@ class ServiceRunner:
                 return
             if item is not None:
                 self._dispatch(item)
-            if self.state_file is not None and self._dirty and \
-                    time.monotonic() - self._saved_at >= SAVE_PERIOD_S:
-                self._save()
             if next_tick is None or period_ns is None:
                 continue
             now = time.monotonic_ns()
@@ -437,7 +432,6 @@ class ServiceRunner:
         """Write the processor's snapshot atomically (a crash mid-write leaves the previous one); a
         failure is logged and counted, the service goes on."""
         assert self.state_file is not None
-        self._saved_at = time.monotonic()
         tmp = self.state_file.with_suffix(f".{os.getpid()}.tmp")
         try:
             tmp.write_text(json.dumps(self.processor.snapshot(), default=_json_default))
@@ -446,10 +440,10 @@ class ServiceRunner:
             self.counters.errors += 1
             self.log("error", "save_failed", path=str(self.state_file), error=f"{type(err).__name__}: {err}")
             return
-        self._dirty = False
 
     def publish(self, outputs: list[Output]) -> None:
-        self._dirty = self._dirty or bool(outputs)
+        if outputs and self.state_file is not None:
+            self._save()  # before the outputs leave: a restart never repeats what was published
         for topic, msg in outputs:
             self._publisher(topic).put(encode(msg))
             self.counters.published["/".join(topic)] += 1

@@ -18,6 +18,11 @@ from typing import IO, Any
 
 STOP_GRACE_S = 5.0
 _POLL_S = 0.5
+# Restarts of a dead child: after 0.5 s, doubling each time it dies again within STABLE_S of its
+# start; the MAX_RESTARTS-th such quick death gives up on it, loudly.
+RESTART_DELAY_S = 0.5
+STABLE_S = 30.0
+MAX_RESTARTS = 5
 # Set by the Supervisor for its children: a child whose parent is no longer this process (the
 # supervisor was killed, the child re-parented) stops within a poll period: no orphans.
 SUPERVISOR_ENV = "RADRV_SUPERVISOR_PID"
@@ -75,17 +80,25 @@ class Supervisor:
         self.children: dict[str, subprocess.Popen[bytes]] = {}
         self._files: list[IO[bytes]] = []
         self._reported: set[str] = set()
+        self._commands: dict[str, tuple[list[str], int | None]] = {}
+        self._started: dict[str, float] = {}  # monotonic start time of each child's current run
+        self._quick_deaths: dict[str, int] = {}  # deaths within STABLE_S of a start, in a row
+        self._due: dict[str, float] = {}  # label -> when to restart it
+        self.given_up: set[str] = set()
 
     def start(self, label: str, cmd: list[str], stdout: int | None = None) -> subprocess.Popen[bytes]:
         """Start ``cmd`` as ``label``; ``stdout=subprocess.PIPE`` to read what it prints."""
         err: IO[bytes] | None = None
-        if self.log_dir is not None:
-            err = open(self.log_dir / f"{label.replace('[', '-').rstrip(']')}.log", "wb")  # noqa: SIM115
+        if self.log_dir is not None:  # appended to: a restarted child's log follows its last words
+            err = open(self.log_dir / f"{label.replace('[', '-').rstrip(']')}.log", "ab")  # noqa: SIM115
             self._files.append(err)
         env = {**os.environ, "PYTHONUNBUFFERED": "1", SUPERVISOR_ENV: str(os.getpid())}
         proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=stdout if stdout is not None else err,
                                 stderr=err, process_group=0, env=env)
         self.children[label] = proc
+        self._commands[label] = (cmd, stdout)
+        self._started[label] = time.monotonic()
+        self._reported.discard(label)
         self.log("info", "child_started", child=label, pid=proc.pid)
         return proc
 
@@ -100,6 +113,28 @@ class Supervisor:
                 self.log("error", "child_exited", child=label, pid=proc.pid, returncode=rc)
         return dead
 
+    def restart_dead(self) -> list[str]:
+        """Restart the children that died (``check`` reports them), each after its backoff; give up
+        on one that keeps dying at once. Returns the labels restarted now."""
+        now = time.monotonic()
+        for label in self.check():
+            quick = now - self._started[label] < STABLE_S
+            self._quick_deaths[label] = self._quick_deaths.get(label, 0) + 1 if quick else 1
+            if self._quick_deaths[label] > MAX_RESTARTS:
+                self.given_up.add(label)
+                self.log("error", "child_given_up", child=label, deaths=self._quick_deaths[label],
+                         within_s=STABLE_S)
+                continue
+            delay = RESTART_DELAY_S * 2 ** (self._quick_deaths[label] - 1)
+            self._due[label] = now + delay
+            self.log("warning", "child_restarting", child=label, in_s=delay)
+        restarted = [label for label, at in self._due.items() if at <= now]
+        for label in restarted:
+            del self._due[label]
+            cmd, stdout = self._commands[label]
+            self.start(label, cmd, stdout)
+        return restarted
+
     def alive(self) -> int:
         return sum(1 for p in self.children.values() if p.poll() is None)
 
@@ -112,6 +147,8 @@ class Supervisor:
         """SIGTERM to all (or the ``only`` labels), SIGKILL to those still there after ``grace_s``;
         returns the exit codes."""
         chosen = {label: p for label, p in self.children.items() if only is None or label in only}
+        for label in chosen:
+            self._due.pop(label, None)
         for proc in chosen.values():
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
