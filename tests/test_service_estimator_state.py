@@ -54,7 +54,13 @@ def test_beliefs_survive_a_restart(tmp_path: Path) -> None:
             assert json.loads(path.read_text())["beliefs"] == before["beliefs"]
             proc = start(endpoint, path)
             after = wait_state(session)["snapshot"]
-            assert after["beliefs"] == before["beliefs"] and after["seq"] == before["seq"]
+            assert after["beliefs"] == before["beliefs"]
+            # ... and the restored estimate is published at once, as the next in the sequence
+            deadline = time.monotonic() + 10
+            while (after := wait_state(session)["snapshot"])["seq"] == before["seq"]:
+                assert time.monotonic() < deadline, after
+                time.sleep(0.05)
+            assert after["seq"] == before["seq"] + 1 and after["beliefs"] == before["beliefs"]
             assert after["params"] == before["params"]
         finally:
             proc.send_signal(signal.SIGTERM)

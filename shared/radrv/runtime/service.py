@@ -192,9 +192,11 @@ class ServiceRunner:
         self._helper: threading.Thread | None = None
         self._received_lock = threading.Lock()  # each subscription's callback has a thread of its own
         self._connected = True  # a client's router, as last seen by the health check
+        self._restored = False
         if state_file is not None and state_file.exists():
             try:
                 processor.restore(json.loads(state_file.read_text()))
+                self._restored = True
             except KeyError as err:
                 raise RadrvError(f"state file {state_file}: cannot restore the {processor.name}'s state: "
                                  f"no {err}") from err
@@ -309,7 +311,9 @@ class ServiceRunner:
 
     def _work(self) -> None:
         period_ns = int(self.tick_period_s * 1e9) if self.tick_period_s else None
-        next_tick = time.monotonic_ns() if period_ns else None  # the first tick at once: say who we are
+        # restored from a state file, the processor ticks at once (the estimator says where it is)
+        first = 0 if self._restored else period_ns or 0
+        next_tick = time.monotonic_ns() + first if period_ns else None
         anchored = False
         while True:
             wait_s = _QUEUE_POLL_S
