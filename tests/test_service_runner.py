@@ -380,3 +380,15 @@ def test_a_watched_services_liveliness_reaches_the_processor_and_is_logged(endpo
         assert "dependency_alive" in events and "dependency_lost" in events
     finally:
         runner.stop()
+
+
+def test_a_flood_of_bad_input_is_counted_whole_but_logged_sparingly() -> None:
+    from radrv.runtime.service import LOG_EVERY, LOG_FIRST
+
+    logs = io.StringIO()
+    runner = ServiceRunner(Tagger(), ROBOT, log=Log("tagger", ROBOT, logs))
+    for _ in range(2 * LOG_EVERY):
+        assert runner.handle_payload(keys.key(ROBOT, keys.WRENCH), b"not json") == []
+    assert runner.counters.rejected["sensor/wrench"] == 2 * LOG_EVERY
+    lines = [json.loads(line) for line in logs.getvalue().splitlines()]
+    assert [r["count"] for r in lines] == [*range(1, LOG_FIRST + 1), LOG_EVERY, 2 * LOG_EVERY]

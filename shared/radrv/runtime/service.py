@@ -41,6 +41,7 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 # liveliness token goes after at most this, which bounds how long a hang can go unnoticed. Keep-alives
 # (a quarter of it) come from Zenoh's own threads, so a busy Python process still sends them.
 LEASE_MS = 1000
+LOG_FIRST, LOG_EVERY = 20, 1000  # rejections logged per key: the first ones, then one in so many
 _QUEUE_POLL_S = 0.2  # worker wake-up when idle: bounds the delay of a stop request
 
 
@@ -402,9 +403,12 @@ class ServiceRunner:
         return outputs
 
     def _reject(self, key_expr: str, label: str, fld: str, reason: str) -> None:
+        """Count every rejection; log the first ones of each key and then one in LOG_EVERY (a flood
+        of bad input must not become a flood of log lines), each with the count so far."""
         self.counters.rejected[label] += 1
-        self.log("warning", "rejected", key=key_expr, field=fld, reason=reason,
-                 count=self.counters.rejected[label])
+        count = self.counters.rejected[label]
+        if count <= LOG_FIRST or count % LOG_EVERY == 0:
+            self.log("warning", "rejected", key=key_expr, field=fld, reason=reason, count=count)
 
     def _dependency(self, service: str, alive: bool) -> None:
         """A watched service came or went: say so, and publish what the processor makes of it."""
