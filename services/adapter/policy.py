@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
+import msgspec
 from radrv.runtime import keys
 from radrv.runtime.config import AdapterSection
 from radrv.runtime.messages import (
@@ -305,8 +306,27 @@ class AdapterLogic(Processor):
             del self.history[:-50]
         return keys.COMMAND, msg
 
+    def restore(self, snap: dict[str, Any]) -> None:
+        """Resume the sequence, the hysteresis and the standing decision (compliant if none)."""
+        standing = snap["standing"]
+        self.seq, self.now_ns = int(snap["seq"]), int(snap["now_ns"])
+        self.standing = None if standing is None else Decision(**standing)
+        self.tripped = {str(k): bool(v) for k, v in snap["tripped"].items()}
+        self.what_if = {str(k): float(v) for k, v in snap["what_if"].items()}
+        self.controller_mode = str(snap["controller_mode"])
+        self.compliant_since = None if snap["compliant_since"] is None else int(snap["compliant_since"])
+        self.discomfort_until, self.hri_failures = int(snap["discomfort_until"]), int(snap["hri_failures"])
+        self.last_choice = snap["last_choice"]
+        self.last_issue_ns = None if snap["last_issue_ns"] is None else int(snap["last_issue_ns"])
+        self.verdicts = {name: msgspec.convert(v, Verdict) for name, v in snap["verdicts"].items()}
+        self.lost = {str(k): int(v) for k, v in snap["lost"].items()}
+
     def snapshot(self) -> dict[str, Any]:
-        return {"policy": self.config.policy, "seq": self.seq,
+        return {"policy": self.config.policy, "seq": self.seq, "now_ns": self.now_ns,
+                "compliant_since": self.compliant_since, "discomfort_until": self.discomfort_until,
+                "hri_failures": self.hri_failures, "last_choice": self.last_choice,
+                "last_issue_ns": self.last_issue_ns,
+                "verdicts": {name: msgspec.to_builtins(v) for name, v in self.verdicts.items()},
                 "standing": None if self.standing is None else self.standing._asdict(),
                 "tripped": dict(self.tripped), "what_if": dict(self.what_if),
                 "controller_mode": self.controller_mode, "lost": dict(self.lost),

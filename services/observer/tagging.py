@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import re
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from radrv.runtime.config import ObserverSection
 from radrv.runtime.messages import Utterance
@@ -53,6 +53,24 @@ class ForceTagger:
         self._suspect = _Dwell(cfg.suspicion_dwell_s)
         self._detect = _Dwell(cfg.mitigation_dwell_s)
         self._clear = _Dwell(cfg.clear_dwell_s)
+
+    def state(self) -> dict[str, Any]:
+        """Everything a restart needs to go on filtering and timing dwells (JSON-serialisable)."""
+        return {"filtered": self.filtered, "baseline": self.baseline, "last_ns": self.last_ns,
+                "fired": sorted(self.fired), "dwells": [d.since for d in self._dwells()]}
+
+    def restore(self, state: dict[str, Any]) -> None:
+        for name in ("filtered", "baseline"):
+            if state[name] is not None and not math.isfinite(state[name]):
+                raise ValueError(f"snapshot force.{name}: {state[name]} is not finite")
+        self.filtered, self.baseline = state["filtered"], state["baseline"]
+        self.last_ns = None if state["last_ns"] is None else int(state["last_ns"])
+        self.fired = set(state["fired"])
+        for dwell, since in zip(self._dwells(), state["dwells"], strict=True):
+            dwell.since = None if since is None else int(since)
+
+    def _dwells(self) -> tuple[_Dwell, _Dwell, _Dwell]:
+        return self._suspect, self._detect, self._clear
 
     @property
     def excess(self) -> float:

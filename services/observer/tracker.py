@@ -218,8 +218,27 @@ class ObserverLogic(Processor):
         return out
 
     def snapshot(self) -> dict[str, Any]:
-        tr = self.tracker
+        tr, force = self.tracker, self.force
         return {"state": tr.state, "state_name": tr.instance.name(tr.state), "episode": tr.episode,
-                "transitions": tr.seq, "events": self.events, "excess_n": self.force.excess,
-                "baseline_n": self.force.baseline, "controller_mode": tr.mode,
-                "nonconforming": self.monitor.violations if self.monitor is not None else None}
+                "transitions": tr.seq, "events": self.events, "excess_n": force.excess,
+                "baseline_n": force.baseline, "controller_mode": tr.mode,
+                "nonconforming": self.monitor.violations if self.monitor is not None else None,
+                # what a restart needs beyond the above: the bookkeeping and the force filter
+                "segment_stepped": tr.segment_stepped, "attempt": tr.attempt, "entered_ns": tr.entered_ns,
+                "force": force.state()}
+
+    def restore(self, snap: dict[str, Any]) -> None:
+        """Resume where the snapshot was: the abstract state and its bookkeeping, and the force
+        baseline (restarted from the current force in the middle of a snag, it would hide it)."""
+        tr = self.tracker
+        state = int(snap["state"])
+        if state not in tr.instance.names:
+            raise ValueError(f"snapshot state: {state} is not a state of the model")
+        tr.state, tr.seq, tr.mode = state, int(snap["transitions"]), str(snap["controller_mode"])
+        tr.episode = None if snap["episode"] is None else int(snap["episode"])
+        tr.segment_stepped, tr.attempt = bool(snap["segment_stepped"]), int(snap["attempt"])
+        tr.entered_ns, self.events = int(snap["entered_ns"]), int(snap["events"])
+        self.force.restore(snap["force"])
+        if self.monitor is not None:  # the counters are not observed: every model state of it
+            self.monitor.possible = self.monitor.shape.states_at(state)
+            self.monitor.violations = int(snap["nonconforming"] or 0)

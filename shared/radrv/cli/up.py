@@ -35,7 +35,10 @@ class Launch:
     speedup: float = 1.0
     epoch_ns: int = field(default_factory=time.time_ns)
     seed: int | None = None
-    state_dir: str | None = None  # where the estimators keep their beliefs across a restart
+    state_dir: str | None = None  # where the STATEFUL services keep their state across a restart
+
+
+STATEFUL = ("observer", "estimator", "adapter")  # restarted, they continue from their state files
 
 
 def robot_ids(n: int) -> list[str]:
@@ -50,8 +53,8 @@ def service_command(service: str, robot: str | None, launch: Launch, extra: Sequ
         cmd += ["--robot", robot, "--speedup", repr(launch.speedup), "--epoch-ns", str(launch.epoch_ns)]
     if launch.config:
         cmd += ["--config", launch.config]
-    if service == "estimator" and launch.state_dir is not None and robot is not None:
-        cmd += ["--state", str(Path(launch.state_dir) / f"estimator-{robot}.json")]
+    if service in STATEFUL and launch.state_dir is not None and robot is not None:
+        cmd += ["--state", str(Path(launch.state_dir) / f"{service}-{robot}.json")]
     if service == WORLD:
         if launch.scenario:
             cmd += ["--scenario", launch.scenario]
@@ -117,8 +120,8 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         "uses [simulation] seed)")
     parser.add_argument("--log-dir", metavar="DIR", help="write each child's log there instead of stderr")
     parser.add_argument("--state-dir", metavar="DIR",
-                        help="where a restarted estimator finds its beliefs (default: a new temporary "
-                        "directory, so each session starts from the priors)")
+                        help="where a restarted observer, estimator or adapter finds its state (default: "
+                        "a new temporary directory, so each session starts afresh)")
     parser.add_argument("--record", metavar="FILE.mcap", help="also run the recorder, writing every message")
 
 
