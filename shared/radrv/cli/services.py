@@ -29,6 +29,12 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         help="common origin of sped-up clocks (radrv up passes one to every service)")
     # every service's namespace has every option; each service adds the flags that set its own
     parser.set_defaults(policy=None, scenario=None, seed=None, rate=None, state=None, artifact=None)
+    from radrv.cli.up import STATEFUL
+
+    if name in STATEFUL:
+        parser.add_argument("--state", metavar="FILE.json",
+                            help="keep the service's state in this file across restarts (restored when it "
+                            "exists; radrv up passes one)")
     if name == "adapter":
         parser.add_argument("--policy", choices=("adaptive", "fixed", "none"),
                             help="adaptation policy (default: [adapter] policy)")
@@ -38,9 +44,6 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
         parser.add_argument("--seed", type=int, help="world seed (default: [simulation] seed)")
         parser.add_argument("--rate", type=float, metavar="HZ",
                             help="force samples per simulated second (default: [simulation] force_rate_hz)")
-    elif name == "estimator":
-        parser.add_argument("--state", metavar="FILE.json",
-                            help="keep the beliefs in this file across restarts (restored when it exists)")
     elif name == "verifier":
         parser.add_argument("--artifact", metavar="FILE",
                             help="compiled artifact to load (overrides [verifier] artifact)")
