@@ -104,15 +104,16 @@ def test_a_lost_dependency_puts_the_controller_in_safe_mode(tmp_path: Path, serv
         faulted = time.monotonic()
         os.kill(pid, fault)
         end = faulted + HANG_BOUND_S + 3.0
-        while time.monotonic() < end and watcher.first_safe_after(faulted) is None:
+        while time.monotonic() < end and (watcher.first_safe_after(faulted) is None or
+                                          service not in watcher.gone):
             time.sleep(0.02)
         safe = watcher.first_safe_after(faulted)
         lost = watcher.gone.get(service)
         assert safe is not None and lost is not None, f"safe {safe}, token lost {lost}; logs in {tmp_path}"
-        after_loss = safe - lost
         print(f"{service} {fault.name}: token lost after {lost - faulted:.3f} s, controller safe "
-              f"{safe - faulted:.3f} s after the fault ({after_loss * 1000:.0f} ms after the loss)")
-        assert after_loss <= KILL_BOUND_S
+              f"{safe - faulted:.3f} s after the fault ({(safe - lost) * 1000:.0f} ms after the loss)")
+        # safe at most KILL_BOUND_S after the loss (a hung adapter's last command may expire first)
+        assert safe - lost <= KILL_BOUND_S
         assert safe - faulted <= (KILL_BOUND_S if fault == signal.SIGKILL else HANG_BOUND_S)
         watcher_log = tmp_path / "logs" / ("controller-r1.log" if service == "adapter" else "adapter-r1.log")
         time.sleep(0.3)

@@ -194,7 +194,7 @@ def test_session_through_the_real_services_over_zenoh(path: Path, tmp_path: Path
             assert run.returncode == 0, run.stderr
             time.sleep(1.0)
         finally:
-            for r in runners:
+            for r in reversed(runners):  # the adapter before what it watches: no loss at a clean stop
                 r.stop()
             time.sleep(0.5)  # what they published last is still on its way to the recorder
             recorder.stop()

@@ -94,9 +94,12 @@ def test_up_runs_all_reports_a_dead_child_and_stops(tmp_path: Path, monkeypatch:
 
         up.send_signal(signal.SIGTERM)
         assert up.wait(timeout=20) == 0
-        [stopped] = [r for r in records(stderr) if r["event"] == "children_stopped"]
-        codes = stopped["returncodes"]
-        assert set(codes.values()) == {0}, codes  # every child (the restarted one too) stopped cleanly
+        # stopped in waves, the watchers first (the worlds, the adapters, the rest)
+        waves = [r["returncodes"] for r in records(stderr) if r["event"] == "children_stopped"]
+        assert [sorted(w) for w in waves[:2]] == [["controller[r1]", "controller[r2]"],
+                                                  ["adapter[r1]", "adapter[r2]"]]
+        codes = {label: code for wave in waves for label, code in wave.items()}
+        assert len(codes) == 10 and set(codes.values()) == {0}, codes  # all clean, the restarted one too
         for r in ("r1", "r2"):
             log = records(tmp_path / "logs" / f"observer-{r}.log")
             assert log[-1]["event"] == "stopped" and log[-1]["handled"]["sensor/wrench"] > 0

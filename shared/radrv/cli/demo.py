@@ -206,7 +206,7 @@ def run_session(opts: DemoOptions, out: IO[str] | None = None, live: bool = Fals
     (so ``episodes`` are over), on timeout, or when a child dies."""
     import zenoh
 
-    from radrv.cli.up import Launch, robot_ids, start_session, wait_alive
+    from radrv.cli.up import Launch, robot_ids, start_session, stop_session, wait_alive
     from radrv.runtime import keys
     from radrv.runtime.router import Router, free_tcp_endpoint
     from radrv.runtime.service import Log, zenoh_config
@@ -251,7 +251,7 @@ def run_session(opts: DemoOptions, out: IO[str] | None = None, live: bool = Fals
             while time.monotonic() < drain_until:
                 _fold(inbox, watcher, 0.05)
         finally:
-            supervisor.stop()
+            stop_session(supervisor, robots)
             sub.undeclare()
             session.close()
             log_file.close()

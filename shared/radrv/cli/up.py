@@ -74,6 +74,16 @@ def service_commands(robots: Sequence[str], launch: Launch,
     return out
 
 
+def stop_session(supervisor: Supervisor, robots: Sequence[str]) -> None:
+    """Stop a session in the reverse of its start: the worlds, then the adapters, then the other
+    services, then the session services: a service always stops before what it watches, so nobody
+    reports (or records) a dependency lost at a clean shutdown."""
+    for wave in (WORLD, "adapter"):
+        supervisor.stop(only=[f"{wave}[{r}]" for r in robots if f"{wave}[{r}]" in supervisor.children])
+    supervisor.stop(only=[label for label in supervisor.children if "[" in label])
+    supervisor.stop()
+
+
 def wait_alive(session: Any, robots: Sequence[str], timeout_s: float = 30.0,
                supervisor: Supervisor | None = None) -> bool:
     """Block until every per-robot service holds its liveliness token (or a child died)."""
@@ -171,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
         return True
 
     def stop() -> None:
-        supervisor.stop()
+        stop_session(supervisor, robots)
         router.close()
 
     return serve_until_signal(start, stop, log, healthy)
