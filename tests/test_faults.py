@@ -8,10 +8,8 @@ tokens. The adapter depends on observer, estimator and verifier; the controller 
 
 from __future__ import annotations
 
-import json
 import os
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -26,8 +24,8 @@ from radrv.cli.up import PER_ROBOT_SERVICES  # noqa: E402
 from radrv.runtime import keys  # noqa: E402
 from radrv.runtime.messages import ControllerState, decode  # noqa: E402
 from radrv.runtime.router import free_tcp_endpoint  # noqa: E402
-from radrv.runtime.service import LEASE_MS, zenoh_config  # noqa: E402
-from radrv.runtime.supervise import live_tokens  # noqa: E402
+from radrv.runtime.service import LEASE_MS  # noqa: E402
+from upsession import connect, records, up_session, wait_services  # noqa: E402
 
 KILL_BOUND_S = 0.1  # the issue's bound after the liveliness loss of a killed service
 HANG_BOUND_S = LEASE_MS / 1000 + 0.5  # a hung one is found dead by its lease; then as a kill
@@ -62,9 +60,9 @@ class Watcher:
         with self.lock:
             return next((at for at, m in self.states if at >= t and m.speed_scale < 1.0), None)
 
-
-def records(path: Path) -> list[dict[str, Any]]:
-    return [json.loads(line) for line in path.read_text().splitlines() if line.startswith("{")]
+    def close(self) -> None:
+        for sub in self.subs:
+            sub.undeclare()
 
 
 @pytest.mark.parametrize("fault", [signal.SIGKILL, signal.SIGSTOP], ids=["kill", "hang"])
@@ -73,67 +71,39 @@ def test_a_lost_dependency_puts_the_controller_in_safe_mode(tmp_path: Path, serv
                                                            fault: signal.Signals,
                                                            monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    endpoint = free_tcp_endpoint()
-    stderr = tmp_path / "up.err"
-    with open(stderr, "w") as err:
-        up = subprocess.Popen([sys.executable, "-m", "radrv.cli", "up", "--listen", endpoint, "--scenario",
-                               "nominal", "--config", "paper-guard", "--log-dir", str(tmp_path / "logs")],
-                              stderr=err)
-    session = watcher = None
     pid = None
-    try:
-        deadline = time.monotonic() + 60
-        wanted = {keys.alive("r1", s) for s in PER_ROBOT_SERVICES}
-        while time.monotonic() < deadline:
-            try:
-                session = session or zenoh.open(zenoh_config("client", [endpoint]))
-            except zenoh.ZError:
-                time.sleep(0.2)
-                continue
-            if live_tokens(session, keys.alive("r1", "*")) >= wanted:
-                break
-            time.sleep(0.2)
-        watcher = Watcher(session)
-        while time.monotonic() < deadline and not watcher.nominal_now():
-            time.sleep(0.1)
-        assert watcher.nominal_now(), f"never at nominal speed; logs in {tmp_path}"
-        time.sleep(1.0)  # steady at nominal speed
-        assert watcher.nominal_now()
-        pids = {r["child"]: r["pid"] for r in records(stderr) if r["event"] == "child_started"}
-        pid = pids[f"{service}[r1]"]
-        faulted = time.monotonic()
-        os.kill(pid, fault)
-        end = faulted + HANG_BOUND_S + 3.0
-        while time.monotonic() < end and (watcher.first_safe_after(faulted) is None or
-                                          service not in watcher.gone):
-            time.sleep(0.02)
-        safe = watcher.first_safe_after(faulted)
-        lost = watcher.gone.get(service)
-        assert safe is not None and lost is not None, f"safe {safe}, token lost {lost}; logs in {tmp_path}"
-        print(f"{service} {fault.name}: token lost after {lost - faulted:.3f} s, controller safe "
-              f"{safe - faulted:.3f} s after the fault ({(safe - lost) * 1000:.0f} ms after the loss)")
-        # safe at most KILL_BOUND_S after the loss (a hung adapter's last command may expire first)
-        assert safe - lost <= KILL_BOUND_S
-        assert safe - faulted <= (KILL_BOUND_S if fault == signal.SIGKILL else HANG_BOUND_S)
-        watcher_log = tmp_path / "logs" / ("controller-r1.log" if service == "adapter" else "adapter-r1.log")
-        time.sleep(0.3)
-        lost_logged = [r for r in records(watcher_log) if r["event"] == "dependency_lost"]
-        assert [r["dependency"] for r in lost_logged] == [service]
-    finally:
-        if pid is not None and fault == signal.SIGSTOP:
-            os.kill(pid, signal.SIGCONT)
-        if watcher is not None:
-            for sub in watcher.subs:
-                sub.undeclare()
-        if up.poll() is None:
-            up.send_signal(signal.SIGTERM)
-            try:
-                up.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                up.kill()
-                up.wait()
-        if session is not None:
-            session.close()
+    with up_session(tmp_path, "--scenario", "nominal", "--config", "paper-guard") as up:
+        watcher = Watcher(up.session)
+        try:
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline and not watcher.nominal_now():
+                time.sleep(0.1)
+            assert watcher.nominal_now(), f"never at nominal speed; logs in {tmp_path}"
+            time.sleep(1.0)  # steady at nominal speed
+            assert watcher.nominal_now()
+            pid = up.pids()[f"{service}[r1]"]
+            faulted = time.monotonic()
+            os.kill(pid, fault)
+            end = faulted + HANG_BOUND_S + 3.0
+            while time.monotonic() < end and (watcher.first_safe_after(faulted) is None or
+                                              service not in watcher.gone):
+                time.sleep(0.02)
+            safe = watcher.first_safe_after(faulted)
+            lost = watcher.gone.get(service)
+            assert safe is not None and lost is not None, f"safe {safe}, lost {lost}; logs in {tmp_path}"
+            print(f"{service} {fault.name}: token lost after {lost - faulted:.3f} s, controller safe "
+                  f"{safe - faulted:.3f} s after the fault ({(safe - lost) * 1000:.0f} ms after the loss)")
+            # safe at most KILL_BOUND_S after the loss (a hung adapter's last command may expire first)
+            assert safe - lost <= KILL_BOUND_S
+            assert safe - faulted <= (KILL_BOUND_S if fault == signal.SIGKILL else HANG_BOUND_S)
+            watching = tmp_path / "logs" / ("controller-r1.log" if service == "adapter" else "adapter-r1.log")
+            time.sleep(0.3)
+            lost_logged = [r for r in records(watching) if r["event"] == "dependency_lost"]
+            assert [r["dependency"] for r in lost_logged] == [service]
+        finally:
+            if pid is not None and fault == signal.SIGSTOP:
+                os.kill(pid, signal.SIGCONT)
+            watcher.close()
 
 
 def test_the_loop_survives_a_router_restart_safe_in_between(tmp_path: Path,
@@ -152,18 +122,12 @@ def test_the_loop_survives_a_router_restart_safe_in_between(tmp_path: Path,
     session = watcher = None
     try:
         router = sup.start("router", router_cmd)
-        deadline = time.monotonic() + 60
-        while session is None and time.monotonic() < deadline:
-            try:
-                session = zenoh.open(zenoh_config("client", [endpoint]))
-            except zenoh.ZError:
-                time.sleep(0.2)
+        session = connect(endpoint)
         for label, cmd in service_commands(["r1"], Launch(connect=endpoint, config="paper-guard",
                                                           scenario="nominal")):
             sup.start(label, cmd)
-        wanted = {keys.alive("r1", s) for s in PER_ROBOT_SERVICES}
-        while time.monotonic() < deadline and live_tokens(session, keys.alive("r1", "*")) < wanted:
-            time.sleep(0.2)
+        assert wait_services(session, ["r1"])
+        deadline = time.monotonic() + 60
         watcher = Watcher(session)
         while time.monotonic() < deadline and not watcher.nominal_now():
             time.sleep(0.1)
@@ -188,8 +152,7 @@ def test_the_loop_survives_a_router_restart_safe_in_between(tmp_path: Path,
         assert lost and lost[0]["dependency"] == "adapter" and lost[0]["ts"] <= router_lost["ts"]
     finally:
         if watcher is not None:
-            for sub in watcher.subs:
-                sub.undeclare()
+            watcher.close()
         sup.stop()
         if session is not None:
             session.close()
@@ -202,36 +165,23 @@ def test_a_killed_estimator_is_restarted_and_continues_from_its_beliefs(tmp_path
     from radrv.runtime.messages import Estimate
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    endpoint = free_tcp_endpoint()
-    stderr = tmp_path / "up.err"
-    with open(stderr, "w") as err:
-        up = subprocess.Popen([sys.executable, "-m", "radrv.cli", "up", "--listen", endpoint, "--speedup",
-                               "4", "--scenario", "snag_prone", "--log-dir", str(tmp_path / "logs"),
-                               "--state-dir", str(tmp_path / "state")], stderr=err)
-    session = None
     estimates: list[tuple[float, Estimate]] = []
-    try:
-        deadline = time.monotonic() + 60
-        while session is None and time.monotonic() < deadline:
-            try:
-                session = zenoh.open(zenoh_config("client", [endpoint]))
-            except zenoh.ZError:
-                time.sleep(0.2)
-        assert session is not None
-        sub = session.declare_subscriber(keys.key("r1", keys.ESTIMATE), lambda s: estimates.append(
+    with up_session(tmp_path, "--speedup", "4", "--scenario", "snag_prone", "--state-dir",
+                    str(tmp_path / "state")) as up:
+        sub = up.session.declare_subscriber(keys.key("r1", keys.ESTIMATE), lambda s: estimates.append(
             (time.monotonic(), decode(s.payload.to_bytes(), Estimate))))
+        deadline = time.monotonic() + 60
         while time.monotonic() < deadline and (not estimates or estimates[-1][1].seq < 8):
             time.sleep(0.1)
-        assert estimates and estimates[-1][1].seq >= 8, stderr.read_text()[-2000:]
-        pids = {r["child"]: r["pid"] for r in records(stderr) if r["event"] == "child_started"}
-        pid = pids["estimator[r1]"]
-        os.kill(pid, signal.SIGKILL)
+        assert estimates and estimates[-1][1].seq >= 8, up.stderr.read_text()[-2000:]
+        os.kill(up.pids()["estimator[r1]"], signal.SIGKILL)
         killed = time.monotonic()
         last = [e for at, e in estimates if at < killed][-1]
         while time.monotonic() < killed + 30 and not [e for at, e in estimates if at > killed + 0.2]:
             time.sleep(0.1)
         after = [e for at, e in estimates if at > killed + 0.2]
-        assert after, stderr.read_text()[-2000:]
+        sub.undeclare()
+        assert after, up.stderr.read_text()[-2000:]
         first = after[0]
         # the restored beliefs, published at once: the last estimate's observations (not the priors'
         # zero), the sequence going on; or, killed between saving an estimate and publishing it,
@@ -241,16 +191,5 @@ def test_a_killed_estimator_is_restarted_and_continues_from_its_beliefs(tmp_path
         assert sum(first.observations.values()) == sum(last.observations.values()) + skipped
         assert all(first.observations[s] >= n for s, n in last.observations.items())
         assert sum(last.observations.values()) > 0
-        events = [(r["event"], r.get("child")) for r in records(stderr)]
+        events = [(r["event"], r.get("child")) for r in records(up.stderr)]
         assert ("child_restarting", "estimator[r1]") in events
-        sub.undeclare()
-    finally:
-        if up.poll() is None:
-            up.send_signal(signal.SIGTERM)
-            try:
-                up.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                up.kill()
-                up.wait()
-        if session is not None:
-            session.close()

@@ -3,7 +3,6 @@ restarted, SIGTERM stops everything cleanly; no doubles, no orphans."""
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import subprocess
@@ -17,14 +16,14 @@ zenoh = pytest.importorskip("zenoh", reason="eclipse-zenoh is needed for radrv u
 
 from radrv.cli.up import PER_ROBOT_SERVICES, Launch, service_commands  # noqa: E402
 from radrv.runtime import keys  # noqa: E402
-from radrv.runtime.router import free_tcp_endpoint  # noqa: E402
-from radrv.runtime.service import query_state, zenoh_config  # noqa: E402
+from radrv.runtime.service import query_state  # noqa: E402
 from radrv.runtime.supervise import live_tokens  # noqa: E402
 from radrv.services.adapter.policy import AdapterLogic  # noqa: E402
 from radrv.services.controller.lowlevel import SimulatedController  # noqa: E402
 from radrv.services.estimator.bayes import EstimatorLogic  # noqa: E402
 from radrv.services.observer.tracker import ObserverLogic  # noqa: E402
 from radrv.services.verifier.logic import VerifierLogic  # noqa: E402
+from upsession import records, up_session  # noqa: E402
 
 
 def test_one_process_per_service_and_robot_with_shared_clock_and_seeds() -> None:
@@ -43,40 +42,18 @@ def test_one_process_per_service_and_robot_with_shared_clock_and_seeds() -> None
     assert len(rest) == len(PER_ROBOT_SERVICES)
 
 
-def records(path: Path) -> list[dict]:
-    return [json.loads(line) for line in path.read_text().splitlines() if line.startswith("{")]
-
-
 def alive(session: object) -> set[str]:
     return live_tokens(session, keys.alive("*", "*"))
 
 
 def test_up_runs_all_reports_a_dead_child_and_stops(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))  # the verifier's artifact cache
-    endpoint = free_tcp_endpoint()
-    stderr = tmp_path / "up.err"
-    with open(stderr, "w") as err:
-        up = subprocess.Popen([sys.executable, "-m", "radrv.cli", "up", "--robots", "2", "--listen", endpoint,
-                               "--speedup", "4", "--log-dir", str(tmp_path / "logs")], stderr=err)
-    session = None
-    try:
-        wanted = {keys.alive(r, s) for r in ("r1", "r2") for s in PER_ROBOT_SERVICES}
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            try:
-                session = session or zenoh.open(zenoh_config("client", [endpoint]))
-            except zenoh.ZError:
-                time.sleep(0.2)
-                continue
-            if alive(session) >= wanted:
-                break
-            time.sleep(0.2)
-        assert alive(session) >= wanted, stderr.read_text()
+    with up_session(tmp_path, "--robots", "2", "--speedup", "4", robots=("r1", "r2")) as ups:
+        up, session, stderr = ups.proc, ups.session, ups.stderr
         state = query_state(session, "r2", "estimator")
         assert state is not None and state["service"] == "estimator" and state["robot"] == "r2"
 
-        pids = {r["child"]: r["pid"] for r in records(stderr) if r["event"] == "child_started"}
-        os.kill(pids["verifier[r2]"], signal.SIGKILL)
+        os.kill(ups.pids()["verifier[r2]"], signal.SIGKILL)
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline and not any(
                 r["event"] == "child_exited" for r in records(stderr)):
@@ -116,46 +93,22 @@ def test_up_runs_all_reports_a_dead_child_and_stops(tmp_path: Path, monkeypatch:
                 consumed = {keys.key(robot, t) for t in inputs[service]}
                 assert set(final["received"]) <= consumed, (log_file.name, final["received"])
                 assert (final["received"].get(wrench, 0) > 0) == (log_file.stem == "observer-r1"), final
-    finally:
-        if up.poll() is None:
-            up.kill()
-            up.wait()
-        if session is not None:
-            session.close()
 
 
 def test_no_doubles_and_no_orphans(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """A second ``up`` on the same router, or a second observer for the same robot, is refused; after
     SIGKILL of ``up`` no child outlives it for more than a few poll periods."""
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    endpoint = free_tcp_endpoint()
-    stderr = tmp_path / "up.err"
-    with open(stderr, "w") as err:
-        up = subprocess.Popen([sys.executable, "-m", "radrv.cli", "up", "--listen", endpoint,
-                               "--log-dir", str(tmp_path / "logs")], stderr=err)
-    session = None
-    try:
-        deadline = time.monotonic() + 60
-        wanted = {keys.alive("r1", s) for s in PER_ROBOT_SERVICES}
-        while time.monotonic() < deadline:
-            try:
-                session = session or zenoh.open(zenoh_config("client", [endpoint]))
-            except zenoh.ZError:
-                time.sleep(0.2)
-                continue
-            if alive(session) >= wanted:
-                break
-            time.sleep(0.2)
-        assert alive(session) >= wanted, stderr.read_text()
-        again = subprocess.run([sys.executable, "-m", "radrv.cli", "up", "--listen", endpoint],
+    with up_session(tmp_path) as ups:
+        again = subprocess.run([sys.executable, "-m", "radrv.cli", "up", "--listen", ups.endpoint],
                                capture_output=True, text=True, timeout=60)
         assert again.returncode == 2 and "Address already in use" in again.stderr
         double = subprocess.run([sys.executable, "-m", "radrv.cli", "observer", "--robot", "r1", "--connect",
-                                 endpoint], capture_output=True, text=True, timeout=60)
+                                 ups.endpoint], capture_output=True, text=True, timeout=60)
         assert double.returncode == 2 and "the observer of robot r1 is already running" in double.stderr
-        children = [r["pid"] for r in records(stderr) if r["event"] == "child_started"]
-        up.kill()
-        up.wait()
+        children = list(ups.pids().values())
+        ups.proc.kill()
+        ups.proc.wait()
         deadline = time.monotonic() + 5
         while time.monotonic() < deadline and any(_exists(pid) for pid in children):
             time.sleep(0.1)
@@ -163,12 +116,6 @@ def test_no_doubles_and_no_orphans(tmp_path: Path, monkeypatch: pytest.MonkeyPat
         logs = (tmp_path / "logs").glob("*.log")
         gone = [r for f in logs for r in records(f) if r["event"] == "supervisor_gone"]
         assert len(gone) == len(children)
-    finally:
-        if up.poll() is None:
-            up.kill()
-            up.wait()
-        if session is not None:
-            session.close()
 
 
 def _exists(pid: int) -> bool:
