@@ -65,11 +65,9 @@ def predictions(pipeline: Pipeline, point: Mapping[str, float]) -> dict[str, flo
     from radrv.check.engine import Checker
     from radrv.check.linear import Floating
     from radrv.prism import build_dtmc
-    from radrv.runtime.artifact_source import properties_by_role, settings_from
 
     cfg = pipeline.cfg
-    verified = settings_from(cfg, properties_by_role(cfg.verifier)["requirements"]).model
-    model, queries = _model(str(verified), _queries(pipeline))
+    model, queries = _model(str(pipeline.instance.model), _queries(pipeline))
     exact = {k: Fraction(str(v)) for k, v in point.items()}
     checker = Checker(build_dtmc(model, {**cfg.compile_constants(), **exact}), Floating())
     *attempt, mitigated, snag = (float(checker.check(q).value) for q in queries)

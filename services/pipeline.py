@@ -150,8 +150,7 @@ class Pipeline:
         main, what_if, info = self._evaluators
         live = self.options.live
         logic = VerifierLogic(main, settings_from(section, self.instance.decision), what_if=what_if,
-                              artifact_info=info,
-                              offloaded=live)
+                              artifact_info=info, offloaded=live)
         logic.warm_up()
         if live and logic.settings.defer_confidence:
             from radrv.services.verifier.offload import ConfidenceProcess

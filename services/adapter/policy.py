@@ -233,16 +233,11 @@ class AdapterLogic(Processor):
         if current is not None and wanted.action == "continue" and current.action == "compliant" and \
                 self.compliant_since is not None and \
                 self.now_ns - self.compliant_since < round(self.config.min_dwell_s * 1e9):
-            # hold compliant mode for the minimum dwell time; the re-sent command says so
-            self.standing = Decision("compliant", f"{self.note}staying compliant for the minimum "
-                                     f"{self.config.min_dwell_s:g} s, then: {wanted.reason}",
-                                     wanted.property, wanted.value, wanted.bound)
+            self.standing = self._dwelling(wanted)  # the re-sent command says so
             return []
         if current is not None and current.action == "abort" and wanted.action == "continue" and \
                 self.compliant_since is not None:  # back from a controlled stop: compliant first
-            wanted = Decision("compliant", f"{self.note}staying compliant for the minimum "
-                              f"{self.config.min_dwell_s:g} s, then: {wanted.reason}",
-                              wanted.property, wanted.value, wanted.bound)
+            wanted = self._dwelling(wanted)
         if wanted.action == "continue":
             self.note = ""
         if current is not None and wanted.action == current.action:
@@ -252,6 +247,12 @@ class AdapterLogic(Processor):
             self.compliant_since = self.now_ns
         self.standing = wanted
         return [self._command(wanted)]
+
+    def _dwelling(self, wanted: Decision) -> Decision:
+        """Compliant for the minimum dwell time, then ``wanted``."""
+        return Decision("compliant", f"{self.note}staying compliant for the minimum "
+                        f"{self.config.min_dwell_s:g} s, then: {wanted.reason}",
+                        wanted.property, wanted.value, wanted.bound)
 
     def _mitigation(self) -> Decision:
         cfg = self.config

@@ -9,6 +9,7 @@ order: services get SIGTERM (SIGKILL after a grace period), then the router clos
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 import tempfile
 import time
@@ -131,7 +132,7 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     parser.add_argument("--log-dir", metavar="DIR", help="write each child's log there instead of stderr")
     parser.add_argument("--state-dir", metavar="DIR",
                         help="where a restarted observer, estimator or adapter finds its state (default: "
-                        "a new temporary directory, so each session starts afresh)")
+                        "a new temporary directory, removed at the end: each session starts afresh)")
     parser.add_argument("--record", metavar="FILE.mcap", help="also run the recorder, writing every message")
 
 
@@ -183,5 +184,7 @@ def run(args: argparse.Namespace) -> int:
     def stop() -> None:
         stop_session(supervisor, robots)
         router.close()
+        if not args.state_dir:  # ours, for restarts within this session only
+            shutil.rmtree(state_dir, ignore_errors=True)
 
     return serve_until_signal(start, stop, log, healthy)

@@ -41,6 +41,7 @@ class Rule(NamedTuple):
 
 @dataclass(frozen=True)
 class Instance:
+    model: Path  # the PRISM file it was built from
     names: Mapping[int, str]  # abstract state -> name
     branches: Mapping[int, tuple[Branch, ...]]  # learnt states' branches, in model order
     params: tuple[str, ...]  # every parameter the branches name, in that order
@@ -130,7 +131,7 @@ def build_instance(model: Path, constants: Mapping[str, int | Fraction], paramet
     initial = {abstract[i] for i in dtmc.initial}
     if len(initial) != 1:
         raise RadrvError(f"{model}: the initial states differ in {variable} ({sorted(initial)})")
-    return Instance(names=seen["names"], branches=branches, params=params, shape=shape,
+    return Instance(model=model, names=seen["names"], branches=branches, params=params, shape=shape,
                     initial=initial.pop(), dressing=seen["dressing"], decision=decision, rules=seen["rules"],
                     variable=variable, roles=seen["roles"])
 

@@ -302,10 +302,12 @@ class ServiceRunner:
         self._queue.put(("query", query))
 
     def _on_liveliness(self, service: str) -> Any:
-        def callback(sample: Any) -> None:
-            import zenoh
+        import zenoh
 
-            self._queue.put(("alive", service, sample.kind == zenoh.SampleKind.PUT))
+        put = zenoh.SampleKind.PUT
+
+        def callback(sample: Any) -> None:
+            self._queue.put(("alive", service, sample.kind == put))
         return callback
 
     # -- the worker ------------------------------------------------------------------------------
