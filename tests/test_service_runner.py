@@ -19,11 +19,13 @@ from radrv.runtime.messages import (  # noqa: E402
     Vector3,
     Wrench,
     decode,
+    digest,
     encode,
 )
 from radrv.runtime.processor import Job, Output, Processor, Topic  # noqa: E402
 from radrv.runtime.router import free_tcp_endpoint  # noqa: E402
 from radrv.runtime.service import (  # noqa: E402
+    QUERY_WAIT_S,
     Log,
     ScaledClock,
     ServiceRunner,
@@ -150,15 +152,22 @@ def test_handler_failure_is_counted_not_fatal(endpoint: str, client: Any) -> Non
 def test_queryable_and_liveliness(endpoint: str, client: Any) -> None:
     proc = Tagger()
     runner, _ = start(proc, endpoint)
+    events: list[bytes] = []
+    sub = client.declare_subscriber(keys.key(ROBOT, keys.EVENT),
+                                    lambda s: events.append(s.payload.to_bytes()))
     time.sleep(0.3)
     client.put(keys.key(ROBOT, keys.WRENCH), wrench(7.0))
-    assert wait_for(lambda: proc.seen == [7.0])
+    assert wait_for(lambda: proc.seen == [7.0] and len(events) == 1)
     state = query_state(client, ROBOT, "tagger")
     assert state == {"service": "tagger", "robot": ROBOT,
                      "counters": {"received": {keys.key(ROBOT, keys.WRENCH): 1},
                                   "handled": {"sensor/wrench": 1}, "rejected": {},
                                   "published": {"observer/event": 1}, "errors": 0, "ticks": 0},
-                     "snapshot": {"seen": 1, "last": 7.0}}
+                     "snapshot": {"seen": 1, "last": 7.0},
+                     # which samples the state is after: what was sent and what was received
+                     "last_input": {keys.key(ROBOT, keys.WRENCH): digest(wrench(7.0))},
+                     "last_output": {keys.key(ROBOT, keys.EVENT): digest(events[0])}, "in_flight": 0}
+    sub.undeclare()
     alive = [str(r.ok.key_expr) for r in client.liveliness().get(keys.alive(ROBOT, "*"), timeout=2)]
     assert alive == [keys.alive(ROBOT, "tagger")]
     runner.stop()
@@ -246,6 +255,41 @@ def test_offloaded_work_runs_off_the_worker_and_is_published_in_order(endpoint: 
     assert proc.threads == {"tagger-worker"} and proc.job_threads == {"tagger-offload"}
     assert runner.counters.errors == 1 and "offload_failed" in logs.getvalue()
     assert runner.counters.published["observer/event"] == 99
+
+
+class GatedTagger(SlowTagger):
+    """Its offloaded follow-ups wait until the test opens the gate."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.gate = threading.Event()
+
+    def follow_up(self, msg: Any) -> list[Output]:
+        self.gate.wait(10)
+        return super().follow_up(msg)
+
+
+def test_a_state_query_waits_for_offloaded_work_in_flight(endpoint: str, client: Any) -> None:
+    """A snapshot a replay can start from has no work in flight: the query waits for it, and after
+    QUERY_WAIT_S is answered anyway, saying so."""
+    proc = GatedTagger()
+    runner, _ = start(proc, endpoint)
+    got = collect(client, keys.EVENT)
+    time.sleep(0.3)
+    client.put(keys.key(ROBOT, keys.WRENCH), wrench(5.0))
+    assert wait_for(lambda: len(got) == 1)  # the immediate event; the follow-up waits at the gate
+    held = query_state(client, ROBOT, "tagger", timeout_s=QUERY_WAIT_S + 2)
+    assert held is not None and held["in_flight"] == 1
+    assert held["counters"]["published"] == {"observer/event": 1}
+    answer: dict[str, Any] = {}
+    asker = threading.Thread(target=lambda: answer.update(query_state(client, ROBOT, "tagger") or {}))
+    asker.start()
+    time.sleep(0.3)
+    proc.gate.set()
+    asker.join(5)
+    runner.stop()
+    assert answer["in_flight"] == 0 and answer["counters"]["published"] == {"observer/event": 2}
+    assert answer["last_output"] == {keys.key(ROBOT, keys.EVENT): digest(encode(got[-1][1]))}
 
 
 class Merger(Processor):

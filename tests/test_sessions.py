@@ -19,7 +19,7 @@ from radrv.record.artifacts import unpack_artifacts
 from radrv.record.check import INPUT_TOPICS, check_file, field_differences, recorded_topics
 from radrv.record.metadata import recorded_config
 from radrv.record.reader import Recording
-from radrv.record.writer import LIVELINESS_STAGE
+from radrv.record.writer import LIVELINESS_STAGE, STATE_STAGE
 from radrv.runtime import keys
 from radrv.services.pipeline import PIPELINE, Options, Pipeline
 
@@ -124,7 +124,7 @@ def _outputs(path: Path) -> dict[str, list[dict[str, Any]]]:
     with Recording(path) as rec:
         for _s, ch, m in rec.messages():
             stage = ch.topic.split("/")[2]
-            if stage in INPUT_STAGES or stage == LIVELINESS_STAGE:
+            if stage in INPUT_STAGES or stage in (LIVELINESS_STAGE, STATE_STAGE):
                 continue
             msg = msgspec.json.decode(m.data)
             if stage == "verifier" and first_verdict is None:

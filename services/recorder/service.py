@@ -4,12 +4,17 @@ It is not a ``Processor``: it takes raw payloads of every robot and topic (``rad
 keys outside the wire contract, and never decodes more than a message's stamp. Zenoh's callback only
 appends to the ``QueuedWriter``'s queue; compression and disk writes happen on the writer thread.
 Liveliness tokens under the same key expressions are recorded too (``{"alive": true|false}`` on the
-token's key), so a replay knows when each service could hear what. At the end the verifier
-artifacts of the configuration are attached, so the file replays exactly.
+token's key), so a replay knows when each service could hear what. Whenever a service's token
+appears, and for every service already running when the recording starts, the service's state
+(``ServiceState``: its snapshot and the last samples it took and published) is asked for and
+recorded on its state key, so a replay can start it where it was. At the end the verifier artifacts
+of the configuration are attached, so the file replays exactly.
 """
 
 from __future__ import annotations
 
+import queue
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -23,6 +28,10 @@ from radrv.runtime.service import Log, open_session, session_mode
 from radrv.runtime.supervise import serve_until_signal
 
 SESSION_SCOPE = "_session"  # the robot chunk of once-per-session services' liveliness tokens
+# Before asking the services that ran first for their state: samples routed before our subscriptions
+# reached the router are handled by then, so a snapshot holds nothing the file does not.
+JOIN_SETTLE_S = 0.3
+STATE_TIMEOUT_S = 2.0
 
 
 def ready_token(service: str = "record") -> str:
@@ -57,6 +66,9 @@ class RecorderService:
         self._queue: QueuedWriter | None = None
         self._session: Any = None
         self._declared: list[Any] = []
+        self._asks: queue.SimpleQueue[tuple[str, float] | None] = queue.SimpleQueue()  # (token, not before)
+        self._asker: threading.Thread | None = None
+        self.states = 0  # state records written
 
     @property
     def received(self) -> int:
@@ -77,15 +89,22 @@ class RecorderService:
             put(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns())
 
         def on_token(sample: Any) -> None:
-            put(str(sample.key_expr), alive if sample.kind == zenoh.SampleKind.PUT else gone, time.time_ns())
+            appeared = sample.kind == zenoh.SampleKind.PUT
+            put(str(sample.key_expr), alive if appeared else gone, time.time_ns())
+            if appeared:
+                self._asks.put((str(sample.key_expr), 0.0))
 
+        joined_ns = time.time_ns()  # what runs already was alive before anything is recorded
         self._declared = [self._session.declare_subscriber(k, on_sample) for k in self.key_exprs]
         self._declared += [self._session.liveliness().declare_subscriber(k, on_token) for k in self.key_exprs]
         before = msgspec.json.encode(Liveliness(True, before=True))
         for k in self.key_exprs:  # tokens that were there first: services running before we started
             for reply in self._session.liveliness().get(k, timeout=2.0):
                 if reply.ok is not None:
-                    put(str(reply.ok.key_expr), before, time.time_ns())
+                    put(str(reply.ok.key_expr), before, joined_ns)
+                    self._asks.put((str(reply.ok.key_expr), time.monotonic() + JOIN_SETTLE_S))
+        self._asker = threading.Thread(target=self._ask_states, name="recorder-states", daemon=True)
+        self._asker.start()
         self._declared.append(self._session.liveliness().declare_token(ready_token()))
         self.log("info", "started", output=self.output, keys=self.key_exprs, mode=self.mode,
                  connect=self.connect, listen=self.listen)
@@ -95,13 +114,44 @@ class RecorderService:
         for entity in self._declared:
             entity.undeclare()
         self._declared.clear()
+        if self._asker is not None:
+            self._asks.put(None)
+            self._asker.join(STATE_TIMEOUT_S + 1.0)
+            self._asker = None
         if self._session is not None:
             self._session.close()
             self._session = None
         if self._queue is not None:
             self._queue.close(before_finish=self._attach)
-            self.log("info", "stopped", output=self.output, messages=self._queue.writer.count)
+            self.log("info", "stopped", output=self.output, messages=self._queue.writer.count,
+                     states=self.states)
             self._queue = None
+
+    def _ask_states(self) -> None:
+        """Record the state of each service whose token appeared (off Zenoh's callback threads)."""
+        import zenoh
+
+        while (item := self._asks.get()) is not None:
+            token, not_before = item
+            try:
+                robot, (_, service) = keys.parse(token)
+            except ValueError:
+                continue
+            if robot == SESSION_SCOPE:
+                continue
+            state_key = keys.state(robot, service)
+            if not any(zenoh.KeyExpr(k).includes(zenoh.KeyExpr(state_key)) for k in self.key_exprs):
+                continue
+            time.sleep(max(0.0, not_before - time.monotonic()))
+            answered = False
+            for reply in self._session.get(state_key, timeout=STATE_TIMEOUT_S):
+                if reply.ok is not None and self._queue is not None:
+                    self._queue.put(state_key, reply.ok.payload.to_bytes(), time.time_ns())
+                    self.states += 1
+                    answered = True
+            if not answered:
+                self.log("warning", "state_unanswered", key=state_key,
+                         note="a replay starts this service afresh")
 
     def _attach(self, writer: SessionWriter) -> None:
         """The verifier's artifacts, as they are at the end (a verifier may compile after we start)."""

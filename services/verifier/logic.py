@@ -222,6 +222,14 @@ class VerifierLogic(Processor):
         return {"artifact": self.artifact_info, "last": self.last, "skipped": self.skipped,
                 "pending": len(self.pending)}
 
+    def restore(self, snap: dict[str, Any]) -> None:
+        """Each estimate's verdicts depend on that estimate alone: what is restored is what the
+        state query shows; a snapshot with confidences still to compute cannot be resumed."""
+        if int(snap["pending"]):
+            raise ValueError(f"{snap['pending']} confidences were still pending")
+        self.last = None if snap["last"] is None else msgspec.convert(snap["last"], VerdictSet)
+        self.skipped = {str(k): str(v) for k, v in snap["skipped"].items()}
+
     def point(self, params: Mapping[str, float]) -> dict[str, float]:
         """The estimate's parameters plus configured fixed ones, restricted to the artifact's."""
         merged = {**(self.settings.fixed or {}), **params}

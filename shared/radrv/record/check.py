@@ -15,7 +15,9 @@ recorded output being pulled: a tick that publishes it, and a silent tick just b
 output is exactly the recorded message becomes the processor. Work a processor offloads (its
 ``offload()``, run by the live runner off the input path) publishes in hand-over order but at any
 point between immediate outputs, and is matched so. With the services' liveliness in the recording,
-a service only hears what was recorded while it was alive.
+a service only hears what was recorded while it was alive; with the state the recorder asked a
+service for when it appeared (``radrv.record.joined``), that life of the service starts from the
+recorded snapshot, and the recorded messages the snapshot already holds are not handed over again.
 
 The processors come from a ``Composer`` the caller hands over (the services' ``pipeline`` module):
 this library re-runs the services' logic without knowing the services.
@@ -34,6 +36,7 @@ from typing import Any, Protocol
 
 import msgspec
 
+from radrv.record.joined import Life, Start, recorded_starts
 from radrv.record.metadata import override_file, recorded_config
 from radrv.record.reader import Recording
 from radrv.record.writer import LIVELINESS_STAGE, Liveliness
@@ -87,7 +90,9 @@ class Outcome:
     ignored: int = 0  # messages on keys outside the pipeline
     ticks: int = 0  # recorded outputs explained by a tick
     trailing: int = 0  # outputs the logic makes from the last inputs, after the recording stops
-    joined: list[str] = field(default_factory=list)  # services already running when the recording began
+    joined: list[str] = field(default_factory=list)  # running when the recording began, state unknown
+    restored: list[str] = field(default_factory=list)  # lives started from a recorded state
+    carried: int = 0  # recorded outputs a restored service had made before its state was taken
     difference: Difference | None = None
 
 
@@ -117,10 +122,14 @@ def _copy(proc: Processor) -> Processor:
 class _Service:
     """One processor of one robot: its undelivered inputs, offloaded work, and unmatched outputs."""
 
-    def __init__(self, proc: Processor) -> None:
+    def __init__(self, proc: Processor, start: Start | None = None) -> None:
         self.proc = proc
         self.alive = True  # receives inputs (False until its liveliness token, when those are recorded)
         self.was_alive = False
+        # per key, the index of the last recorded input the processor's state holds, of the last
+        # output it had published: the recorded messages up to those are behind it
+        self.handled: Mapping[str, int] = start.handled if start else {}
+        self.published: Mapping[str, int] = start.published if start else {}
         self.ticks = proc.tick_period_s is not None
         self.queued: deque[tuple[Topic, Message]] = deque()
         self.pending: dict[Topic, deque[Message]] = {}  # published at once by handle or tick
@@ -221,13 +230,16 @@ class Checker:
     service that comes back is a fresh process: what a live service missed, the check misses too.
     """
 
-    def __init__(self, composer: Composer, origin_ns: int = 0, tracked: frozenset[str] = frozenset()) -> None:
+    def __init__(self, composer: Composer, origin_ns: int = 0, tracked: frozenset[str] = frozenset(),
+                 starts: Mapping[Life, Start] | None = None) -> None:
         self.composer = composer
         self.names = composer.names
         self.origin_ns = origin_ns
         self.tracked = tracked  # liveliness keys present in the recording
+        self.starts = starts or {}  # recorded states, by the life they start
         self.outcome = Outcome()
         self._robots: dict[str, dict[str, _Service]] = {}
+        self._lives: dict[tuple[str, str], int] = {}
         self._index = 0
 
     def _services(self, robot: str) -> dict[str, _Service]:
@@ -249,13 +261,30 @@ class Checker:
         alive = token.alive
         services = self._services(robot)
         svc = services[service]
-        if token.before and not svc.was_alive:
-            self.outcome.joined.append(f"{service}[{robot}]")
-        if alive and not svc.alive and svc.was_alive:  # a restart: a new process, fresh state
-            svc = services[service] = _Service(self.composer.processor(service, robot))
-            svc.was_alive = True
-        svc.alive = alive
+        if alive:
+            life = self._lives[(robot, service)] = self._lives.get((robot, service), 0) + 1
+            restored = self._restored(robot, service, life)
+            if restored is not None:
+                svc = services[service] = restored
+            elif token.before and not svc.was_alive:
+                self.outcome.joined.append(f"{service}[{robot}]")
+            elif not svc.alive and svc.was_alive:  # a restart: a new process, fresh state
+                svc = services[service] = _Service(self.composer.processor(service, robot))
         svc.was_alive = svc.was_alive or alive
+        svc.alive = alive
+
+    def _restored(self, robot: str, service: str, life: int) -> _Service | None:
+        """The service started from the state recorded in this life, if any (and if it restores)."""
+        start = self.starts.get((robot, service, life))
+        if start is None:
+            return None
+        proc = self.composer.processor(service, robot)
+        try:
+            proc.restore(start.state.snapshot)
+        except (KeyError, ValueError, TypeError):
+            return None
+        self.outcome.restored.append(f"{service}[{robot}]")
+        return _Service(proc, start)
 
     def feed(self, key: str, payload: bytes, log_time_ns: int) -> bool:
         """Take one recorded message; False once a difference is found."""
@@ -283,9 +312,14 @@ class Checker:
         services = self._services(robot)
         if topic in INPUT_TOPICS:
             self.outcome.inputs += 1
-            self._deliver(services, topic, msg)
+            self._deliver(services, topic, msg, key)
             return True
-        produced, ticked = services[topic[0]].pull(topic, msg)
+        producer = services[topic[0]]
+        if self._index <= producer.published.get(key, 0):  # made before its recorded state was taken
+            self.outcome.carried += 1
+            self._deliver(services, topic, msg, key)
+            return True
+        produced, ticked = producer.pull(topic, msg)
         self.outcome.compared += 1
         self.outcome.ticks += ticked
         if produced != msg:
@@ -293,12 +327,12 @@ class Checker:
                 self._index, (log_time_ns - self.origin_ns) / 1e9, key, msg, produced,
                 [] if produced is None else field_differences(msg, produced))
             return False
-        self._deliver(services, topic, produced)
+        self._deliver(services, topic, produced, key)
         return True
 
-    def _deliver(self, services: dict[str, _Service], topic: Topic, msg: Message) -> None:
+    def _deliver(self, services: dict[str, _Service], topic: Topic, msg: Message, key: str) -> None:
         for svc in services.values():
-            if svc.alive and topic in svc.proc.inputs:
+            if svc.alive and topic in svc.proc.inputs and self._index > svc.handled.get(key, 0):
                 svc.queued.append((topic, msg))
 
     def finish(self) -> Outcome:
@@ -376,7 +410,7 @@ def check_file(path: str | Path, compose: Compose, override: str | Path | None =
         tracked = frozenset(c.topic for c in rec.summary.channels.values()
                             if c.topic.split("/")[2:3] == [LIVELINESS_STAGE])
         origin = stats.message_start_time if stats else 0
-        checker = Checker(compose(cfg, pinned, recorded_topics(rec)), origin, tracked)
+        checker = Checker(compose(cfg, pinned, recorded_topics(rec)), origin, tracked, recorded_starts(rec))
         for _schema, channel, message in rec.messages():
             if not checker.feed(channel.topic, message.data, message.log_time):
                 break
@@ -388,9 +422,12 @@ def check_recording(path: str | Path, compose: Compose, override: str | Path | N
     out = check_file(path, compose, override)
     summary = (f"{out.inputs} inputs, {out.compared} outputs compared ({out.ticks} from ticks), "
                f"{out.rejected} rejected inputs, {out.ignored} other messages")
+    if out.restored:
+        print(f"{', '.join(out.restored)} started from the state recorded as they appeared "
+              f"({out.carried} outputs made before it taken as made)")
     if out.joined:
-        print(f"note: {', '.join(out.joined)} ran before the recording started: state from messages the "
-              f"file does not hold may show as differences")
+        print(f"note: {', '.join(out.joined)} ran before the recording started, with no state recorded: "
+              f"state from messages the file does not hold may show as differences")
     if out.difference is not None:
         print(out.difference.describe())
         print(f"after {summary}")

@@ -18,7 +18,7 @@ from mcap.writer import CompressionType, Writer
 
 from radrv.record import schema
 from radrv.runtime import keys
-from radrv.runtime.messages import TOPIC_TYPES
+from radrv.runtime.messages import TOPIC_TYPES, ServiceState
 
 LIBRARY = "radrv-recorder"
 FLUSH_INTERVAL_S = 0.5  # well inside the promised "at most the last second lost"
@@ -26,6 +26,7 @@ CHUNK_SIZE = 1 << 20
 
 
 LIVELINESS_STAGE = keys.ALIVE  # rad/<robot>/alive/<service>: recorded as Liveliness messages
+STATE_STAGE = keys.STATE  # rad/<robot>/state/<service>: a service's ServiceState, recorded as it joins
 
 
 class Liveliness(msgspec.Struct, frozen=True):
@@ -120,7 +121,9 @@ def _message_type(key: str) -> type | None:
         _, topic = keys.parse(key)
     except ValueError:
         return None
-    return Liveliness if topic[0] == LIVELINESS_STAGE else TOPIC_TYPES.get(topic)
+    if topic[0] == LIVELINESS_STAGE:
+        return Liveliness
+    return ServiceState if topic[0] == STATE_STAGE else TOPIC_TYPES.get(topic)
 
 
 class QueuedWriter:

@@ -6,6 +6,7 @@ Each carries a schema version ``v``, the robot id and ``stamp_ns``: the time of 
 
 from __future__ import annotations
 
+import hashlib
 from typing import Annotated, Any, Literal
 
 import msgspec
@@ -185,6 +186,30 @@ class Command(Message, kw_only=True, frozen=True):
 
 
 TOPIC_TYPES: dict[tuple[str, str], type[Message]] = {}
+
+
+class ServiceState(msgspec.Struct, kw_only=True, frozen=True):
+    """What a service's state queryable answers, and what the recorder records
+    (``rad/<robot>/state/<service>``) when it joins a running service or one appears, so a replay
+    can start the service where it was.
+
+    ``last_input``/``last_output``: per key, the ``digest`` of the last sample the service took
+    from its queue and of the last it published, which tell a replay which recorded messages the
+    snapshot already holds. ``in_flight``: offloaded work not yet published (answered at 0 unless
+    it would wait too long; a snapshot with work in flight cannot be replayed from)."""
+
+    service: str
+    robot: str
+    counters: dict[str, Any]
+    snapshot: dict[str, Any]
+    last_input: dict[str, str] = msgspec.field(default_factory=dict)
+    last_output: dict[str, str] = msgspec.field(default_factory=dict)
+    in_flight: int = 0
+
+
+def digest(payload: bytes) -> str:
+    """A short fingerprint of a sample's bytes: which recorded message a service last saw."""
+    return hashlib.blake2b(payload, digest_size=12).hexdigest()
 
 
 def _register() -> None:

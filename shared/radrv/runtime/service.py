@@ -32,8 +32,8 @@ import msgspec
 
 from radrv.errors import RadrvError
 from radrv.runtime import keys
-from radrv.runtime.messages import ENCODING, TOPIC_TYPES, Message, decode, encode
-from radrv.runtime.processor import Output, Processor, Topic
+from radrv.runtime.messages import ENCODING, TOPIC_TYPES, Message, ServiceState, decode, digest, encode
+from radrv.runtime.processor import Output, Processor
 from radrv.runtime.supervise import live_tokens, serve_until_signal
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -43,6 +43,9 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 LEASE_MS = 1000
 LOG_FIRST, LOG_EVERY = 20, 1000  # rejections logged per key: the first ones, then one in so many
 _QUEUE_POLL_S = 0.2  # worker wake-up when idle: bounds the delay of a stop request
+# A state query waits for offloaded work in flight (so the snapshot is a point a replay can start
+# from), but no longer than this: then it is answered with the work counted as in flight.
+QUERY_WAIT_S = 1.0
 
 
 class Log:
@@ -194,6 +197,10 @@ class ServiceRunner:
         self._received_lock = threading.Lock()  # each subscription's callback has a thread of its own
         self._connected = True  # a client's router, as last seen by the health check
         self._restored = False
+        self._last_in: dict[str, bytes] = {}  # per key, the last sample taken from the queue
+        self._last_out: dict[str, bytes] = {}  # per key, the last sample published
+        self._in_flight = 0  # offloaded jobs handed over and not yet back
+        self._deferred: list[tuple[float, Any]] = []  # (answer by, query) waiting for them
         if state_file is not None and state_file.exists():
             try:
                 processor.restore(json.loads(state_file.read_text()))
@@ -330,6 +337,8 @@ class ServiceRunner:
                 return
             if item is not None:
                 self._dispatch(item)
+            elif self._deferred:
+                self._answer_deferred()
             if next_tick is None or period_ns is None:
                 continue
             now = time.monotonic_ns()
@@ -350,14 +359,22 @@ class ServiceRunner:
         if kind == "sample":
             self.handle_payload(item[1], item[2])
         elif kind == "done":
+            self._in_flight -= 1
             self.publish(item[1])
         elif kind == "failed":
+            self._in_flight -= 1
             self.counters.errors += 1
             self.log("error", "offload_failed", error=item[1])
         elif kind == "alive":
             self._dependency(item[1], item[2])
         else:
-            self._answer(item[1])
+            self._deferred.append((time.monotonic() + QUERY_WAIT_S, item[1]))
+        self._answer_deferred()
+
+    def _answer_deferred(self) -> None:
+        """Answer the state queries once no offloaded work is in flight (or they waited long enough)."""
+        while self._deferred and (self._in_flight == 0 or time.monotonic() >= self._deferred[0][0]):
+            self._answer(self._deferred.pop(0)[1])
 
     # -- offloaded work --------------------------------------------------------------------------
 
@@ -366,6 +383,7 @@ class ServiceRunner:
         thread, so the worker stays free for inputs; results come back through the worker's queue
         and are published in the order the work was handed over."""
         for job in self.processor.offload():
+            self._in_flight += 1
             self._jobs.put(job)
 
     def _run_jobs(self) -> None:
@@ -377,6 +395,7 @@ class ServiceRunner:
 
     def handle_payload(self, key_expr: str, payload: bytes) -> list[Output]:
         """Decode, validate and handle one sample; returns what was published (for tests)."""
+        self._last_in[key_expr] = payload
         try:
             robot, topic = keys.parse(key_expr)
             cls = TOPIC_TYPES[topic]
@@ -444,7 +463,7 @@ class ServiceRunner:
         assert self.state_file is not None
         tmp = self.state_file.with_suffix(f".{os.getpid()}.tmp")
         try:
-            tmp.write_text(json.dumps(self.processor.snapshot(), default=_json_default))
+            tmp.write_bytes(msgspec.json.encode(self.processor.snapshot()))
             tmp.replace(self.state_file)
         except (OSError, TypeError, ValueError) as err:
             self.counters.errors += 1
@@ -455,11 +474,12 @@ class ServiceRunner:
         if outputs and self.state_file is not None:
             self._save()  # before the outputs leave: a restart never repeats what was published
         for topic, msg in outputs:
-            self._publisher(topic).put(encode(msg))
+            key_expr = keys.key(self.robot, topic)
+            payload = self._last_out[key_expr] = encode(msg)
+            self._publisher(key_expr).put(payload)
             self.counters.published["/".join(topic)] += 1
 
-    def _publisher(self, topic: Topic) -> Any:
-        key_expr = keys.key(self.robot, topic)
+    def _publisher(self, key_expr: str) -> Any:
         pub = self._publishers.get(key_expr)
         if pub is None:
             import zenoh
@@ -471,16 +491,20 @@ class ServiceRunner:
             self._publishers[key_expr] = pub
         return pub
 
-    def state(self) -> dict[str, Any]:
-        """What the queryable answers: who, counters, and the processor's own snapshot."""
-        return {"service": self.processor.name, "robot": self.robot,
-                "counters": self.counters.as_dict(), "snapshot": self.processor.snapshot()}
+    def state(self) -> ServiceState:
+        """What the queryable answers: who, counters, the processor's own snapshot, and which
+        samples it is the state after."""
+        return ServiceState(service=self.processor.name, robot=self.robot, counters=self.counters.as_dict(),
+                            snapshot=self.processor.snapshot(),
+                            last_input={k: digest(p) for k, p in self._last_in.items()},
+                            last_output={k: digest(p) for k, p in self._last_out.items()},
+                            in_flight=self._in_flight)
 
     def _answer(self, query: Any) -> None:
         import zenoh
 
         try:
-            body = json.dumps(self.state(), default=_json_default)
+            body = msgspec.json.encode(self.state())
             query.reply(query.key_expr, body, encoding=zenoh.Encoding(ENCODING))
         except Exception as err:
             self.counters.errors += 1
@@ -488,13 +512,6 @@ class ServiceRunner:
             query.reply_err(f"{type(err).__name__}: {err}")
         finally:
             query.drop()
-
-
-def _json_default(obj: Any) -> Any:
-    """Snapshots may hold message Structs or tuples of them: encode those the wire's way."""
-    if isinstance(obj, msgspec.Struct):
-        return msgspec.to_builtins(obj)
-    raise TypeError(f"cannot encode {type(obj).__name__} in a state reply")
 
 
 def query_state(session: Any, robot: str, service: str, timeout_s: float = 2.0) -> dict[str, Any] | None:
