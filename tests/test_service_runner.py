@@ -177,15 +177,18 @@ def test_queryable_and_liveliness(endpoint: str, client: Any) -> None:
 def test_ticks_periodically_with_the_runner_clock(endpoint: str) -> None:
     proc = Tagger(tick_period_s=0.02)
     fake_now = iter(range(10**9, 10**10, 10**6))
+    reads: list[int] = []
 
     class FakeClock(ScaledClock):
         def __call__(self) -> int:
-            return next(fake_now)
+            reads.append(next(fake_now))
+            return reads[-1]
 
     runner, _ = start(proc, endpoint, clock=FakeClock())
     assert wait_for(lambda: len(proc.ticks) >= 5)
     runner.stop()
-    assert proc.ticks[:3] == [10**9, 10**9 + 10**6, 10**9 + 2 * 10**6]
+    # each tick gets a fresh reading of the runner's clock (heartbeats read it too)
+    assert proc.ticks == sorted(set(proc.ticks)) and set(proc.ticks) <= set(reads)
 
 
 def test_describe_rejection_names_field_and_reason() -> None:
@@ -402,7 +405,7 @@ class Watching(Tagger):
         super().__init__()
         self.heard: list[tuple[str, bool]] = []
 
-    def dependency(self, service: str, alive: bool, now_ns: int) -> list[Output]:
+    def dependency(self, service: str, alive: bool, now_ns: int, why: str = "liveliness") -> list[Output]:
         self.heard.append((service, alive))
         return [(keys.EVENT, TaggedEvent(robot=ROBOT, stamp_ns=now_ns, kind=f"{service}_{alive}",
                                          source="controller"))]
@@ -424,6 +427,63 @@ def test_a_watched_services_liveliness_reaches_the_processor_and_is_logged(endpo
         assert "dependency_alive" in events and "dependency_lost" in events
     finally:
         runner.stop()
+
+
+class Stuck(Tagger):
+    """Its worker blocks on a wrench with force x = 99 until the test opens the gate."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.gate = threading.Event()
+
+    def handle(self, topic: Topic, msg: Any) -> list[Output]:
+        if msg.force.x == 99.0:
+            self.gate.wait(10)
+        return super().handle(topic, msg)
+
+
+class WatchingBeats(Watching):
+    """Follows the tagger's heartbeats too."""
+
+    stale_after_s = 0.5
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.why: list[tuple[float, str]] = []
+
+    def dependency(self, service: str, alive: bool, now_ns: int, why: str = "liveliness") -> list[Output]:
+        self.why.append((time.monotonic(), why))
+        return super().dependency(service, alive, now_ns, why)
+
+
+def test_a_stuck_worker_in_a_live_process_is_lost_by_its_heartbeat(endpoint: str, client: Any) -> None:
+    """Its liveliness token stays (Zenoh's own threads keep the session), its heartbeats stop: lost
+    after stale_after_s, with the reason; back when it works again."""
+    stuck = Stuck()
+    tagger, _ = start(stuck, endpoint)
+    proc = WatchingBeats()
+    runner, logs = start(proc, endpoint)
+    try:
+        assert wait_for(lambda: proc.heard == [("tagger", True)])
+        time.sleep(0.5)  # heartbeats flowing: nothing is stale
+        assert proc.heard == [("tagger", True)]
+        client.put(keys.key(ROBOT, keys.WRENCH), wrench(99.0))
+        blocked_at = time.monotonic()
+        assert wait_for(lambda: len(proc.heard) == 2, timeout_s=5.0)
+        lost_at, why = proc.why[-1]
+        assert proc.heard[-1] == ("tagger", False) and why.startswith("stale: no heartbeat for")
+        assert 0.5 <= lost_at - blocked_at < 2.0
+        assert keys.alive(ROBOT, "tagger") in {str(r.ok.key_expr) for r in client.liveliness().get(
+            keys.alive(ROBOT, "*"), timeout=2) if r.ok is not None}  # its process lives
+        stuck.gate.set()
+        assert wait_for(lambda: proc.heard[-1] == ("tagger", True), timeout_s=2.0)
+        lost = [json.loads(line) for line in logs.getvalue().splitlines()
+                if json.loads(line)["event"] == "dependency_lost"]
+        assert [r["why"][:6] for r in lost] == ["stale:"]
+    finally:
+        stuck.gate.set()
+        runner.stop()
+        tagger.stop()
 
 
 def test_a_flood_of_bad_input_is_counted_whole_but_logged_sparingly() -> None:

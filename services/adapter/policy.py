@@ -97,6 +97,7 @@ class AdapterLogic(Processor):
     def __init__(self, robot: str, config: AdapterSection) -> None:
         self.robot = keys.check_robot_id(robot)
         self.config = config
+        self.stale_after_s = config.stale_after_s
         self.now_ns = 0
         self.cause_ns = 0  # stamp of what is being handled: a command carries its cause's stamp
         self.seq = 0
@@ -111,7 +112,8 @@ class AdapterLogic(Processor):
         self.last_choice: CommandAction = config.default_mitigation
         self.hri_failures = 0  # requests the user could not answer, in the current snag
         self.history: list[Decision] = []  # every distinct decision, for the service's state query
-        self.lost: dict[str, int] = {}  # watched services whose liveliness went, since when
+        self.lost: dict[str, int] = {}  # watched services lost, since when
+        self.lost_why: dict[str, str] = {}  # and how: their liveliness, or stale
         self.note = ""  # said in the reasons while the dwell after a dependency's return lasts
 
     # -- inputs ------------------------------------------------------------------------------------
@@ -141,15 +143,18 @@ class AdapterLogic(Processor):
             out = [self._command(self.standing)]
         return out
 
-    def dependency(self, service: str, alive: bool, now_ns: int) -> list[Output]:
-        """A lost observer, estimator or verifier means verdicts that no longer describe the robot:
-        compliant at once, a controlled stop if the loss lasts; back, compliant for the dwell."""
+    def dependency(self, service: str, alive: bool, now_ns: int, why: str = "liveliness") -> list[Output]:
+        """A lost (or stale) observer, estimator or verifier means verdicts that no longer describe
+        the robot: compliant at once, a controlled stop if the loss lasts; back, compliant for the
+        dwell."""
         if self.config.policy != "adaptive":
             return []
         self.now_ns = self.cause_ns = max(self.now_ns, now_ns)
         if not alive:
             self.lost.setdefault(service, self.now_ns)
+            self.lost_why.setdefault(service, why)
             return self._update_standing()
+        self.lost_why.pop(service, None)
         since = self.lost.pop(service, None)
         if since is None:
             return []  # seen for the first time: nothing was lost
@@ -204,13 +209,12 @@ class AdapterLogic(Processor):
         if cfg.policy == "fixed":
             return Decision("continue", "fixed policy: always continue at nominal speed")
         if self.lost:
-            names = ", ".join(sorted(self.lost))
+            lost = ", ".join(f"{s} lost ({self.lost_why.get(s, 'liveliness')})" for s in sorted(self.lost))
             lasted = (self.now_ns - min(self.lost.values())) / 1e9
             if lasted >= cfg.dependency_stop_s:
-                return Decision("abort", f"{names} lost for {lasted:.1f} s: controlled stop, held until "
-                                "it is back")
-            return Decision("compliant", f"{names} lost (liveliness) {lasted:.1f} s ago: the verdicts no "
-                            f"longer describe the robot; a controlled stop after {cfg.dependency_stop_s:g} s")
+                return Decision("abort", f"{lost} for {lasted:.1f} s: controlled stop, held until it is back")
+            return Decision("compliant", f"{lost} {lasted:.1f} s ago: the verdicts no longer describe the "
+                            f"robot; a controlled stop after {cfg.dependency_stop_s:g} s")
         violated = [(m, v) for m, v in self._guard_margins() if self.tripped[v.name]]
         if violated:
             m, v = violated[0]
@@ -321,6 +325,8 @@ class AdapterLogic(Processor):
         self.last_issue_ns = None if snap["last_issue_ns"] is None else int(snap["last_issue_ns"])
         self.verdicts = {name: msgspec.convert(v, Verdict) for name, v in snap["verdicts"].items()}
         self.lost = {str(k): int(v) for k, v in snap["lost"].items()}
+        self.lost_why = {str(k): str(v) for k, v in snap.get("lost_why", {}).items()}
+        self.note = str(snap.get("note", ""))
 
     def snapshot(self) -> dict[str, Any]:
         return {"policy": self.config.policy, "seq": self.seq, "now_ns": self.now_ns,
@@ -331,4 +337,5 @@ class AdapterLogic(Processor):
                 "standing": None if self.standing is None else self.standing._asdict(),
                 "tripped": dict(self.tripped), "what_if": dict(self.what_if),
                 "controller_mode": self.controller_mode, "lost": dict(self.lost),
+                "lost_why": dict(self.lost_why), "note": self.note,
                 "recent": [d._asdict() for d in self.history[-10:]]}

@@ -402,7 +402,7 @@ class SimulatedController(Processor):
             self._publish_state()
         return self._out
 
-    def dependency(self, service: str, alive: bool, now_ns: int) -> list[Output]:
+    def dependency(self, service: str, alive: bool, now_ns: int, why: str = "liveliness") -> list[Output]:
         """A lost adapter is a silent one: the command in force expires now (compliant)."""
         if alive:
             return []

@@ -15,6 +15,7 @@ from typing import Any, Literal
 import msgspec
 
 from radrv.errors import RadrvError
+from radrv.runtime.messages import HEARTBEAT_S
 from radrv.tomlfile import read_toml
 
 
@@ -135,10 +136,16 @@ class AdapterSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     default_mitigation: Literal["hri", "autonomous"] = "autonomous"  # when no what-if value is known
     discomfort_hold_s: float = 10.0  # stay compliant this long after the user reports discomfort
     dependency_stop_s: float = 5.0  # observer, estimator or verifier lost this long: a controlled stop
+    # one of them without a heartbeat (or that far behind its inputs) this long is lost too, though
+    # its process lives (a stuck worker keeps its liveliness token)
+    stale_after_s: float = 1.0
 
     def __post_init__(self) -> None:
         if min(self.enter_margin, self.leave_margin, self.min_dwell_s, self.hri_retries) < 0:
             raise ValueError("enter_margin, leave_margin, min_dwell_s and hri_retries must not be negative")
+        if self.stale_after_s < 2.5 * HEARTBEAT_S:
+            raise ValueError(f"stale_after_s must be at least {2.5 * HEARTBEAT_S:g} s: heartbeats come every "
+                             f"{HEARTBEAT_S:g} s")
         if not 0 < self.reissue_s < self.valid_for_s:
             raise ValueError("need 0 < reissue_s < valid_for_s (re-issue before expiry)")
         if not (0 < self.compliant_speed <= self.nominal_speed and self.compliant_force_n > 0):

@@ -33,6 +33,7 @@ TOPICS = (WRENCH, TRAJECTORY, UTTERANCE, CONTROLLER_STATE, EVENT, TRANSITION, CO
 RENAMED: dict[Topic, Topic] = {("chat", "utterance"): UTTERANCE, ("controller", "state"): CONTROLLER_STATE}
 ALIVE = "alive"  # the stage chunk of liveliness tokens
 STATE = "state"  # the stage chunk of state queryables
+HEARTBEAT = "heartbeat"  # the stage chunk of heartbeats
 
 
 def check_robot_id(robot: str) -> str:
@@ -57,6 +58,11 @@ def alive(robot: str, service: str) -> str:
 def state(robot: str, service: str) -> str:
     """Queryable that answers a service's current state."""
     return f"{ROOT}/{robot}/{STATE}/{service}"
+
+
+def heartbeat(robot: str, service: str) -> str:
+    """Where a service's worker says it is working."""
+    return f"{ROOT}/{robot}/{HEARTBEAT}/{service}"
 
 
 def all_keys(robot: str = "*") -> str:

@@ -188,6 +188,20 @@ class Command(Message, kw_only=True, frozen=True):
 TOPIC_TYPES: dict[tuple[str, str], type[Message]] = {}
 
 
+HEARTBEAT_S = 0.1  # every service's worker says it is working this often (wall time)
+
+
+class Heartbeat(Message, kw_only=True, frozen=True):
+    """A service's worker is working (``rad/<robot>/heartbeat/<service>``): sent from the worker's
+    loop, so a stuck worker in a live process (whose liveliness token stays) falls silent.
+    ``lag_ms``: how long the sample in hand waited in the worker's queue (0 when it is empty), so
+    a worker that falls behind its inputs shows too."""
+
+    service: str
+    handled: NonNegInt  # samples handled so far
+    lag_ms: NonNeg = 0.0
+
+
 class ServiceState(msgspec.Struct, kw_only=True, frozen=True):
     """What a service's state queryable answers, and what the recorder records
     (``rad/<robot>/state/<service>``) when it joins a running service or one appears, so a replay

@@ -35,16 +35,19 @@ class Processor:
       whose state is worth keeping across a restart, the estimator) the way back from it.
     - ``close()``: called once when the driver stops, after the last input; e.g. the verifier
       releases its confidence process.
-    - ``watches``/``dependency()``: services of the same robot whose liveliness the logic depends
-      on, and what it does when one goes or comes back (the adapter goes safe, the controller
-      treats a lost adapter as a silent one). The service runner follows their liveliness tokens;
-      in-process drivers have no liveliness and never call it: there, every service is alive.
+    - ``watches``/``dependency()``: services of the same robot the logic depends on, and what it
+      does when one is lost or comes back (the adapter goes safe, the controller treats a lost
+      adapter as a silent one). The service runner follows their liveliness tokens and, with
+      ``stale_after_s``, their heartbeats: a watched service silent (or that far behind its inputs)
+      for longer is lost too, though its process lives. In-process drivers have neither and never
+      call it: there, every service is alive.
     """
 
     name: str  # service name: "observer", "estimator", ...
     inputs: tuple[Topic, ...] = ()  # topics it subscribes to (for its own robot)
     tick_period_s: float | None = None
     watches: tuple[str, ...] = ()  # services (same robot) whose liveliness it depends on
+    stale_after_s: float | None = None  # a watched service is lost after this long without a heartbeat
 
     def handle(self, topic: Topic, msg: Message) -> list[Output]:
         """React to one input message; return what to publish, in order."""
@@ -69,9 +72,9 @@ class Processor:
     def close(self) -> None:
         """Release what the processor holds; called once, after the last input."""
 
-    def dependency(self, service: str, alive: bool, now_ns: int) -> list[Output]:
-        """A watched service's liveliness token appeared (``alive``) or went, at ``now_ns`` in the
-        processor's clock; return what to publish."""
+    def dependency(self, service: str, alive: bool, now_ns: int, why: str = "liveliness") -> list[Output]:
+        """A watched service came back (``alive``) or was lost, at ``now_ns`` in the processor's
+        clock; ``why``: its liveliness token went, or it is stale (said how); return what to publish."""
         return []
 
 

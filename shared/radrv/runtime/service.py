@@ -10,7 +10,9 @@ verifier's Monte Carlo) runs on a helper thread, its results published by the wo
 never holds up the next input. Bad messages are logged with key, field and reason, counted, and
 dropped: a service never dies of its input. With a state file the processor's snapshot is restored
 at start and saved before each batch of outputs is published (and at stop), so a killed service
-restarted on it continues from what it last said."""
+restarted on it continues from what it last said. The worker sends a heartbeat every ``HEARTBEAT_S``
+and follows those of the services its processor watches, so a live process whose worker is stuck
+or behind is noticed as well as a dead one."""
 
 from __future__ import annotations
 
@@ -32,7 +34,17 @@ import msgspec
 
 from radrv.errors import RadrvError
 from radrv.runtime import keys
-from radrv.runtime.messages import ENCODING, TOPIC_TYPES, Message, ServiceState, decode, digest, encode
+from radrv.runtime.messages import (
+    ENCODING,
+    HEARTBEAT_S,
+    TOPIC_TYPES,
+    Heartbeat,
+    Message,
+    ServiceState,
+    decode,
+    digest,
+    encode,
+)
 from radrv.runtime.processor import Output, Processor
 from radrv.runtime.supervise import live_tokens, serve_until_signal
 
@@ -201,6 +213,9 @@ class ServiceRunner:
         self._last_out: dict[str, bytes] = {}  # per key, the last sample published
         self._in_flight = 0  # offloaded jobs handed over and not yet back
         self._deferred: list[tuple[float, Any]] = []  # (answer by, query) waiting for them
+        self._lag_ms = 0.0  # how long the sample in hand waited in the queue
+        self._beats: dict[str, tuple[int, float]] = {}  # watched service -> (heard at, its lag_ms)
+        self._down: dict[str, dict[str, str]] = {}  # watched service -> why it is lost, by cause
         if state_file is not None and state_file.exists():
             try:
                 processor.restore(json.loads(state_file.read_text()))
@@ -244,6 +259,9 @@ class ServiceRunner:
         for service in self.processor.watches:  # with history: the tokens alive now come at once
             self._declared.append(liveliness.declare_subscriber(
                 keys.alive(self.robot, service), self._on_liveliness(service), history=True))
+            if self.processor.stale_after_s is not None:
+                self._declared.append(self._session.declare_subscriber(
+                    keys.heartbeat(self.robot, service), self._on_heartbeat(service)))
         self._declared.append(liveliness.declare_token(token))
         self._helper = threading.Thread(target=self._run_jobs, name=f"{name}-offload", daemon=True)
         self._helper.start()
@@ -303,10 +321,16 @@ class ServiceRunner:
         key_expr = str(sample.key_expr)
         with self._received_lock:
             self.counters.received[key_expr] += 1
-        self._queue.put(("sample", key_expr, sample.payload.to_bytes()))
+        self._queue.put(("sample", key_expr, sample.payload.to_bytes(), time.monotonic_ns()))
 
     def _on_query(self, query: Any) -> None:
         self._queue.put(("query", query))
+
+    def _on_heartbeat(self, service: str) -> Any:
+        def callback(sample: Any) -> None:
+            self._queue.put(("beat", service, str(sample.key_expr), sample.payload.to_bytes(),
+                             time.monotonic_ns()))
+        return callback
 
     def _on_liveliness(self, service: str) -> Any:
         import zenoh
@@ -324,9 +348,10 @@ class ServiceRunner:
         # restored from a state file, the processor ticks at once (the estimator says where it is)
         first = 0 if self._restored else period_ns or 0
         next_tick = time.monotonic_ns() + first if period_ns else None
+        next_beat = time.monotonic_ns()
         anchored = False
         while True:
-            wait_s = _QUEUE_POLL_S
+            wait_s = min(_QUEUE_POLL_S, max(0.0, (next_beat - time.monotonic_ns()) / 1e9))
             if next_tick is not None:
                 wait_s = max(0.0, min(wait_s, (next_tick - time.monotonic_ns()) / 1e9))
             try:
@@ -339,6 +364,9 @@ class ServiceRunner:
                 self._dispatch(item)
             elif self._deferred:
                 self._answer_deferred()
+            if time.monotonic_ns() >= next_beat:
+                self._beat()
+                next_beat = time.monotonic_ns() + int(HEARTBEAT_S * 1e9)
             if next_tick is None or period_ns is None:
                 continue
             now = time.monotonic_ns()
@@ -357,7 +385,10 @@ class ServiceRunner:
     def _dispatch(self, item: tuple[Any, ...]) -> None:
         kind = item[0]
         if kind == "sample":
+            self._lag_ms = (time.monotonic_ns() - item[3]) / 1e6
             self.handle_payload(item[1], item[2])
+        elif kind == "beat":
+            self._heard(*item[1:])
         elif kind == "done":
             self._in_flight -= 1
             self.publish(item[1])
@@ -366,7 +397,7 @@ class ServiceRunner:
             self.counters.errors += 1
             self.log("error", "offload_failed", error=item[1])
         elif kind == "alive":
-            self._dependency(item[1], item[2])
+            self._watched(item[1], "liveliness", not item[2], "liveliness")
         else:
             self._deferred.append((time.monotonic() + QUERY_WAIT_S, item[1]))
         self._answer_deferred()
@@ -431,12 +462,57 @@ class ServiceRunner:
         if count <= LOG_FIRST or count % LOG_EVERY == 0:
             self.log("warning", "rejected", key=key_expr, field=fld, reason=reason, count=count)
 
-    def _dependency(self, service: str, alive: bool) -> None:
+    def _beat(self) -> None:
+        """Say this worker is working; find the watched services that are not."""
+        lag = self._lag_ms if not self._queue.empty() else 0.0
+        beat = Heartbeat(robot=self.robot, stamp_ns=self.clock(), service=self.processor.name,
+                         handled=sum(self.counters.handled.values()), lag_ms=lag)
+        self._publisher(keys.heartbeat(self.robot, self.processor.name)).put(encode(beat))
+        bound = self.processor.stale_after_s
+        if bound is None:
+            return
+        now = time.monotonic_ns()
+        for service, (heard_at, lag_ms) in self._beats.items():
+            silent_s, behind_s = (now - heard_at) / 1e9, lag_ms / 1e3
+            stale = silent_s > bound or behind_s > bound
+            if stale != ("stale" in self._down.get(service, {})):
+                why = f"stale: no heartbeat for {silent_s:.2f} s" if silent_s > bound else \
+                    f"stale: {behind_s:.2f} s behind its inputs"
+                self._watched(service, "stale", stale, why)
+
+    def _heard(self, service: str, key_expr: str, payload: bytes, arrived_ns: int) -> None:
+        try:
+            beat = decode(payload, Heartbeat)
+        except (msgspec.ValidationError, msgspec.DecodeError) as err:
+            self._reject(key_expr, f"{keys.HEARTBEAT}/{service}", *describe_rejection(err))
+            return
+        if beat.robot != self.robot or beat.service != service:
+            self._reject(key_expr, f"{keys.HEARTBEAT}/{service}", "service",
+                         f"a heartbeat of {beat.service!r} of robot {beat.robot!r}")
+            return
+        self._beats[service] = (arrived_ns, beat.lag_ms)
+
+    def _watched(self, service: str, cause: str, down: bool, why: str) -> None:
+        """A watched service is lost for ``cause`` (its liveliness, its heartbeat), or no longer: the
+        processor hears of a loss, and of a return once no cause is left (and of every token
+        that appears while nothing else is wrong: a service seen at start)."""
+        causes = self._down.setdefault(service, {})
+        was_down = bool(causes)
+        if down:
+            causes.setdefault(cause, why)
+            if not was_down:
+                self._dependency(service, False, why)
+        else:
+            causes.pop(cause, None)
+            if not causes and (was_down or cause == "liveliness"):
+                self._dependency(service, True, why)
+
+    def _dependency(self, service: str, alive: bool, why: str) -> None:
         """A watched service came or went: say so, and publish what the processor makes of it."""
         self.log("info" if alive else "warning", "dependency_alive" if alive else "dependency_lost",
-                 dependency=service)
+                 dependency=service, **({} if alive else {"why": why}))
         try:
-            outputs = self.processor.dependency(service, alive, self.clock())
+            outputs = self.processor.dependency(service, alive, self.clock(), why)
         except Exception as err:
             self.counters.errors += 1
             self.log("error", "dependency_failed", dependency=service, error=f"{type(err).__name__}: {err}")
