@@ -124,7 +124,7 @@ def _outputs(path: Path) -> dict[str, list[dict[str, Any]]]:
     with Recording(path) as rec:
         for _s, ch, m in rec.messages():
             stage = ch.topic.split("/")[2]
-            if stage in INPUT_STAGES or stage in (LIVELINESS_STAGE, STATE_STAGE):
+            if stage in INPUT_STAGES or stage in (LIVELINESS_STAGE, STATE_STAGE, keys.HEARTBEAT):
                 continue
             msg = msgspec.json.decode(m.data)
             if stage == "verifier" and first_verdict is None:
