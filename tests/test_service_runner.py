@@ -161,7 +161,7 @@ def test_queryable_and_liveliness(endpoint: str, client: Any) -> None:
     state = query_state(client, ROBOT, "tagger")
     assert state == {"service": "tagger", "robot": ROBOT,
                      "counters": {"received": {keys.key(ROBOT, keys.WRENCH): 1},
-                                  "handled": {"sensor/wrench": 1}, "rejected": {},
+                                  "handled": {"sensor/wrench": 1}, "rejected": {}, "dropped": {},
                                   "published": {"observer/event": 1}, "errors": 0, "ticks": 0},
                      "snapshot": {"seen": 1, "last": 7.0},
                      # which samples the state is after: what was sent and what was received
@@ -484,6 +484,31 @@ def test_a_stuck_worker_in_a_live_process_is_lost_by_its_heartbeat(endpoint: str
         stuck.gate.set()
         runner.stop()
         tagger.stop()
+
+
+def test_a_key_flooded_beyond_the_queue_bound_is_dropped_and_counted(endpoint: str, client: Any,
+                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    from radrv.runtime import service
+
+    monkeypatch.setattr(service, "MAX_QUEUED", 5)
+    stuck = Stuck()
+    runner, logs = start(stuck, endpoint)
+    try:
+        time.sleep(0.3)
+        client.put(keys.key(ROBOT, keys.WRENCH), wrench(99.0))  # the worker blocks on it
+        assert wait_for(lambda: runner.counters.received[keys.key(ROBOT, keys.WRENCH)] == 1)
+        time.sleep(0.1)
+        for i in range(20):
+            client.put(keys.key(ROBOT, keys.WRENCH), wrench(float(i)))
+        assert wait_for(lambda: runner.counters.received[keys.key(ROBOT, keys.WRENCH)] == 21)
+        stuck.gate.set()
+        assert wait_for(lambda: stuck.seen[-1:] == [4.0])
+        assert stuck.seen == [99.0, 0.0, 1.0, 2.0, 3.0, 4.0]  # the first five waited, the rest dropped
+        assert runner.counters.dropped == {keys.key(ROBOT, keys.WRENCH): 15}
+        assert wait_for(lambda: '"event": "dropped"' in logs.getvalue(), timeout_s=3.0)
+    finally:
+        stuck.gate.set()
+        runner.stop()
 
 
 def test_a_flood_of_bad_input_is_counted_whole_but_logged_sparingly() -> None:

@@ -54,6 +54,10 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 # (a quarter of it) come from Zenoh's own threads, so a busy Python process still sends them.
 LEASE_MS = 1000
 LOG_FIRST, LOG_EVERY = 20, 1000  # rejections logged per key: the first ones, then one in so many
+# Samples of one key waiting for the worker: beyond this, new ones are dropped and counted (a flood
+# on one key costs bounded memory and catch-up time, and never delays the others or the ticks for
+# long). 10 s of a 1 kHz sensor: normal traffic never comes near it.
+MAX_QUEUED = 10_000
 _QUEUE_POLL_S = 0.2  # worker wake-up when idle: bounds the delay of a stop request
 # A state query waits for offloaded work in flight (so the snapshot is a point a replay can start
 # from), but no longer than this: then it is answered with the work counted as in flight.
@@ -155,13 +159,15 @@ class Counters:
     received: Counter[str] = field(default_factory=Counter)  # per key, in the callback, before any check
     handled: Counter[str] = field(default_factory=Counter)
     rejected: Counter[str] = field(default_factory=Counter)
+    dropped: Counter[str] = field(default_factory=Counter)  # per key, beyond MAX_QUEUED waiting
     published: Counter[str] = field(default_factory=Counter)
     errors: int = 0
     ticks: int = 0
 
     def as_dict(self) -> dict[str, Any]:
         return {"received": dict(self.received), "handled": dict(self.handled),
-                "rejected": dict(self.rejected), "published": dict(self.published),
+                "rejected": dict(self.rejected), "dropped": dict(self.dropped),
+                "published": dict(self.published),
                 "errors": self.errors, "ticks": self.ticks}
 
 
@@ -207,6 +213,8 @@ class ServiceRunner:
         self._jobs: queue.SimpleQueue[Any] = queue.SimpleQueue()  # offloaded work
         self._helper: threading.Thread | None = None
         self._received_lock = threading.Lock()  # each subscription's callback has a thread of its own
+        self._waiting: Counter[str] = Counter()  # per key, samples in the queue
+        self._dropped_logged = 0
         self._connected = True  # a client's router, as last seen by the health check
         self._restored = False
         self._last_in: dict[str, bytes] = {}  # per key, the last sample taken from the queue
@@ -321,6 +329,10 @@ class ServiceRunner:
         key_expr = str(sample.key_expr)
         with self._received_lock:
             self.counters.received[key_expr] += 1
+            if self._waiting[key_expr] >= MAX_QUEUED:
+                self.counters.dropped[key_expr] += 1
+                return
+            self._waiting[key_expr] += 1
         self._queue.put(("sample", key_expr, sample.payload.to_bytes(), time.monotonic_ns()))
 
     def _on_query(self, query: Any) -> None:
@@ -385,6 +397,8 @@ class ServiceRunner:
     def _dispatch(self, item: tuple[Any, ...]) -> None:
         kind = item[0]
         if kind == "sample":
+            with self._received_lock:
+                self._waiting[item[1]] -= 1
             self._lag_ms = (time.monotonic_ns() - item[3]) / 1e6
             self.handle_payload(item[1], item[2])
         elif kind == "beat":
@@ -463,7 +477,13 @@ class ServiceRunner:
             self.log("warning", "rejected", key=key_expr, field=fld, reason=reason, count=count)
 
     def _beat(self) -> None:
-        """Say this worker is working; find the watched services that are not."""
+        """Say this worker is working (and what it dropped since the last time); find the watched
+        services that are not."""
+        with self._received_lock:  # the callbacks count under it
+            dropped = dict(self.counters.dropped)
+        if sum(dropped.values()) != self._dropped_logged:
+            self._dropped_logged = sum(dropped.values())
+            self.log("warning", "dropped", dropped=dropped, max_queued=MAX_QUEUED)
         lag = self._lag_ms if not self._queue.empty() else 0.0
         beat = Heartbeat(robot=self.robot, stamp_ns=self.clock(), service=self.processor.name,
                          handled=sum(self.counters.handled.values()), lag_ms=lag)
@@ -570,7 +590,9 @@ class ServiceRunner:
     def state(self) -> ServiceState:
         """What the queryable answers: who, counters, the processor's own snapshot, and which
         samples it is the state after."""
-        return ServiceState(service=self.processor.name, robot=self.robot, counters=self.counters.as_dict(),
+        with self._received_lock:  # the callbacks count under it
+            counters = self.counters.as_dict()
+        return ServiceState(service=self.processor.name, robot=self.robot, counters=counters,
                             snapshot=self.processor.snapshot(),
                             last_input={k: digest(p) for k, p in self._last_in.items()},
                             last_output={k: digest(p) for k, p in self._last_out.items()},
