@@ -1,10 +1,12 @@
-"""A recording that joins running services checks exactly: each service starts from the state the
-recorder asked it for (``radrv.record.joined``), in-process with the recorder's timing imitated, and
-over Zenoh against a real ``radrv up``."""
+"""Recordings that join running services, or span a killed and restarted one, check exactly: each
+life of a service starts from the state the recorder asked it for (``radrv.record.joined``), and
+the watchers hear of losses as they did (their recorded ``DependencyChange``s); in-process with the
+recorder's timing imitated, and over Zenoh against a real ``radrv up``."""
 
 from __future__ import annotations
 
 import io
+import os
 import signal
 import subprocess
 import sys
@@ -85,14 +87,14 @@ def test_without_its_states_a_joined_recording_shows_a_difference(tmp_path: Path
     assert sorted(out.joined) == sorted(f"{name}[r1]" for name in PIPELINE)
 
 
-def _without_states(src: Path, dst: Path) -> int:
-    """``src`` rewritten without its state records; returns how many there were."""
+def _without(src: Path, dst: Path, stage: str) -> int:
+    """``src`` rewritten without its records under ``stage``; returns how many there were."""
     dropped = 0
     with Recording(src) as rec:
         writer = SessionWriter(str(dst))
         writer.add_metadata(rec.metadata())
         for _s, channel, message in rec.messages():
-            if channel.topic.split("/")[2] == keys.STATE:
+            if channel.topic.split("/")[2] == stage:
                 dropped += 1
                 continue
             writer.write(channel.topic, message.data, message.log_time, message.publish_time)
@@ -126,6 +128,40 @@ def test_record_joining_a_running_up_reproduces_exactly(tmp_path: Path) -> None:
         assert f"{name}[r1]" in report.splitlines()[0]
     compared = int(report.split(" outputs compared")[0].rsplit(", ", 1)[-1])
     assert compared > 20, report
-    assert _without_states(out, tmp_path / "stateless.mcap") >= len(PIPELINE)
+    assert _without(out, tmp_path / "stateless.mcap", keys.STATE) >= len(PIPELINE)
     with redirect_stdout(io.StringIO()):
         assert main(["replay", str(tmp_path / "stateless.mcap"), "--check"]) == 1
+
+
+def test_a_recording_across_a_killed_estimator_reproduces_exactly(tmp_path: Path) -> None:
+    """``radrv up --record``: the estimator SIGKILLed and restarted by ``up`` (from its state file);
+    the adapter went compliant naming it; ``replay --check`` reproduces every output, the loss and
+    return included; without the recorded dependency changes it does not."""
+    pytest.importorskip("zenoh", reason="radrv up runs the services over Zenoh")
+    from radrv.runtime.messages import Command, decode
+    from upsession import records, up_session
+
+    out = tmp_path / "killed.mcap"
+    with up_session(tmp_path, "--record", str(out), "--config", "paper-guard") as up:  # at nominal speed
+        time.sleep(6.0)
+        os.kill(up.pids()["estimator[r1]"], signal.SIGKILL)
+        deadline = time.monotonic() + 30
+        while sum(1 for r in records(up.stderr)
+                  if r["event"] == "child_started" and r["child"] == "estimator[r1]") < 2:
+            assert time.monotonic() < deadline, "the estimator was not restarted"
+            time.sleep(0.2)
+        time.sleep(6.0)
+    with Recording(out) as rec:
+        reasons = [decode(m.data, Command).reason for _s, _c, m in rec.messages(
+            topics=[keys.key("r1", keys.COMMAND)])]
+    assert any("estimator lost (liveliness)" in r for r in reasons)
+    assert any("estimator back after" in r for r in reasons)  # the dwell after its return
+    text = io.StringIO()
+    with redirect_stdout(text):
+        assert main(["replay", str(out), "--check"]) == 0, text.getvalue()
+    report = text.getvalue()
+    assert "reproduces exactly" in report and "losses and returns" in report, report
+    assert report.splitlines()[0].count("estimator[r1]") == 2, report  # both lives from their states
+    assert _without(out, tmp_path / "unheard.mcap", keys.DEPENDENCY) >= 2
+    with redirect_stdout(io.StringIO()):
+        assert main(["replay", str(tmp_path / "unheard.mcap"), "--check"]) == 1

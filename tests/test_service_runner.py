@@ -15,6 +15,7 @@ zenoh = pytest.importorskip("zenoh", reason="eclipse-zenoh is needed for the ser
 
 from radrv.runtime import keys  # noqa: E402
 from radrv.runtime.messages import (  # noqa: E402
+    HEARTBEAT_S,
     TaggedEvent,
     Vector3,
     Wrench,
@@ -472,7 +473,7 @@ def test_a_stuck_worker_in_a_live_process_is_lost_by_its_heartbeat(endpoint: str
         assert wait_for(lambda: len(proc.heard) == 2, timeout_s=5.0)
         lost_at, why = proc.why[-1]
         assert proc.heard[-1] == ("tagger", False) and why.startswith("stale: no heartbeat for")
-        assert 0.5 <= lost_at - blocked_at < 2.0
+        assert 0.5 - HEARTBEAT_S <= lost_at - blocked_at < 2.0  # silent since its last beat
         assert keys.alive(ROBOT, "tagger") in {str(r.ok.key_expr) for r in client.liveliness().get(
             keys.alive(ROBOT, "*"), timeout=2) if r.ok is not None}  # its process lives
         stuck.gate.set()

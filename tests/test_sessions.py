@@ -29,6 +29,7 @@ NAMES = [p.stem for p in SESSIONS]
 LIVE_RATE = 10.0  # replay speed for the Zenoh runs: 4-14 s per session. At 20x a 100 ms scheduling
 # delay on a loaded machine is 2 simulated seconds, enough to move a dwell-timed adapter command.
 INPUT_STAGES = {stage for stage, _ in INPUT_TOPICS}
+INFRASTRUCTURE = {LIVELINESS_STAGE, STATE_STAGE, keys.HEARTBEAT, keys.DEPENDENCY}  # the services' own
 
 
 def test_the_promised_sessions_are_there() -> None:
@@ -124,7 +125,7 @@ def _outputs(path: Path) -> dict[str, list[dict[str, Any]]]:
     with Recording(path) as rec:
         for _s, ch, m in rec.messages():
             stage = ch.topic.split("/")[2]
-            if stage in INPUT_STAGES or stage in (LIVELINESS_STAGE, STATE_STAGE, keys.HEARTBEAT):
+            if stage in INPUT_STAGES or stage in INFRASTRUCTURE:
                 continue
             msg = msgspec.json.decode(m.data)
             if stage == "verifier" and first_verdict is None:

@@ -18,6 +18,8 @@ point between immediate outputs, and is matched so. With the services' livelines
 a service only hears what was recorded while it was alive; with the state the recorder asked a
 service for when it appeared (``radrv.record.joined``), that life of the service starts from the
 recorded snapshot, and the recorded messages the snapshot already holds are not handed over again.
+What a watching service's runner told it of the services it watches (a ``DependencyChange``, with
+the time and the reason) is handed to its ``dependency()`` hook in recorded order, with its inputs.
 
 The processors come from a ``Composer`` the caller hands over (the services' ``pipeline`` module):
 this library re-runs the services' logic without knowing the services.
@@ -42,7 +44,7 @@ from radrv.record.reader import Recording
 from radrv.record.writer import LIVELINESS_STAGE, Liveliness
 from radrv.runtime import keys
 from radrv.runtime.config import Config
-from radrv.runtime.messages import TOPIC_TYPES, Message, decode
+from radrv.runtime.messages import TOPIC_TYPES, DependencyChange, Message, decode
 from radrv.runtime.processor import Job, Output, Processor, Topic
 
 INPUT_TOPICS: tuple[Topic, ...] = (keys.WRENCH, keys.TRAJECTORY, keys.UTTERANCE, keys.CONTROLLER_STATE)
@@ -93,6 +95,7 @@ class Outcome:
     joined: list[str] = field(default_factory=list)  # running when the recording began, state unknown
     restored: list[str] = field(default_factory=list)  # lives started from a recorded state
     carried: int = 0  # recorded outputs a restored service had made before its state was taken
+    dependencies: int = 0  # watched services' losses and returns handed to the watchers
     difference: Difference | None = None
 
 
@@ -136,6 +139,14 @@ class _Service:
         self.jobs: deque[Job] = deque()  # offloaded work, in hand-over order
         self.done: dict[Topic, deque[Message]] = {}  # what jobs run so far published
 
+    def hand(self, topic: Topic, msg: Message, proc: Processor | None = None) -> list[Output]:
+        """One queued item to the processor (or a copy of it): an input, or what the live runner
+        told it of a watched service (its recorded ``DependencyChange``)."""
+        proc = proc or self.proc
+        if isinstance(msg, DependencyChange):
+            return self._call(lambda: proc.dependency(msg.service, msg.alive, msg.stamp_ns, msg.why))
+        return self._call(lambda: proc.handle(topic, msg))
+
     @staticmethod
     def _call(work: Callable[[], list[Output]]) -> list[Output]:
         """Run logic as the live runner does: an exception is logged there and publishes nothing."""
@@ -165,12 +176,12 @@ class _Service:
         where a silent tick at the recorded stamp came first (its clock shows in the stamps)."""
         in_topic, msg = self.queued.popleft()
         before = _copy(self.proc) if self.ticks else None
-        outputs = self._call(lambda: self.proc.handle(in_topic, msg))
+        outputs = self.hand(in_topic, msg)
         made = _first_on(outputs, topic)
         ticked = False
         if before is not None and made is not None and made != recorded and \
                 not self._call(lambda: before.tick(recorded.stamp_ns)):
-            alternative = self._call(lambda: before.handle(in_topic, msg))
+            alternative = self.hand(in_topic, msg, before)
             if _first_on(alternative, topic) == recorded:
                 self.proc, outputs, ticked = before, alternative, True
         self._take(outputs)
@@ -206,8 +217,7 @@ class _Service:
     def drain(self) -> Iterator[tuple[Topic, Message]]:
         """Hand over what is left, finish the offloaded work; yield whatever is still unmatched."""
         while self.queued:
-            in_topic, msg = self.queued.popleft()
-            self._take(self._call(lambda: self.proc.handle(in_topic, msg)))  # noqa: B023 (called at once)
+            self._take(self.hand(*self.queued.popleft()))
         while self.jobs:
             for out_topic, msg in self._call(self.jobs.popleft()):
                 self.done.setdefault(out_topic, deque()).append(msg)
@@ -298,6 +308,9 @@ class Checker:
         if topic[0] == LIVELINESS_STAGE and topic[1] in self.names:
             self._liveliness(robot, topic[1], payload)
             return True
+        if topic[0] == keys.DEPENDENCY and topic[1] in self.names:
+            self._dependency(robot, topic[1], key, payload)
+            return True
         cls = TOPIC_TYPES.get(topic)
         if cls is None or (topic not in INPUT_TOPICS and topic[0] not in self.names):
             self.outcome.ignored += 1
@@ -329,6 +342,19 @@ class Checker:
             return False
         self._deliver(services, topic, produced, key)
         return True
+
+    def _dependency(self, robot: str, watcher: str, key: str, payload: bytes) -> None:
+        """What the watcher's runner told it of a watched service, queued with its inputs (unless its
+        recorded state already holds it)."""
+        try:
+            change = decode(payload, DependencyChange)
+        except (msgspec.ValidationError, msgspec.DecodeError):
+            self.outcome.rejected += 1
+            return
+        svc = self._services(robot)[watcher]
+        if svc.alive and change.robot == robot and self._index > svc.published.get(key, 0):
+            svc.queued.append(((keys.DEPENDENCY, watcher), change))
+            self.outcome.dependencies += 1
 
     def _deliver(self, services: dict[str, _Service], topic: Topic, msg: Message, key: str) -> None:
         for svc in services.values():
@@ -422,6 +448,8 @@ def check_recording(path: str | Path, compose: Compose, override: str | Path | N
     out = check_file(path, compose, override)
     summary = (f"{out.inputs} inputs, {out.compared} outputs compared ({out.ticks} from ticks), "
                f"{out.rejected} rejected inputs, {out.ignored} other messages")
+    if out.dependencies:
+        summary += f", {out.dependencies} losses and returns of watched services"
     if out.restored:
         print(f"{', '.join(out.restored)} started from the state recorded as they appeared "
               f"({out.carried} outputs made before it taken as made)")

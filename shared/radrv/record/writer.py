@@ -18,7 +18,7 @@ from mcap.writer import CompressionType, Writer
 
 from radrv.record import schema
 from radrv.runtime import keys
-from radrv.runtime.messages import TOPIC_TYPES, Heartbeat, ServiceState
+from radrv.runtime.messages import TOPIC_TYPES, DependencyChange, Heartbeat, ServiceState
 
 LIBRARY = "radrv-recorder"
 FLUSH_INTERVAL_S = 0.5  # well inside the promised "at most the last second lost"
@@ -121,7 +121,8 @@ def _message_type(key: str) -> type | None:
         _, topic = keys.parse(key)
     except ValueError:
         return None
-    stage_types = {LIVELINESS_STAGE: Liveliness, STATE_STAGE: ServiceState, keys.HEARTBEAT: Heartbeat}
+    stage_types = {LIVELINESS_STAGE: Liveliness, STATE_STAGE: ServiceState, keys.HEARTBEAT: Heartbeat,
+                   keys.DEPENDENCY: DependencyChange}
     return stage_types.get(topic[0]) or TOPIC_TYPES.get(topic)
 
 

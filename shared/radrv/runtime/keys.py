@@ -34,6 +34,7 @@ RENAMED: dict[Topic, Topic] = {("chat", "utterance"): UTTERANCE, ("controller", 
 ALIVE = "alive"  # the stage chunk of liveliness tokens
 STATE = "state"  # the stage chunk of state queryables
 HEARTBEAT = "heartbeat"  # the stage chunk of heartbeats
+DEPENDENCY = "dependency"  # the stage chunk of what a watching service heard of those it watches
 
 
 def check_robot_id(robot: str) -> str:
@@ -63,6 +64,11 @@ def state(robot: str, service: str) -> str:
 def heartbeat(robot: str, service: str) -> str:
     """Where a service's worker says it is working."""
     return f"{ROOT}/{robot}/{HEARTBEAT}/{service}"
+
+
+def dependency(robot: str, watcher: str) -> str:
+    """Where a watching service says a service it watches was lost or is back."""
+    return f"{ROOT}/{robot}/{DEPENDENCY}/{watcher}"
 
 
 def all_keys(robot: str = "*") -> str:

@@ -202,6 +202,16 @@ class Heartbeat(Message, kw_only=True, frozen=True):
     lag_ms: NonNeg = 0.0
 
 
+class DependencyChange(Message, kw_only=True, frozen=True):
+    """A watched service lost or back, as a watching service's runner told its logic, at
+    ``stamp_ns`` on the logic's clock (``rad/<robot>/dependency/<watcher>``): published by the
+    watcher, so a recording holds what it knew and when, and a replay tells the logic the same."""
+
+    service: str  # the watched service
+    alive: bool
+    why: str = ""  # how it was lost: "liveliness", or "stale: ..."
+
+
 class ServiceState(msgspec.Struct, kw_only=True, frozen=True):
     """What a service's state queryable answers, and what the recorder records
     (``rad/<robot>/state/<service>``) when it joins a running service or one appears, so a replay

@@ -38,6 +38,7 @@ from radrv.runtime.messages import (
     ENCODING,
     HEARTBEAT_S,
     TOPIC_TYPES,
+    DependencyChange,
     Heartbeat,
     Message,
     ServiceState,
@@ -528,11 +529,18 @@ class ServiceRunner:
                 self._dependency(service, True, why)
 
     def _dependency(self, service: str, alive: bool, why: str) -> None:
-        """A watched service came or went: say so, and publish what the processor makes of it."""
+        """A watched service came or went: say so (in the log and on the wire, so a recording holds
+        it), and publish what the processor makes of it."""
         self.log("info" if alive else "warning", "dependency_alive" if alive else "dependency_lost",
                  dependency=service, **({} if alive else {"why": why}))
+        now = self.clock()
+        change = DependencyChange(robot=self.robot, stamp_ns=now, service=service, alive=alive,
+                                  why="" if alive else why)
+        key_expr = keys.dependency(self.robot, self.processor.name)
+        payload = self._last_out[key_expr] = encode(change)
+        self._publisher(key_expr).put(payload)
         try:
-            outputs = self.processor.dependency(service, alive, self.clock(), why)
+            outputs = self.processor.dependency(service, alive, now, change.why)
         except Exception as err:
             self.counters.errors += 1
             self.log("error", "dependency_failed", dependency=service, error=f"{type(err).__name__}: {err}")
