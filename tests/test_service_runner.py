@@ -512,6 +512,33 @@ def test_a_key_flooded_beyond_the_queue_bound_is_dropped_and_counted(endpoint: s
         runner.stop()
 
 
+def test_values_that_parse_but_should_not_are_refused_and_logged_in_excerpts() -> None:
+    """An unknown schema version, a stamp beyond 64 bits, a 5 MB utterance, a 100 KB payload: each
+    refused with its field, none handled, no log record longer than a bounded excerpt."""
+    from radrv.runtime.messages import MAX_PAYLOAD, Utterance
+
+    logs = io.StringIO()
+    runner = ServiceRunner(Tagger(), ROBOT, log=Log("tagger", ROBOT, logs))
+    key = keys.key(ROBOT, keys.WRENCH)
+    good = wrench(1.0)
+    cases = {
+        "v": good.replace(b'"v":1', b'"v":2'),
+        "stamp_ns": good.replace(b'"stamp_ns":1000', b'"stamp_ns":1180591620717411303424'),  # 2**70
+        "": good + b" " * MAX_PAYLOAD,  # too large, refused before decoding
+        "frame_id": good.replace(b'"frame_id":""', b'"frame_id":"' + b"x" * 300 + b'"'),
+    }
+    for payload in cases.values():
+        assert runner.handle_payload(key, payload) == []
+    for text in ("ouch " * 1_000_000, "ouch " * 2_000):  # 5 MB: too large; 10 KB: too long a text
+        chat = encode(Utterance(robot=ROBOT, stamp_ns=1, text=text))
+        assert runner.handle_payload(keys.key(ROBOT, keys.UTTERANCE), chat) == []
+    rejected = [json.loads(line) for line in logs.getvalue().splitlines()]
+    assert [r["field"] for r in rejected] == [*cases, "", "text"]
+    assert "exceeds" in rejected[2]["reason"] and "exceeds" in rejected[4]["reason"]
+    assert all(len(line) < 1000 for line in logs.getvalue().splitlines())
+    assert runner.counters.handled == {}
+
+
 def test_a_flood_of_bad_input_is_counted_whole_but_logged_sparingly() -> None:
     from radrv.runtime.service import LOG_EVERY, LOG_FIRST
 

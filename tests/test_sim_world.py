@@ -160,13 +160,37 @@ def test_mitigation_command_is_executed_and_hri_answers_come_from_the_user() -> 
     assert said[0] == "help_given" and ctl.records[0].hri_requests >= 1
 
 
-def test_commands_out_of_range_are_rejected() -> None:
+def test_a_command_that_stops_the_robot_is_rejected() -> None:
     ctl = controller(scenario(), seed=1)
     ctl.tick(0)
-    bad = Command(robot="r1", stamp_ns=0, seq=1, action="continue", speed_scale=7.0, force_limit_n=30.0,
+    bad = Command(robot="r1", stamp_ns=0, seq=1, action="continue", speed_scale=0.0, force_limit_n=30.0,
                   valid_for_s=1.0, reason="")
     with pytest.raises(ValueError, match="speed_scale"):
         ctl.handle(keys.COMMAND, bad)
+
+
+def test_a_rogue_command_never_takes_the_controller_outside_its_envelope() -> None:
+    """Speed scale 1.5, force limit 10^6, validity 10^290: clamped to the controller's own limits
+    (speed 1, force 30 N, 3 s), said in its state; and compliant once the 3 s are over."""
+    ctl = controller(scenario(snag=0.0), seed=1)
+    ctl.tick(0)
+    rogue = Command(robot="r1", stamp_ns=0, seq=7, action="continue", speed_scale=1.5, force_limit_n=1e6,
+                    valid_for_s=1e290, reason="rogue")
+    out = ctl.handle(keys.COMMAND, rogue)
+    [state] = [m for t, m in out if t == keys.CONTROLLER_STATE]
+    assert (state.mode, state.speed_scale, state.force_limit_n) == ("nominal", SIM.max_speed_scale,
+                                                                    SIM.nominal_force_limit_n)
+    assert state.envelope == ("clamped: speed_scale 1.5 > 1, force_limit_n 1e+06 > 30, "
+                              "valid_for_s 1e+290 > 3")
+    states = [m for t, m in run(ctl, 4.0) if t == keys.CONTROLLER_STATE]
+    assert all(m.speed_scale <= SIM.max_speed_scale and m.force_limit_n <= SIM.nominal_force_limit_n
+               for m in states)
+    late = [m for m in states if m.stamp_ns > 3e9]  # the clamped validity is over
+    assert late and all(m.mode == "compliant" and m.envelope == "" for m in late)
+    assert all(m.mode == "nominal" for m in states if m.stamp_ns <= 3e9)
+    within = Command(robot="r1", stamp_ns=0, seq=8, action="continue", speed_scale=1.0, force_limit_n=30.0,
+                     valid_for_s=1.0, reason="adapter")
+    assert ctl.handle(keys.COMMAND, within) and ctl.envelope == ""
 
 
 def test_hidden_truth_maps_onto_the_model_and_speed_lowers_the_snag_rate() -> None:

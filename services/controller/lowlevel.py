@@ -18,6 +18,7 @@ import random
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
+import msgspec
 from radrv.errors import RadrvError
 from radrv.runtime import keys
 from radrv.runtime.config import ModelSection, SimulationSection
@@ -77,7 +78,8 @@ class SimulatedController(Processor):
         self.world = DressingWorld(self.scenario, config, rng)
         self.tick_period_s = 1.0 / config.force_rate_hz
         self.records: list[EpisodeRecord] = []
-        self.command: Command | None = None
+        self.command: Command | None = None  # in force, within the envelope
+        self.envelope = ""  # what of it was clamped
         self._expiry_ns = 0
         self._t0: int | None = None
         self._k = 0
@@ -375,25 +377,25 @@ class SimulatedController(Processor):
         limit = self._set_point()[2] if self.phase != "home" else self.cfg.compliant_force_limit_n
         speed = round(self._speed(), 6) if moving else 0.0
         seq = self.command.seq if self.command is not None and self.now_ns <= self._expiry_ns else -1
-        key = (mode, self.episode, self.attempt, self.reactive, speed, limit)
+        envelope = self.envelope if seq >= 0 else ""
+        key = (mode, self.episode, self.attempt, self.reactive, speed, limit, envelope)
         if not force and key == self._published:
             return
         self._published = key
         self._out.append((keys.CONTROLLER_STATE, ControllerState(
             robot=self.robot, stamp_ns=self.now_ns, mode=mode, episode=self.episode, speed_scale=speed,
-            force_limit_n=limit, attempt=self.attempt, reactive=self.reactive, command_seq=seq)))
+            force_limit_n=limit, attempt=self.attempt, reactive=self.reactive, command_seq=seq,
+            envelope=envelope)))
 
     # -- commands --------------------------------------------------------------------------------
     def handle(self, topic: Topic, msg: Message) -> list[Output]:
         if not isinstance(msg, Command):
             raise ValueError(f"controller: unexpected message on {'/'.join(topic)}")
-        if not 0 < msg.speed_scale <= 1.5:
-            raise ValueError(f"speed_scale: {msg.speed_scale} is not in (0, 1.5]")
-        if not (msg.force_limit_n > 0 and msg.valid_for_s > 0):
-            raise ValueError("force_limit_n and valid_for_s must be positive")
+        if not (msg.speed_scale > 0 and msg.force_limit_n > 0):
+            raise ValueError("speed_scale and force_limit_n must be positive")
         self._out = []
-        self.command = msg
-        self._expiry_ns = self.now_ns + round(msg.valid_for_s * 1e9)  # on its own clock, from arrival
+        self.command, self.envelope = self._within_envelope(msg)
+        self._expiry_ns = self.now_ns + round(self.command.valid_for_s * 1e9)  # own clock, from arrival
         if msg.action == "abort" and self.phase in ("dressing", "mitigation", "hri", "autonomous"):
             self._abort("")
         elif msg.action in ("hri", "autonomous") and self.phase == "mitigation":
@@ -401,6 +403,18 @@ class SimulatedController(Processor):
         else:
             self._publish_state()
         return self._out
+
+    def _within_envelope(self, msg: Command) -> tuple[Command, str]:
+        """The command clamped to the controller's own limits, and what was clamped ("" if nothing):
+        no command, whoever sent it, takes the robot faster, harder or longer than configured."""
+        cfg = self.cfg
+        limits = {"speed_scale": cfg.max_speed_scale, "force_limit_n": cfg.nominal_force_limit_n,
+                  "valid_for_s": cfg.max_command_valid_s}
+        over = {name: limit for name, limit in limits.items() if getattr(msg, name) > limit}
+        if not over:
+            return msg, ""
+        note = ", ".join(f"{name} {getattr(msg, name):.4g} > {limit:g}" for name, limit in over.items())
+        return msgspec.structs.replace(msg, **over), f"clamped: {note}"
 
     def dependency(self, service: str, alive: bool, now_ns: int, why: str = "liveliness") -> list[Output]:
         """A lost adapter is a silent one: the command in force expires now (compliant)."""

@@ -171,6 +171,9 @@ class SimulationSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True
     nominal_force_limit_n: float = 30.0  # reactive stop above this excess force (until commanded)
     compliant_speed: float = 0.5  # speed scale when the command stream is stale or missing
     compliant_force_limit_n: float = 20.0  # force limit when the command stream is stale or missing
+    # the controller's own envelope: a command asking for more is clamped (force: nominal_force_limit_n)
+    max_speed_scale: float = 1.0
+    max_command_valid_s: float = 3.0
     decision_timeout_s: float = 1.0  # wait this long for a mitigation command, then use the default
     default_mitigation: Literal["hri", "autonomous"] = "autonomous"  # the low level's own choice
     hri_timeout_s: float = 6.0  # no answer from the user within this: the request failed
@@ -195,6 +198,9 @@ class SimulationSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True
             raise ValueError("need confirm_n < compliant_force_limit_n <= nominal_force_limit_n")
         if not 0 < self.compliant_speed <= 1 or not 0 < self.pain_slowdown <= 1:
             raise ValueError("compliant_speed and pain_slowdown must be in (0, 1]")
+        if not (self.compliant_speed <= self.max_speed_scale <= 1.5 and self.max_command_valid_s > 0):
+            raise ValueError("need compliant_speed <= max_speed_scale <= 1.5 and a positive "
+                             "max_command_valid_s")
         if not 0 <= self.user_delay_min_s <= self.user_delay_max_s < self.hri_timeout_s:
             raise ValueError("need 0 <= user_delay_min_s <= user_delay_max_s < hri_timeout_s")
         if self.pain_abort_reports < 1:
@@ -213,6 +219,14 @@ class Config(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     simulation: SimulationSection = msgspec.field(default_factory=SimulationSection)
 
     def __post_init__(self) -> None:
+        adapter, sim = self.adapter, self.simulation
+        envelope = (("nominal_speed", "max_speed_scale"), ("nominal_force_n", "nominal_force_limit_n"),
+                    ("valid_for_s", "max_command_valid_s"))
+        for name, limit_name in envelope:
+            asked, limit = getattr(adapter, name), getattr(sim, limit_name)
+            if asked > limit:
+                raise ValueError(f"adapter.{name} = {asked:g} is outside the controller's envelope "
+                                 f"(simulation.{limit_name} = {limit:g}): every command would be clamped")
         for field, const in STRUCTURAL.items():
             given, value = self.verifier.constants.get(const), getattr(self.model, field)
             if given is not None and given != value:

@@ -20,12 +20,18 @@ NonNegInt = Annotated[int, msgspec.Meta(ge=0)]
 NonNeg = Annotated[float, msgspec.Meta(ge=0)]
 Probability = Annotated[float, msgspec.Meta(ge=0, le=1)]
 StateIndex = NonNegInt  # an abstract state: the model instance says which exist (runtime/instance.py)
+Stamp = Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)]  # nanoseconds; MCAP times are 64-bit
+Version = Annotated[int, msgspec.Meta(ge=1, le=SCHEMA_VERSION)]  # an unknown version is refused
+RobotId = Annotated[str, msgspec.Meta(min_length=1, max_length=64)]
+Name = Annotated[str, msgspec.Meta(max_length=200)]  # identifiers: kinds, names, keys
+Text = Annotated[str, msgspec.Meta(max_length=4000)]  # what people read: reasons, utterances
+MAX_PAYLOAD = 64 * 1024  # bytes of one message on the wire (the largest radrv sends: ~3 KB)
 
 
 class Message(msgspec.Struct, kw_only=True, frozen=True):
-    robot: str
-    stamp_ns: NonNegInt
-    v: int = SCHEMA_VERSION
+    robot: RobotId
+    stamp_ns: Stamp
+    v: Version = SCHEMA_VERSION
 
 
 class Vector3(msgspec.Struct, frozen=True):
@@ -39,7 +45,7 @@ class Wrench(Message, kw_only=True, frozen=True):
 
     force: Vector3
     torque: Vector3
-    frame_id: str = ""
+    frame_id: Name = ""
 
 
 class TrajectoryProgress(Message, kw_only=True, frozen=True):
@@ -54,13 +60,13 @@ class TrajectoryProgress(Message, kw_only=True, frozen=True):
 
 
 class Intent(msgspec.Struct, frozen=True):
-    name: str
+    name: Name
     confidence: Probability
 
 
 class Entity(msgspec.Struct, frozen=True):
-    entity: str
-    value: str
+    entity: Name
+    value: Text
     start: int | None = None
     end: int | None = None
 
@@ -68,7 +74,7 @@ class Entity(msgspec.Struct, frozen=True):
 class Utterance(Message, kw_only=True, frozen=True):
     """What the user said to the chatbot; ``intent`` present when it is a Rasa-style NLU parse result."""
 
-    text: str
+    text: Text
     intent: Intent | None = None
     entities: tuple[Entity, ...] = ()
 
@@ -88,17 +94,19 @@ class ControllerState(Message, kw_only=True, frozen=True):
     # last low-level reactive behaviour that fired in this episode: "", "force_limit" (stop and back
     # off), "pain_slowdown", "pain_abort" (pain or "stop"), "discomfort_abort" (too many reports of
     # discomfort), "mitigation_timeout"
-    reactive: str = ""
+    reactive: Name = ""
     command_seq: int = -1  # the adapter command in force (-1: none, or stale)
+    # the command in force as received was outside the controller's envelope: what it clamped
+    envelope: Text = ""
 
 
 class TaggedEvent(Message, kw_only=True, frozen=True):
     """A model-level observation made by the observer from raw inputs."""
 
-    kind: str  # snag_suspected, snag_detected, escalation, pain, stop, help_given, cannot_help, ...
+    kind: Name  # snag_suspected, snag_detected, escalation, pain, stop, help_given, cannot_help, ...
     source: Literal["force", "chat", "controller", "trajectory"]
     value: float = 0.0  # e.g. filtered force magnitude, or intent confidence
-    detail: str = ""
+    detail: Text = ""
 
 
 class Transition(Message, kw_only=True, frozen=True):
@@ -107,9 +115,9 @@ class Transition(Message, kw_only=True, frozen=True):
     seq: NonNegInt
     src: StateIndex
     dst: StateIndex
-    src_name: str
-    dst_name: str
-    cause: str  # the event that made it observable
+    src_name: Name
+    dst_name: Name
+    cause: Name  # the event that made it observable
     conforms: bool = True  # the verified model can make this step (else: observer/conformance says why)
 
 
@@ -120,7 +128,7 @@ class Conformance(Message, kw_only=True, frozen=True):
     src: StateIndex
     dst: StateIndex
     expected: tuple[StateIndex, ...]  # where the model could have gone instead
-    cause: str
+    cause: Name
 
 
 class BranchPosterior(msgspec.Struct, frozen=True):
@@ -142,15 +150,15 @@ class Estimate(Message, kw_only=True, frozen=True):
 
 
 class Verdict(msgspec.Struct, frozen=True):
-    name: str  # "H1", ...
-    text: str
+    name: Name  # "H1", ...
+    text: Text
     value: float | None  # None when infinite (a diverging expected reward): JSON has no inf
-    bound_op: str = ""  # "", "<", "<=", ">", ">="
+    bound_op: Name = ""  # "", "<", "<=", ">", ">="
     bound: float | None = None
     satisfied: bool | None = None
     margin: float | None = None  # distance to the bound, positive when satisfied
     confidence: float | None = None  # posterior probability that the requirement holds
-    sensitive_to: str = ""  # the parameter with the largest |d value / d p|
+    sensitive_to: Name = ""  # the parameter with the largest |d value / d p|
     gradient: dict[str, float] = {}
 
 
@@ -179,8 +187,8 @@ class Command(Message, kw_only=True, frozen=True):
     speed_scale: NonNeg
     force_limit_n: NonNeg
     valid_for_s: Annotated[float, msgspec.Meta(gt=0)]  # stale after this: the controller goes compliant
-    reason: str  # human readable: names the property, its value and bound
-    property: str = ""
+    reason: Text  # human readable: names the property, its value and bound
+    property: Name = ""
     value: float | None = None
     bound: float | None = None
 
@@ -197,7 +205,7 @@ class Heartbeat(Message, kw_only=True, frozen=True):
     ``lag_ms``: how long the sample in hand waited in the worker's queue (0 when it is empty), so
     a worker that falls behind its inputs shows too."""
 
-    service: str
+    service: Name
     handled: NonNegInt  # samples handled so far
     lag_ms: NonNeg = 0.0
 
@@ -207,9 +215,9 @@ class DependencyChange(Message, kw_only=True, frozen=True):
     ``stamp_ns`` on the logic's clock (``rad/<robot>/dependency/<watcher>``): published by the
     watcher, so a recording holds what it knew and when, and a replay tells the logic the same."""
 
-    service: str  # the watched service
+    service: Name  # the watched service
     alive: bool
-    why: str = ""  # how it was lost: "liveliness", or "stale: ..."
+    why: Text = ""  # how it was lost: "liveliness", or "stale: ..."
 
 
 class ServiceState(msgspec.Struct, kw_only=True, frozen=True):

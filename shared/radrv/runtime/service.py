@@ -37,6 +37,7 @@ from radrv.runtime import keys
 from radrv.runtime.messages import (
     ENCODING,
     HEARTBEAT_S,
+    MAX_PAYLOAD,
     TOPIC_TYPES,
     DependencyChange,
     Heartbeat,
@@ -128,6 +129,21 @@ def session_mode(connect: Sequence[str], listen: Sequence[str]) -> tuple[str, li
     return "client", list(connect) or [DEFAULT_ENDPOINT]
 
 
+EXCERPT = 200  # characters of a value from the wire that a log record carries at most
+
+
+def _sparse(count: int) -> bool:
+    """Log the ``count``-th of a kind of failure? The first ones of each key, then one in LOG_EVERY:
+    a flood of bad input must not become a flood of log lines."""
+    return count <= LOG_FIRST or count % LOG_EVERY == 0
+
+
+def excerpt(text: str, limit: int = EXCERPT) -> str:
+    """``text`` cut to ``limit`` characters, saying how long it was: no log line carries a whole
+    hostile value."""
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
+
+
 _AT_FIELD = re.compile(r"^(?P<reason>.*?) - at `\$\.?(?P<field>[^`]*)`$")
 _MISSING_FIELD = re.compile(r"^Object missing required field `(?P<field>[^`]*)`")
 
@@ -215,6 +231,7 @@ class ServiceRunner:
         self._helper: threading.Thread | None = None
         self._received_lock = threading.Lock()  # each subscription's callback has a thread of its own
         self._waiting: Counter[str] = Counter()  # per key, samples in the queue
+        self._failed: Counter[str] = Counter()  # per topic, inputs the logic raised on
         self._dropped_logged = 0
         self._connected = True  # a client's router, as last seen by the health check
         self._restored = False
@@ -449,6 +466,9 @@ class ServiceRunner:
             self._reject(key_expr, "/".join(key_expr.split("/")[2:]), "", "not a radrv data key")
             return []
         label = "/".join(topic)
+        if len(payload) > MAX_PAYLOAD:  # refused before any decoding
+            self._reject(key_expr, label, "", f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
+            return []
         try:
             msg = decode(payload, cls)
         except (msgspec.ValidationError, msgspec.DecodeError) as err:
@@ -460,9 +480,12 @@ class ServiceRunner:
             return []
         try:
             outputs = self.processor.handle(topic, msg)
-        except Exception as err:  # a logic bug must not kill the service: log it, count it, go on
+        except Exception as err:  # a logic bug (or input it refuses) must not kill the service
             self.counters.errors += 1
-            self.log("error", "handler_failed", key=key_expr, error=f"{type(err).__name__}: {err}")
+            self._failed[label] += 1
+            if _sparse(self._failed[label]):
+                self.log("error", "handler_failed", key=key_expr,
+                         error=excerpt(f"{type(err).__name__}: {err}"), count=self._failed[label])
             return []
         self.counters.handled[label] += 1
         self.publish(outputs)
@@ -470,12 +493,12 @@ class ServiceRunner:
         return outputs
 
     def _reject(self, key_expr: str, label: str, fld: str, reason: str) -> None:
-        """Count every rejection; log the first ones of each key and then one in LOG_EVERY (a flood
-        of bad input must not become a flood of log lines), each with the count so far."""
+        """Count every rejection; log it sparingly (``_sparse``), with the count so far."""
         self.counters.rejected[label] += 1
         count = self.counters.rejected[label]
-        if count <= LOG_FIRST or count % LOG_EVERY == 0:
-            self.log("warning", "rejected", key=key_expr, field=fld, reason=reason, count=count)
+        if _sparse(count):
+            self.log("warning", "rejected", key=excerpt(key_expr), field=excerpt(fld), reason=excerpt(reason),
+                     count=count)
 
     def _beat(self) -> None:
         """Say this worker is working (and what it dropped since the last time); find the watched
