@@ -146,8 +146,8 @@ def test_fast_replay_publishes_every_message_in_log_time_order(tmp_path: Path, e
     path = tmp_path / "s.mcap"
     msgs = _recording(path)
     sink = Collector(client, "rad/**")
-    run = subprocess.run([*RADRV, "replay", str(path), "--fast", "--connect", endpoint], capture_output=True,
-                         text=True, timeout=60)
+    run = subprocess.run([*RADRV, "replay", str(path), "--fast", "--keep-stamps", "--connect", endpoint],
+                         capture_output=True, text=True, timeout=60)
     assert run.returncode == 0, run.stderr
     assert sink.wait_for(len(msgs)) == msgs
 
@@ -156,8 +156,8 @@ def test_replay_as_another_robot_with_filters(tmp_path: Path, endpoint: str, cli
     path = tmp_path / "s.mcap"
     msgs = _recording(path)
     sink = Collector(client, "rad/**")
-    run = subprocess.run([*RADRV, "replay", str(path), "--rate", "20", "--keys", "rad/r1/**", "--exclude",
-                          "rad/*/chat/**", "--robot", "r7", "--connect", endpoint],
+    run = subprocess.run([*RADRV, "replay", str(path), "--rate", "20", "--keep-stamps", "--keys", "rad/r1/**",
+                          "--exclude", "rad/*/chat/**", "--robot", "r7", "--connect", endpoint],
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 0, run.stderr
     want = [(k.replace("rad/r1/", "rad/r7/"), p) for k, p in msgs if k == "rad/r1/sensor/wrench"]

@@ -39,6 +39,25 @@ def test_play_keeps_the_recorded_spacing_divided_by_the_rate(rate: float) -> Non
     assert [t - 100.0 for t, _ in sent] == pytest.approx([0.0, 0.1 / rate, 0.3 / rate, 1.0 / rate])
 
 
+@pytest.mark.parametrize("rate", [1.0, 4.0, None])
+def test_play_restamps_each_message_as_it_is_published(rate: float | None) -> None:
+    """Stamped at publication (on the given clock), plus its recorded stamp's distance from its log
+    time, divided by the rate: running services take the replay as happening now."""
+    clock = FakeClock()
+    items = [Item(5_000_000_000 + round(t * 1e9), "rad/r1/sensor/wrench",
+                  b'{"robot":"r1","stamp_ns":%d}' % (5_000_000_000 + round(t * 1e9) - 2_000_000))
+             for t in (0.0, 0.5, 2.0)]
+    sent: list[bytes] = []
+    play(items, lambda k, p: sent.append(p), rate, clock=clock, sleep=clock.sleep,
+         restamp=lambda: round(clock() * 1e9))
+    stamps = [msgspec.json.decode(p)["stamp_ns"] for p in sent]
+    start = 100_000_000_000
+    if rate is None:
+        assert stamps == [start - 2_000_000] * 3
+    else:
+        assert stamps == [start + round(t / rate * 1e9) - round(2_000_000 / rate) for t in (0.0, 0.5, 2.0)]
+
+
 def test_fast_play_never_waits() -> None:
     clock = FakeClock()
     sent: list[str] = []
@@ -164,12 +183,14 @@ def test_type_mismatch_between_bag_and_map_is_an_error(tmp_path: Path) -> None:
 
 def test_msgspec_is_the_json_of_the_wire() -> None:
     """Replayed payloads are the recorded bytes: the robot rewrite keeps every other byte's meaning."""
-    from radrv.record.replay import _with_robot
+    from radrv.record.replay import _with
 
     raw = (b'{"robot":"r1","stamp_ns":3,"v":1,"force":{"x":0.1,"y":1e-300,"z":-0.0},'
            b'"torque":{"x":0,"y":0,"z":0}}')
-    out = msgspec.json.decode(_with_robot(raw, "r2"))
+    out = msgspec.json.decode(_with(raw, robot="r2"))
     assert out == {**msgspec.json.decode(raw), "robot": "r2"}
+    assert _with(b"not json", robot="r2") == b"not json"
+    assert _with(b'{"stamp_ns":1}', robot="r2") == b'{"stamp_ns":1}'  # no robot field: unchanged
 
 
 def test_user_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

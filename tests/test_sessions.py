@@ -190,7 +190,8 @@ def test_session_through_the_real_services_over_zenoh(path: Path, tmp_path: Path
             delay = 1.0
             start[0] = time.time_ns() + int(delay * 1e9)
             run = subprocess.run([sys.executable, "-m", "radrv.cli", "replay", str(path), "--inputs",
-                                  "--rate", str(LIVE_RATE), "--delay", str(delay), "--connect", endpoint],
+                                  "--keep-stamps", "--rate", str(LIVE_RATE), "--delay", str(delay),
+                                  "--connect", endpoint],
                                  capture_output=True, text=True, timeout=120)
             assert run.returncode == 0, run.stderr
             time.sleep(1.0)

@@ -28,6 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     parser.add_argument("--inputs", action="store_true",
                         help="play only the pipeline's inputs (sensor, chat, controller state), to drive "
                         "running observer/estimator/verifier/adapter services")
+    parser.add_argument("--keep-stamps", action="store_true",
+                        help="publish the recorded stamps (default: stamped as they are published, which "
+                        "running services need: they refuse messages stamped far from their own clocks)")
     parser.add_argument("--remap", action="append", default=[], metavar="OLD:=NEW",
                         help="rename keys starting with OLD (whole chunks), e.g. rad/r1:=rad/lab/r1")
     parser.add_argument("--robot", metavar="ID",
@@ -62,7 +65,8 @@ def run(args: argparse.Namespace) -> int:
             ("--start-offset", args.start_offset != 0.0), ("--duration", args.duration is not None),
             ("--keys", bool(args.keys)), ("--exclude", bool(args.exclude)), ("--inputs", args.inputs),
             ("--remap", bool(args.remap)), ("--robot", args.robot is not None),
-            ("--topic-map", args.topic_map is not None), ("--connect", bool(args.connect)),
+            ("--keep-stamps", args.keep_stamps), ("--topic-map", args.topic_map is not None),
+            ("--connect", bool(args.connect)),
             ("--listen", bool(args.listen))) if used]
         if publishing:
             raise RadrvError(f"--check runs the whole recording in-process: {', '.join(publishing)} "
@@ -125,7 +129,8 @@ def _publish(args: argparse.Namespace, source: Source, origin: int, skipped: Cou
         time.sleep(max(0.0, args.delay))
         total, t0 = 0, time.monotonic()
         while True:
-            count = replay.play(replay.select(source(), sel, origin), pub.put, rate)
+            count = replay.play(replay.select(source(), sel, origin), pub.put, rate,
+                                restamp=None if args.keep_stamps else time.time_ns)
             total += count
             if not args.loop or count == 0:
                 break

@@ -76,7 +76,8 @@ def run(args: argparse.Namespace) -> int:
                       seed=args.seed, rate_hz=args.rate)
     processor = Pipeline(cfg, options, log).processor(args.command, args.robot)
     runner = ServiceRunner(processor, args.robot, connect=connect, listen=listen, clock=clock, log=log,
-                           state_file=Path(args.state) if args.state else None)
+                           state_file=Path(args.state) if args.state else None,
+                           skew_s=(cfg.zenoh.max_ahead_s, cfg.zenoh.max_behind_s))
     try:
         return runner.run_until_signal()
     except ConnectionError as err:

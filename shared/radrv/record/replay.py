@@ -18,7 +18,7 @@ import msgspec
 from radrv.errors import RadrvError
 from radrv.record.reader import Recording
 from radrv.record.schema import schema_name
-from radrv.record.writer import Liveliness
+from radrv.record.writer import Liveliness, message_stamp
 from radrv.runtime import keys
 from radrv.runtime.messages import ENCODING
 from radrv.runtime.service import open_session, session_mode
@@ -103,7 +103,7 @@ def select(items: Iterable[Item], sel: Selection, origin_ns: int) -> Iterator[It
         if end is not None and item.log_time_ns >= end:
             return
         key = sel.rename(item.key)
-        payload = item.payload if sel.robot is None else _with_robot(item.payload, sel.robot)
+        payload = item.payload if sel.robot is None else _with(item.payload, robot=sel.robot)
         yield Item(item.log_time_ns, key, payload)
 
 
@@ -113,8 +113,13 @@ def play(
     rate: float | None,
     clock: Callable[[], float] = time.monotonic,
     sleep: Callable[[float], None] = time.sleep,
+    restamp: Callable[[], int] | None = None,
 ) -> int:
-    """Publish ``items`` keeping their log-time spacing divided by ``rate`` (``None``: no waiting)."""
+    """Publish ``items`` keeping their log-time spacing divided by ``rate`` (``None``: no waiting).
+
+    ``restamp``: a clock (ns); each message is stamped with its time at publication, plus how far
+    its stamp was from its log time (divided by ``rate``), so running services, which refuse
+    messages stamped far from their own clocks, take it as happening now."""
     count = 0
     t0 = first = None
     for item in items:
@@ -124,7 +129,11 @@ def play(
             delay = t0 + (item.log_time_ns - first) / 1e9 / rate - clock()
             if delay > 0:
                 sleep(delay)
-        publish(item.key, item.payload)
+        payload = item.payload
+        if restamp is not None:
+            stamp = message_stamp(payload, item.log_time_ns)
+            payload = _with(payload, stamp_ns=restamp() + round((stamp - item.log_time_ns) / (rate or 1.0)))
+        publish(item.key, payload)
         count += 1
     return count
 
@@ -167,15 +176,16 @@ _generic = msgspec.json.Decoder()
 _encoder = msgspec.json.Encoder()
 
 
-def _with_robot(payload: bytes, robot: str) -> bytes:
-    """The same JSON message for another robot; non-radrv payloads pass unchanged."""
+def _with(payload: bytes, **fields: Any) -> bytes:
+    """The same JSON message with these fields changed (another robot, another stamp); payloads
+    without them pass unchanged."""
     try:
         data = _generic.decode(payload)
     except msgspec.DecodeError:
         return payload
-    if not isinstance(data, dict) or "robot" not in data:
+    if not isinstance(data, dict) or not set(fields) <= set(data):
         return payload
-    data["robot"] = robot
+    data.update(fields)
     return _encoder.encode(data)
 
 

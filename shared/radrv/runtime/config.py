@@ -23,6 +23,14 @@ class ZenohSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     connect: list[str] = []
     listen: list[str] = []
     router_listen: list[str] = msgspec.field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    # A service refuses a message stamped further ahead of its own clock than this (s), or further
+    # behind: no single message moves a clock, and nothing that old is about now.
+    max_ahead_s: float = 0.5
+    max_behind_s: float = 10.0
+
+    def __post_init__(self) -> None:
+        if not (self.max_ahead_s > 0 and self.max_behind_s > 0):
+            raise ValueError("max_ahead_s and max_behind_s must be positive")
 
 
 class ObserverSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):

@@ -197,6 +197,8 @@ class ServiceRunner:
     The worker calls ``processor.tick(clock())`` every ``processor.tick_period_s`` of clock time (a
     sped-up clock ticks more often in wall time); ``None`` means never. ``state_file``: the
     processor's state survives a restart there (its ``restore`` must accept its ``snapshot``).
+    ``skew_s``: (ahead, behind) in wall seconds; a message stamped further from ``clock()`` is
+    refused (``None``: stamps are not compared, as when a test drives the clock).
     """
 
     def __init__(
@@ -209,6 +211,7 @@ class ServiceRunner:
         clock: ScaledClock | None = None,
         log: Log | None = None,
         state_file: Path | None = None,
+        skew_s: tuple[float, float] | None = None,
     ) -> None:
         self.processor = processor
         self.robot = keys.check_robot_id(robot)
@@ -221,6 +224,7 @@ class ServiceRunner:
         self.log = log or Log(processor.name, robot)
         self.counters = Counters()
         self.state_file = state_file
+        self._skew_s = skew_s
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self._publishers: dict[str, Any] = {}
         self._declared: list[Any] = []
@@ -478,6 +482,9 @@ class ServiceRunner:
         if msg.robot != robot:
             self._reject(key_expr, label, "robot", f"message for robot {msg.robot!r} on {robot!r}'s key")
             return []
+        if self._skew_s is not None and (skew := self._skewed(msg.stamp_ns)):
+            self._reject(key_expr, label, "stamp_ns", skew)
+            return []
         try:
             outputs = self.processor.handle(topic, msg)
         except Exception as err:  # a logic bug (or input it refuses) must not kill the service
@@ -491,6 +498,16 @@ class ServiceRunner:
         self.publish(outputs)
         self._offload()
         return outputs
+
+    def _skewed(self, stamp_ns: int) -> str:
+        """Why a stamp is too far from this service's clock ("" if it is not), in wall seconds (a
+        sped-up clock's time runs faster by its speedup)."""
+        assert self._skew_s is not None
+        ahead, behind = self._skew_s
+        offset_s = (stamp_ns - self.clock()) / 1e9 / self.clock.speedup
+        if -behind <= offset_s <= ahead:
+            return ""
+        return f"{offset_s:+.3f} s from this service's clock (accepted: {ahead:g} s ahead, {behind:g} behind)"
 
     def _reject(self, key_expr: str, label: str, fld: str, reason: str) -> None:
         """Count every rejection; log it sparingly (``_sparse``), with the count so far."""
