@@ -22,6 +22,7 @@ PREFIX = "verifier/"
 SUFFIX = ARTIFACT_SUFFIX
 MEDIA_TYPE = "application/zstd"
 ROLES = ("requirements", "what_if")
+MAX_ARTIFACT = 256 * 1024 * 1024  # bytes an attachment may decompress to (a shipped one: ~1 MB)
 
 
 def artifact_paths(config: Config) -> dict[str, Path]:
@@ -58,5 +59,9 @@ def unpack_artifacts(rec: Recording, into: Path) -> dict[str, Path]:
         if att.name.startswith(PREFIX) and role in ROLES:
             into.mkdir(parents=True, exist_ok=True)
             out[role] = into / f"{role}{SUFFIX}"
-            out[role].write_bytes(zstandard.decompress(att.data))
+            try:
+                data = zstandard.decompress(att.data, max_output_size=MAX_ARTIFACT)
+            except zstandard.ZstdError as err:
+                raise RadrvError(f"{rec.path}: attachment {att.name} is damaged ({err})") from err
+            out[role].write_bytes(data)
     return out

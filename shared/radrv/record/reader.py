@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import IO
 
-from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
 from mcap.records import Attachment, Channel, Message, Schema
 from mcap.summary import Summary
@@ -33,10 +33,11 @@ class Recording:
                 f"salvage it with `radrv recover {path} -o FIXED.mcap`"
             )
         try:
-            summary = self._reader.get_summary()
-        except (McapError, ValueError, EOFError) as err:
+            with self._reading("not a readable MCAP file"):
+                summary = self._reader.get_summary()
+        except RadrvError:
             self.close()
-            raise RadrvError(f"{path}: not a readable MCAP file ({err})") from err
+            raise
         if summary is None:
             self.close()
             raise RadrvError(f"{path}: the MCAP file has no summary section; rewrite it with `radrv recover`")
@@ -51,29 +52,43 @@ class Recording:
     def close(self) -> None:
         self._file.close()
 
+    @contextlib.contextmanager
+    def _reading(self, what: str = "damaged MCAP data") -> Iterator[None]:
+        """Whatever the MCAP library raises on a damaged file (its own errors, zstd's, a bad UTF-8
+        string, a short read) becomes one line naming the file: a reader of hostile files must
+        not end in a traceback."""
+        try:
+            yield
+        except Exception as err:  # the third-party parser's failures on bad bytes, all of them
+            if isinstance(err, RadrvError):
+                raise
+            raise RadrvError(f"{self.path}: {what} ({type(err).__name__}: {str(err)[:200]}); salvage what "
+                             f"is readable with `radrv recover {self.path} -o FIXED.mcap`") from err
+
     @property
     def library(self) -> str:
-        return self._reader.get_header().library
+        with self._reading():
+            return self._reader.get_header().library
 
     def attachments(self) -> list[Attachment]:
-        return list(self._reader.iter_attachments())
+        with self._reading():
+            return list(self._reader.iter_attachments())
 
     def metadata(self) -> dict[str, dict[str, str]]:
-        return {m.name: dict(m.metadata) for m in self._reader.iter_metadata()}
+        with self._reading():
+            return {m.name: dict(m.metadata) for m in self._reader.iter_metadata()}
 
     def messages(
         self, topics: Iterable[str] | None = None, start_ns: int | None = None, end_ns: int | None = None
     ) -> Iterator[tuple[Schema | None, Channel, Message]]:
         """Messages in log-time order, optionally of some channels, in ``[start_ns, end_ns)``."""
-        try:
+        with self._reading():
             yield from self._reader.iter_messages(
                 topics=None if topics is None else list(topics),
                 start_time=start_ns,
                 end_time=end_ns,
                 log_time_order=True,
             )
-        except (McapError, ValueError, EOFError) as err:
-            raise RadrvError(f"{self.path}: damaged MCAP data ({err})") from err
 
 
 def _ends_with_magic(file: IO[bytes]) -> bool:
