@@ -123,6 +123,11 @@ BUILD_ERRORS = [
      "m.pm:7:3: in state (g=false): synchronised commands [a] both assign g"),
     ("dtmc\nconst int N;\nmodule m\n  s : [N..2];\nendmodule", {"N": 3},
      "m.pm:4:3: variable s has an empty range [3..2]"),
+    ("dtmc\nconst int N = 3000000000;\nmodule m\n  s : [0..N] init 0;\nendmodule", None,
+     "m.pm:2:11: constant N is 3000000000, outside PRISM's 32-bit int range [-2147483648..2147483647]"),
+    ("dtmc\nmodule m\n  s : [-4294967296..0] init 0;\nendmodule", None,
+     "m.pm:3:3: the lower bound of variable s is -4294967296, outside PRISM's 32-bit int range "
+     "[-2147483648..2147483647]"),
 ]
 
 
@@ -130,6 +135,20 @@ BUILD_ERRORS = [
                          ids=_ids([m for _, _, m in BUILD_ERRORS]))
 def test_build_error(source: str, constants: dict | None, message: str) -> None:
     assert build_error(source, constants) == message
+
+
+def test_a_state_explosion_stops_at_the_limit_naming_the_widest_variable() -> None:
+    """60 independent coin flips (2^60 states) or one counter to 10^9: an error at the limit, in
+    bounded memory, not a build that runs until memory is gone."""
+    flips = "dtmc\nmodule m\n" + "".join(f"  b{i} : bool init false;\n" for i in range(60)) + \
+        "  [] true -> " + " + ".join(f"1/60:(b{i}'=!b{i})" for i in range(60)) + ";\nendmodule\n"
+    counter = ("dtmc\nconst int N = 1000000000;\nmodule m\n  x : [0..N] init 0;\n"
+               "  [] x<N -> 0.5:(x'=x+1) + 0.5:true;\n  [] x=N -> true;\nendmodule\n")
+    for source, widest in ((flips, "b0 [0..1]"), (counter, "x [0..1000000000]")):
+        with pytest.raises(RadrvError) as err:
+            build_dtmc(parse_model(source, "m.pm"), {}, max_states=5000)
+        message = str(err.value)
+        assert "more than 5,000 reachable states" in message and f"the widest {widest}" in message
 
 
 PROPERTY_MODEL = (HEAD + "  [] s<2 -> (s'=s+1);\nendmodule\n"

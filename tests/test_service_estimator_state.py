@@ -42,9 +42,9 @@ def test_beliefs_survive_a_restart(tmp_path: Path) -> None:
         try:
             wait_state(session)
             for seq, dst in enumerate((0, 0, 1)):  # two segments without a snag, then a suspicion
-                session.put(keys.key("r1", keys.TRANSITION), encode(Transition(
-                    robot="r1", stamp_ns=seq + 1, seq=seq, src=0, dst=dst, src_name="dressingProcess",
-                    dst_name="x", cause="test")))
+                session.put(keys.key("r1", keys.TRANSITION), encode(Transition(  # stamped now: the
+                    robot="r1", stamp_ns=time.time_ns(), seq=seq, src=0, dst=dst,  # service refuses
+                    src_name="dressingProcess", dst_name="x", cause="test")))  # what is far from it
             deadline = time.monotonic() + 10
             while (before := wait_state(session)["snapshot"])["beliefs"]["s0"]["count"] < 3:
                 assert time.monotonic() < deadline, before

@@ -129,6 +129,7 @@ def run(args: argparse.Namespace) -> int:
     from radrv.check.linear import Exact, Floating
     from radrv.errors import RadrvError
     from radrv.prism import build_dtmc, load_model, load_properties, parse_const_assignments
+    from radrv.prism.builder import MAX_STATES
     from radrv.prism.select import select_properties
 
     if args.tolerance is not None and not args.float:
@@ -143,8 +144,8 @@ def run(args: argparse.Namespace) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         dtmc = build_dtmc(
-            model, constants, progress=lambda explored, found: progress("building", explored, found)
-        )
+            model, constants, progress=lambda explored, found: progress("building", explored, found),
+            max_states=args.max_states or MAX_STATES)
     for warning in caught:  # the builder's warnings (deadlocks) as one line each, not Python's format
         print(f"radrv check: warning: {warning.message}", file=sys.stderr)
     arithmetic = Floating(args.tolerance or DEFAULT_TOLERANCE) if args.float else Exact()

@@ -62,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
         parse_const_assignments(args.const),
         select=args.property,
         order=args.order,
+        max_states=args.max_states,
     )
     for warning in artifact.data.warnings:
         print(f"radrv compile: warning: {warning}", file=sys.stderr)

@@ -17,6 +17,8 @@ def add_inputs(parser: argparse.ArgumentParser, description: str, epilog: str, c
     parser.add_argument("model", help="PRISM model file (.pm, .prism)")
     parser.add_argument("properties", help="PRISM property file (.pctl, .props)")
     parser.add_argument("--const", "-const", default="", metavar="'A=1,B=0.5'", help=const_help)
+    parser.add_argument("--max-states", type=int, default=None, metavar="N",
+                        help="stop with an error beyond N reachable states (default 2,000,000)")
 
 
 def add_outputs(parser: argparse.ArgumentParser, verb: str) -> None:

@@ -3,6 +3,7 @@ defined on the declared region, compute each property's closed form, record it a
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import warnings as warnings_module
 from collections.abc import Callable, Mapping, Sequence
@@ -46,11 +47,13 @@ def compile_properties(
     order: str = DEFAULT_ORDER,
     kind: str = "fmpz",
     progress: Callable[..., None] | None = None,
+    max_states: int | None = None,
 ) -> Artifact:
     """The artifact of ``properties_path``'s properties (all, or those named/numbered in
     ``select``) on ``model_path`` with ``parameters`` left open (a name list, or name -> (low,
-    high) region / None) and every other undefined constant fixed by ``constants``."""
-    from radrv.prism.builder import build_dtmc
+    high) region / None) and every other undefined constant fixed by ``constants``; more than
+    ``max_states`` reachable states (default the builder's) is an error."""
+    from radrv.prism.builder import MAX_STATES, build_dtmc
     from radrv.prism.parser import load_model, load_properties
 
     model = load_model(str(model_path))
@@ -66,7 +69,7 @@ def compile_properties(
         order=order,
         kind=kind,
         progress=progress,
-        build=build_dtmc,
+        build=functools.partial(build_dtmc, max_states=max_states or MAX_STATES),
         warnings=warnings,
         model_name=str(model_path),
     )

@@ -28,6 +28,10 @@ from radrv.prism.semantics import Scope, check_model
 
 Progress = Callable[[int, int], None]  # (states explored, states found)
 _PROGRESS_EVERY = 20000
+INT_MIN, INT_MAX = -(2**31), 2**31 - 1  # PRISM's int range
+# Reachable states a build stops at, with an error (measured: 0.37 KB each with one variable, more
+# with more): a model that explodes fails in seconds instead of filling memory.
+MAX_STATES = 2_000_000
 _MAX_INIT_VALUATIONS = 10**7  # init...endinit is solved by enumerating all valuations
 _MAX_DISPATCH = 4096  # the largest variable range a dispatch table covers
 
@@ -92,6 +96,8 @@ class _Constants:
         value = code.constant
         if const.type == "double" and type(value) is int:
             value = Fraction(value)
+        if const.type == "int" and type(value) is int:
+            _check_int(value, f"constant {name}", const.pos)
         self.values[name] = value
         return value
 
@@ -190,6 +196,8 @@ class _Builder:
         hi = self.consts.evaluate_int(v.high, f"the bounds of variable {v.name}")
         if lo > hi:
             raise RadrvError(f"variable {v.name} has an empty range [{lo}..{hi}]", v.pos)
+        _check_int(lo, f"the lower bound of variable {v.name}", v.pos)
+        _check_int(hi, f"the upper bound of variable {v.name}", v.pos)
         return lo, hi
 
     def state_code(self, e: ast.Expr, what: str) -> Code:
@@ -356,7 +364,16 @@ class _Builder:
     def error(self, c: _Command, s: tuple[int, ...], message: str) -> RadrvError:
         return RadrvError(f"in state ({self.describe(s)}): {message}", c.cmd.pos)
 
-    def build(self, progress: Progress | None) -> ExplicitDTMC:
+    def too_many(self, explored: int, limit: int) -> RadrvError:
+        """The state-space limit reached: say which variables make the space so large."""
+        widest = max(range(len(self.names)), key=lambda i: self.bounds[i][1] - self.bounds[i][0])
+        lo, hi = self.bounds[widest]
+        v = self.variables[widest]
+        return RadrvError(f"more than {limit:,} reachable states ({explored:,} explored): {len(self.names)} "
+                          f"variables, the widest {v.name} [{lo}..{hi}]; reduce the constants or raise "
+                          "--max-states", v.pos)
+
+    def build(self, progress: Progress | None, max_states: int) -> ExplicitDTMC:
         local, sync = self.commands()
         initial = self.initial_states()
         index: dict[tuple[int, ...], int] = {s: i for i, s in enumerate(initial)}
@@ -386,6 +403,8 @@ class _Builder:
                     target = tuple(t)
                     j = index.get(target)
                     if j is None:
+                        if len(states) >= max_states:
+                            raise self.too_many(k, max_states)
                         j = index[target] = len(states)
                         states.append(target)
                     q = p if weight is None else p * weight  # type: ignore[operator]
@@ -548,20 +567,28 @@ def _show(v: object) -> str:
     return show_number(v) if isinstance(v, int | Fraction) else str(v)
 
 
+def _check_int(value: int, what: str, pos: Pos) -> None:
+    """PRISM's ints are 32-bit: a larger value is an error there, and here too."""
+    if not INT_MIN <= value <= INT_MAX:
+        raise RadrvError(f"{what} is {value}, outside PRISM's 32-bit int range [{INT_MIN}..{INT_MAX}]", pos)
+
+
 def build_dtmc(
     model: ast.Model,
     constants: Mapping[str, object],
     parameters: Mapping[str, object] | None = None,
     progress: Progress | None = None,
+    max_states: int = MAX_STATES,
 ) -> ExplicitDTMC:
     """Build the reachable DTMC of ``model`` for the given constant values.
 
     ``parameters`` maps undefined double constants to opaque values (e.g. rational functions)
     that support ``+ - * /`` with ints, Fractions and each other and ``==``: they may appear in
     probabilities and rewards only; then "sums to 1" is checked symbolically and negativity is not.
-    ``progress(explored, found)`` is called every few thousand states.
+    ``progress(explored, found)`` is called every few thousand states. More than ``max_states``
+    reachable states is an error naming the widest variable (memory stays bounded).
     """
-    return _Builder(model, constants, parameters).build(progress)
+    return _Builder(model, constants, parameters).build(progress, max_states)
 
 
 
