@@ -62,11 +62,18 @@ def test_noise_and_slow_baseline_drift_raise_no_event() -> None:
     assert run(lambda t: 8.0 + 3.0 * t / 60 + rng.gauss(0, 0.4), 100.0, 60.0) == []
 
 
-def test_stamps_going_backwards_are_rejected() -> None:
+def test_a_sample_stamped_before_the_previous_is_dropped_and_counted_not_poisoning_the_next() -> None:
     tagger = ForceTagger(CFG)
     tagger.update(10, 8.0)
-    with pytest.raises(ValueError, match="before the previous"):
-        tagger.update(5, 8.0)
+    before = tagger.state()
+    assert tagger.update(5, 80.0) == [] and tagger.out_of_order == 1  # a hard-limit force, ignored
+    assert {**tagger.state(), "out_of_order": 0} == {**before, "out_of_order": 0}
+    t = 10
+    events = []
+    for _ in range(100):  # the next ones are taken: a real snag still shows
+        t += 10_000_000
+        events += [e.kind for e in tagger.update(t, 8.0 + 20.0)]
+    assert "snag_detected" in events and tagger.out_of_order == 1
 
 
 def utt(text: str, intent: str | None = None, conf: float = 0.9) -> Utterance:

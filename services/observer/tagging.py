@@ -49,6 +49,7 @@ class ForceTagger:
         self.filtered: float | None = None
         self.baseline: float | None = None
         self.last_ns: int | None = None
+        self.out_of_order = 0  # samples stamped before the previous one: dropped, counted
         self.fired: set[str] = set()
         self._suspect = _Dwell(cfg.suspicion_dwell_s)
         self._detect = _Dwell(cfg.mitigation_dwell_s)
@@ -57,7 +58,8 @@ class ForceTagger:
     def state(self) -> dict[str, Any]:
         """Everything a restart needs to go on filtering and timing dwells (JSON-serialisable)."""
         return {"filtered": self.filtered, "baseline": self.baseline, "last_ns": self.last_ns,
-                "fired": sorted(self.fired), "dwells": [d.since for d in self._dwells()]}
+                "fired": sorted(self.fired), "dwells": [d.since for d in self._dwells()],
+                "out_of_order": self.out_of_order}
 
     def restore(self, state: dict[str, Any]) -> None:
         for name in ("filtered", "baseline"):
@@ -66,6 +68,7 @@ class ForceTagger:
         self.filtered, self.baseline = state["filtered"], state["baseline"]
         self.last_ns = None if state["last_ns"] is None else int(state["last_ns"])
         self.fired = set(state["fired"])
+        self.out_of_order = int(state.get("out_of_order", 0))
         for dwell, since in zip(self._dwells(), state["dwells"], strict=True):
             dwell.since = None if since is None else int(since)
 
@@ -80,8 +83,9 @@ class ForceTagger:
         if self.last_ns is None or self.filtered is None or self.baseline is None:
             self.filtered = self.baseline = magnitude
         else:
-            if t_ns < self.last_ns:
-                raise ValueError(f"stamp_ns {t_ns} is before the previous sample's {self.last_ns}")
+            if t_ns < self.last_ns:  # dropped: the filter and the dwells go on from the last good one
+                self.out_of_order += 1
+                return []
             dt = (t_ns - self.last_ns) / 1e9
             self.filtered += (1 - math.exp(-dt / self.tau_s)) * (magnitude - self.filtered)
             if not self.fired and self.excess < self.cfg.suspicion_n:
