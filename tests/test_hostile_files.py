@@ -1,14 +1,19 @@
-"""Hostile files end in one clear line, never a traceback: damaged recordings, seeded."""
+"""Hostile files end in one clear line, never a traceback, or are read as they should be: damaged
+recordings (seeded), models with very long flat expressions."""
 
 from __future__ import annotations
 
 import io
 import random
 from contextlib import redirect_stderr, redirect_stdout
+from fractions import Fraction
 from pathlib import Path
 
 import pytest
+from radrv.check.engine import Checker
+from radrv.check.linear import Exact
 from radrv.cli import main
+from radrv.prism import build_dtmc, parse_model, parse_properties
 from radrv.record.reader import Recording
 
 SESSION = Path(__file__).parent / "data" / "sessions" / "escalation_abort.mcap"
@@ -54,3 +59,23 @@ def test_damaged_recordings_end_in_one_line_never_a_traceback(tmp_path: Path, co
         assert max(salvaged) > 0
     else:
         assert 2 in outcomes, "no variant was damaged enough to be refused: the test says nothing"
+
+
+@pytest.mark.parametrize("n", [10, 400, 5000])
+def test_long_flat_expressions_are_read_and_mean_what_they_say(n: int) -> None:
+    """Chains of n operators (+ -, * /, &, |) in a model: no recursion limit, and the exact value
+    PRISM's left-to-right reading gives (computed here in Python)."""
+    ints = " + ".join(str(k) for k in range(1, n + 1)) + f" - {n * (n + 1) // 2 - 1}"  # = 1
+    halves = "1" + " / 2" * 40 + " * 2" * (40 - 3)  # = 1/8
+    guard = " & ".join(["x=0"] * n) + " | " + " | ".join(["false"] * n)
+    model = parse_model(f"""dtmc
+const int N = {ints};
+const double q = {halves};
+module m
+  x : [0..N] init 0;
+  [] {guard} -> q:(x'=N) + 1-q:true;
+  [] x=N -> true;
+endmodule""", "long.pm")
+    [prop] = parse_properties("P=? [ F<=1 x=1 ]", "long.pctl", model)
+    result = Checker(build_dtmc(model, {}), Exact()).check(prop)
+    assert result.value == Fraction(1, 8)

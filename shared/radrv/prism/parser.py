@@ -114,6 +114,7 @@ def _unquote(tok: Token) -> str:
 
 
 _TYPES_OF_MODEL = {"dtmc": "dtmc", "probabilistic": "dtmc"}
+BALANCED_AT = 32  # operators in one chain from which it is built as a balanced tree
 
 
 @v_args(meta=True)
@@ -165,11 +166,42 @@ class _ToAst(Transformer):
 
         return build
 
-    and_ = _bin("&")
-    or_ = _bin("|")
     iff = _bin("<=>")
     implies = _bin("=>")
     del _bin
+
+    def disj(self, meta: Meta, ch: list[Any]) -> Any:
+        return self._chain(meta, ch[0], [("|", e) for e in ch[1:]])
+
+    def conj(self, meta: Meta, ch: list[Any]) -> Any:
+        return self._chain(meta, ch[0], [("&", e) for e in ch[1:]])
+
+    def sum(self, meta: Meta, ch: list[Any]) -> Any:
+        return self._chain(meta, ch[0], [(str(op.children[0]), e) for op, e in zip(ch[1::2], ch[2::2],
+                                                                                   strict=True)])
+
+    product = sum
+
+    def _chain(self, meta: Meta, first: ast.Expr, rest: list[tuple[str, ast.Expr]]) -> ast.Expr:
+        """``first op1 e1 op2 e2 ...``: left-associative as PRISM reads it; a chain of
+        ``BALANCED_AT`` or more is built as a balanced tree of the same value (``a - b`` as
+        ``a + -b``, ``a / b`` as ``a * (1/b)``: exact arithmetic does not care how a sum is
+        grouped), so that no later walk over it recurses deeper than its logarithm."""
+        pos = self._pos(meta)
+        if len(rest) < BALANCED_AT:
+            out = first
+            for op, right in rest:
+                out = ast.Binary(pos, op, out, right)
+            return out
+        one = ast.Literal(pos, 1)
+        inverse = {"-": lambda e: ast.Unary(e.pos, "-", e), "/": lambda e: ast.Binary(e.pos, "/", one, e)}
+        terms = [first] + [inverse[op](e) if op in inverse else e for op, e in rest]
+        ops = {op for op, _ in rest}  # one rule's: {+, -}, {*, /}, {&} or {|}
+        join = "+" if ops & {"+", "-"} else "*" if ops & {"*", "/"} else ops.pop()
+        while len(terms) > 1:
+            terms = [ast.Binary(pos, join, *terms[i:i + 2]) if i + 1 < len(terms) else terms[i]
+                     for i in range(0, len(terms), 2)]
+        return terms[0]
 
     def ite(self, meta: Meta, ch: list[Any]) -> Any:
         return ast.Ite(self._pos(meta), ch[0], ch[1], ch[2])
