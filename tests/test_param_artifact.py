@@ -121,6 +121,11 @@ def test_missing_parameter_is_one_clear_error(artifact_path: Path) -> None:
         (lambda d: d["parameters"][1].update(name=d["parameters"][0]["name"]), "given twice"),
         (lambda d: d["parameters"][0].update(low="1", high="1/2"), "empty region 1:1/2"),
         (lambda d: d["parameters"][0].update(high="9" * 400), "high: 9999.* is beyond floating point"),
+        (lambda d: d["properties"][0]["numerator"][0].__setitem__(1, "7" * 200_000),
+         "a number of 200000 characters"),
+        (lambda d: d["properties"][0].update(denominator=[[[0] * len(d["parameters"]), "0"]]),
+         "coefficient 0"),
+        (lambda d: d["factors"][0][0].__setitem__(1, "0"), "coefficient 0"),
     ],
 )
 def test_bad_files_are_refused(artifact_path: Path, tmp_path: Path, edit, message: str) -> None:

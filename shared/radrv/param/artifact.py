@@ -43,6 +43,9 @@ VERSION = 1
 CHUNK = 1 << 16  # points per vectorised block, so a block's temporaries stay in cache
 MAX_EXPONENT = 100_000  # far above any compiled degree; a larger one in a file costs minutes to verify
 _RATIONAL = re.compile(r"-?[0-9]+(/0*[1-9][0-9]*)?")  # p or p/q with q != 0
+# characters of one rational in a file (compiled ones have at most 14 here; Python parses at most
+# 4300 digits into an int by default)
+MAX_DIGITS = 4000
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")  # a PRISM identifier
 
 
@@ -325,13 +328,17 @@ def _check_terms(terms: Sequence[Term], n: int, where: str) -> None:
     for j, term in enumerate(terms):
         if len(term.exponents) != n or any(not 0 <= e <= MAX_EXPONENT for e in term.exponents):
             raise RadrvError(f"{where}[{j}]: needs {n} non-negative exponents, at most {MAX_EXPONENT}")
-        _rational(term.coefficient, f"{where}[{j}]")
+        if _rational(term.coefficient, f"{where}[{j}]") == 0:
+            raise RadrvError(f"{where}[{j}]: coefficient 0 (a compiled polynomial has no zero terms; "
+                             "a denominator of them would be zero)")
 
 
 def _rational(text: str, where: str, as_float: bool = False) -> Fraction:
     """``text`` as an exact rational; ``as_float``: it is also used as a float (regions, bounds)."""
+    if len(text) > MAX_DIGITS:
+        raise RadrvError(f"{where}: a number of {len(text)} characters (at most {MAX_DIGITS})")
     if not _RATIONAL.fullmatch(text):
-        raise RadrvError(f"{where}: {text!r} is not an exact rational p or p/q")
+        raise RadrvError(f"{where}: {text[:40]!r} is not an exact rational p or p/q")
     value = Fraction(text)
     if as_float:
         try:
