@@ -1,0 +1,114 @@
+"""Fuzzing every input key of every service, seeded and bounded, through the service runner's own
+decoding (no network): each malformed sample is refused, none reaches the logic, and what the
+logic makes of the valid samples around them is exactly what it makes without them."""
+
+from __future__ import annotations
+
+import io
+import random
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import pytest
+from radrv.record.reader import Recording
+from radrv.runtime import keys
+from radrv.runtime.config import load_config
+from radrv.runtime.messages import MAX_PAYLOAD, encode
+from radrv.runtime.processor import Processor
+from radrv.runtime.service import Log, ScaledClock, ServiceRunner
+from radrv.services.pipeline import PIPELINE, Options, Pipeline
+
+SESSION = Path(__file__).parent / "data" / "sessions" / "snag_hri.mcap"
+SAMPLES = 300  # recorded inputs per service, at most (the estimator's 17 transitions are all there is)
+FUZZ = 600  # malformed samples per service, spread over the gaps between the recorded ones
+SERVICES = (*PIPELINE, "controller")
+
+
+class FollowingClock(ScaledClock):
+    """The service's clock at the stamp of the last valid sample: the valid stream is on time."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.now = 0
+
+    def __call__(self) -> int:
+        return self.now
+
+
+def processor(name: str) -> Processor:
+    built = Pipeline(load_config(None), Options(scenario="snag_prone", seed=1, confidences=False))
+    return built.controller("r1") if name == "controller" else built.processor(name, "r1")
+
+
+def recorded_inputs(proc: Processor) -> list[tuple[str, bytes, int]]:
+    """(key, payload, stamp) of the first SAMPLES recorded messages the service takes."""
+    wanted = {keys.key("r1", t) for t in proc.inputs}
+    out = []
+    with Recording(SESSION) as rec:
+        for _s, channel, message in rec.messages(topics=sorted(wanted)):
+            out.append((channel.topic, message.data, msgspec.json.decode(message.data)["stamp_ns"]))
+            if len(out) == SAMPLES:
+                break
+    return out
+
+
+_WRONG: tuple[Any, ...] = ("x", [], {}, True, [1, 2], {"a": 1})  # (null: some fields are optional)
+
+
+def malformed(payload: bytes, stamp: int, rng: random.Random) -> bytes:
+    """One sample no service may take: random bytes, cut JSON, a field of the wrong JSON type, a
+    stamp a year off, another robot, an unknown schema version, or too large."""
+    kind = rng.randrange(8)
+    if kind == 0:
+        return rng.randbytes(rng.randrange(0, 200))
+    if kind == 1:
+        return payload[:rng.randrange(1, len(payload) - 1)]
+    data = msgspec.json.decode(payload)
+    if kind == 2:
+        field = rng.choice(sorted(data))
+        right = type(data[field])
+        data[field] = rng.choice([w for w in _WRONG if type(w) is not right and
+                                  not (isinstance(w, bool) and right is int)])
+    elif kind == 3:
+        data["stamp_ns"] = stamp + rng.choice([1, -1]) * 365 * 86400 * 10**9
+    elif kind == 4:
+        data["robot"] = rng.choice(["r2", "", "r" * 100])
+    elif kind == 5:
+        data["v"] = rng.choice([0, 2, -1, 2**40])
+    elif kind == 6:
+        return payload + b" " * MAX_PAYLOAD
+    else:
+        data["stamp_ns"] = rng.choice([-1, 2**64, 1.5, "now"])
+    return msgspec.json.encode(data)
+
+
+def run(name: str, fuzz: random.Random | None) -> tuple[list[bytes], ServiceRunner, int]:
+    """The outputs (encoded) for the recorded inputs, with malformed samples between them if
+    ``fuzz``; the runner; how many malformed samples were sent."""
+    proc = processor(name)
+    clock = FollowingClock()
+    runner = ServiceRunner(proc, "r1", clock=clock, log=Log(name, "r1", io.StringIO()), skew_s=(0.5, 10.0))
+    runner.publish = lambda outputs: None  # type: ignore[method-assign]  # no network: handle_payload returns them
+    outputs: list[bytes] = []
+    sent = 0
+    inputs = recorded_inputs(proc)
+    assert len(inputs) > 10, name
+    for i, (key, payload, stamp) in enumerate(inputs):
+        clock.now = stamp
+        outputs += [encode(m) for _, m in runner.handle_payload(key, payload)]
+        for _ in range((FUZZ // len(inputs) + (i < FUZZ % len(inputs))) if fuzz else 0):
+            bad_key = fuzz.choice([keys.key("r1", t) for t in proc.inputs])
+            assert runner.handle_payload(bad_key, malformed(payload, stamp, fuzz)) == []
+            sent += 1
+    return outputs, runner, sent
+
+
+@pytest.mark.parametrize("name", SERVICES)
+def test_malformed_samples_on_every_input_key_are_refused_and_change_nothing(name: str) -> None:
+    clean, _, _ = run(name, None)
+    fuzzed, runner, sent = run(name, random.Random(f"fuzz-{name}"))
+    assert sent == FUZZ
+    assert sum(runner.counters.rejected.values()) == sent  # every one refused, before the logic
+    assert runner.counters.errors == 0
+    assert fuzzed == clean and clean, f"{name}: the valid samples' outputs changed"
