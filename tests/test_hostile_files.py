@@ -1,5 +1,6 @@
 """Hostile files end in one clear line, never a traceback, or are read as they should be: damaged
-recordings (seeded), models with very long flat expressions."""
+recordings, models, property files and artifacts (seeded), models with very long flat
+expressions."""
 
 from __future__ import annotations
 
@@ -79,3 +80,67 @@ endmodule""", "long.pm")
     [prop] = parse_properties("P=? [ F<=1 x=1 ]", "long.pctl", model)
     result = Checker(build_dtmc(model, {}), Exact()).check(prop)
     assert result.value == Fraction(1, 8)
+
+
+MODELS = Path(__file__).resolve().parents[1] / "shared" / "radrv" / "data" / "models"
+MUTANTS = 150  # per file kind
+
+
+def mutant(text: str, rng: random.Random) -> str:
+    """``text`` with a few random edits: characters deleted, duplicated or replaced by PRISM's own
+    punctuation, digits and keywords."""
+    pieces = list(text)
+    for _ in range(rng.randrange(1, 4)):
+        i = rng.randrange(len(pieces))
+        edit = rng.randrange(3)
+        if edit == 0:
+            del pieces[i:i + rng.randrange(1, 8)]
+        elif edit == 1:
+            pieces.insert(i, pieces[rng.randrange(len(pieces))])
+        else:
+            pieces[i] = rng.choice([";", ":", "(", ")", "[", "]", "'", "=", "+", "-", "*", "/", "0", "9",
+                                    "1e9", " const int ", " true ", "..", "->", "&", "|", "!", "\"\"", "\n"])
+    return "".join(pieces)
+
+
+@pytest.mark.parametrize("kind", ["model", "properties", "artifact"])
+def test_mutated_inputs_are_read_or_refused_in_one_line(tmp_path: Path, kind: str) -> None:
+    """Mutants of the shipped model, property file and a compiled artifact: each is read, or refused
+    with a RadrvError naming the file; nothing else escapes."""
+    from radrv.errors import RadrvError
+    from radrv.param.artifact import load_artifact
+    from radrv.param.compile import compile_properties
+    from radrv.param.settings import shipped_settings
+    from radrv.prism import load_model, load_properties
+
+    rng = random.Random(f"mutants-{kind}")
+    shipped = shipped_settings()
+    model_text, props_text = Path(shipped.model).read_text(), Path(shipped.properties).read_text()
+    # the appendix's model at a point inside its region: every parameter at its region's low end
+    point = {**shipped.constants, **{name: low for name, (low, _high) in shipped.region.items()}}
+    if kind == "artifact":
+        compiled = tmp_path / "a.json"
+        compile_properties(shipped.model, shipped.properties, ["P2", "P3"],
+                           {k: v for k, v in point.items() if k not in ("P2", "P3")}).save(compiled)
+        source = compiled.read_text()
+    else:
+        source = model_text if kind == "model" else props_text
+    refused = read = 0
+    for i in range(MUTANTS):
+        path = tmp_path / f"m{i}.{kind}"
+        path.write_text(mutant(source, rng))
+        try:
+            if kind == "model":
+                model = load_model(str(path))
+                build_dtmc(model, point, max_states=20_000)
+            elif kind == "properties":
+                (tmp_path / "model.pm").write_text(model_text)
+                load_properties(str(path), load_model(str(tmp_path / "model.pm")))
+            else:
+                load_artifact(path)
+            read += 1
+        except RadrvError as err:
+            assert str(path) in str(err), str(err)
+            refused += 1
+    print(f"{kind}: {MUTANTS} mutants, {read} read, {refused} refused in one line")
+    assert refused + read == MUTANTS and refused > MUTANTS // 3, (refused, read)
