@@ -29,6 +29,12 @@ VERDICT = ("verifier", "verdict")
 COMMAND = ("adapter", "command")
 TOPICS = (WRENCH, TRAJECTORY, UTTERANCE, CONTROLLER_STATE, EVENT, TRANSITION, CONFORMANCE, ESTIMATE, VERDICT,
           COMMAND)
+# Who publishes each topic (the key table's publisher column): the router's access rules are made
+# from it (radrv.services.access), so no other service may put there.
+PUBLISHER: dict[Topic, str] = {WRENCH: "controller", TRAJECTORY: "controller", UTTERANCE: "controller",
+                               CONTROLLER_STATE: "controller", EVENT: "observer", TRANSITION: "observer",
+                               CONFORMANCE: "observer", ESTIMATE: "estimator", VERDICT: "verifier",
+                               COMMAND: "adapter"}
 # Keys of earlier versions, read from older recordings under their current names.
 RENAMED: dict[Topic, Topic] = {("chat", "utterance"): UTTERANCE, ("controller", "state"): CONTROLLER_STATE}
 ALIVE = "alive"  # the stage chunk of liveliness tokens

@@ -6,8 +6,10 @@ any Zenoh tool connected to it can watch ``rad/**``.
 
 from __future__ import annotations
 
+import json
 import socket
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 from radrv.runtime.service import DEFAULT_ENDPOINT, zenoh_config, zenoh_reason
@@ -16,16 +18,25 @@ from radrv.runtime.service import DEFAULT_ENDPOINT, zenoh_config, zenoh_reason
 class Router:
     """A router session; use as a context manager or ``open()`` / ``close()``."""
 
-    def __init__(self, listen: Sequence[str] = (DEFAULT_ENDPOINT,), connect: Sequence[str] = ()) -> None:
+    def __init__(self, listen: Sequence[str] = (DEFAULT_ENDPOINT,), connect: Sequence[str] = (), *,
+                 users: Path | None = None, access: Mapping[str, Any] | None = None) -> None:
+        """``users``: a ``user:password`` file every session must authenticate against;
+        ``access``: Zenoh's ``access_control`` section (``radrv.services.access``)."""
         self.listen = list(listen) or [DEFAULT_ENDPOINT]
         self.connect = list(connect)
+        self.users, self.access = users, access
         self.session: Any = None
 
     def open(self) -> Router:
         import zenoh
 
+        conf = zenoh_config("router", self.connect, self.listen)
+        if self.users is not None:
+            conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(self.users)))
+        if self.access is not None:
+            conf.insert_json5("access_control", json.dumps(self.access))
         try:
-            self.session = zenoh.open(zenoh_config("router", self.connect, self.listen))
+            self.session = zenoh.open(conf)
         except zenoh.ZError as err:
             reason = zenoh_reason(err)
             raise ConnectionError(f"cannot start a Zenoh router on {self.listen}: {reason}") from err

@@ -85,9 +85,11 @@ class Log:
             stream.flush()
 
 
-def zenoh_config(mode: str, connect: Sequence[str] = (), listen: Sequence[str] = ()) -> Any:
+def zenoh_config(mode: str, connect: Sequence[str] = (), listen: Sequence[str] = (),
+                 credentials: tuple[str, str] | None = None) -> Any:
     """A Zenoh config with explicit endpoints, multicast scouting off (docker drops multicast) and
-    the short lease that makes a hang visible."""
+    the short lease that makes a hang visible; ``credentials`` (user, password) to authenticate to
+    a router that asks for them."""
     import zenoh
 
     conf = zenoh.Config()
@@ -99,6 +101,9 @@ def zenoh_config(mode: str, connect: Sequence[str] = (), listen: Sequence[str] =
         conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     if listen:
         conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if credentials is not None:
+        conf.insert_json5("transport/auth/usrpwd/user", json.dumps(credentials[0]))
+        conf.insert_json5("transport/auth/usrpwd/password", json.dumps(credentials[1]))
     return conf
 
 

@@ -1,0 +1,102 @@
+"""Who may do what on the router: Zenoh access-control rules and credentials made from the key table.
+
+Each service authenticates with its own user name (Zenoh's user/password authentication) and may
+only do what its part in the key table needs: put its own outputs (``keys.PUBLISHER``), its
+heartbeat and what it heard of the services it watches; receive its inputs and the heartbeats and
+liveliness of those it watches; declare its own liveliness token and state queryable. The recorder
+may receive everything and ask every service's state. Everything else is denied (a rogue command on
+``adapter/command`` from the observer's credentials never reaches the controller). The rules are
+made from the processors' declared inputs and watches, so they cannot drift from the code.
+"""
+
+from __future__ import annotations
+
+import secrets
+from pathlib import Path
+from typing import Any
+
+from radrv.runtime import keys
+from radrv.runtime.processor import Processor
+from radrv.services.adapter.policy import AdapterLogic
+from radrv.services.controller.lowlevel import SimulatedController
+from radrv.services.estimator.bayes import EstimatorLogic
+from radrv.services.observer.tracker import ObserverLogic
+from radrv.services.verifier.logic import VerifierLogic
+
+LOGIC: dict[str, type[Processor]] = {"observer": ObserverLogic, "estimator": EstimatorLogic,
+                                     "verifier": VerifierLogic, "adapter": AdapterLogic,
+                                     "controller": SimulatedController}
+RECORDER = "recorder"
+USERS = (*LOGIC, RECORDER)
+
+
+def _rule(rule_id: str, flow: str, messages: list[str], key_exprs: list[str]) -> dict[str, Any]:
+    return {"id": rule_id, "permission": "allow", "flows": [flow], "messages": messages,
+            "key_exprs": sorted(set(key_exprs))}
+
+
+def service_rules(name: str) -> list[dict[str, Any]]:
+    """What service ``name`` may send to the router (ingress) and receive from it (egress), for
+    every robot."""
+    logic = LOGIC[name]
+    outputs = [keys.key("*", t) for t, publisher in keys.PUBLISHER.items() if publisher == name]
+    inputs = [keys.key("*", t) for t in logic.inputs]
+    watched = list(logic.watches)
+    own = {"alive": keys.alive("*", name), "state": keys.state("*", name)}
+    sent = [*outputs, keys.heartbeat("*", name), keys.dependency("*", name)]
+    beats = [keys.heartbeat("*", w) for w in watched]
+    tokens = [keys.alive("*", w) for w in watched]
+    return [
+        _rule(f"{name}-put", "ingress", ["put"], sent),
+        _rule(f"{name}-subscribe", "ingress", ["declare_subscriber"], [*inputs, *beats]),
+        _rule(f"{name}-receive", "egress", ["put"], [*inputs, *beats]),
+        _rule(f"{name}-token", "ingress", ["liveliness_token"], [own["alive"]]),
+        # its own token is asked for at start (a second one refuses to run), and those it watches
+        _rule(f"{name}-watch", "ingress", ["declare_liveliness_subscriber", "liveliness_query"],
+              [own["alive"], *tokens]),
+        _rule(f"{name}-see", "egress", ["liveliness_token", "reply"], [own["alive"], *tokens]),
+        _rule(f"{name}-answer", "egress", ["query"], [own["state"]]),
+        _rule(f"{name}-queryable", "ingress", ["declare_queryable", "reply"], [own["state"]]),
+    ]
+
+
+def recorder_rules() -> list[dict[str, Any]]:
+    """The recorder receives everything, asks every service's state, holds its ready token."""
+    everything = [keys.all_keys()]
+    return [
+        _rule("recorder-subscribe", "ingress", ["declare_subscriber", "declare_liveliness_subscriber",
+                                                "liveliness_query"], everything),
+        _rule("recorder-receive", "egress", ["put", "liveliness_token", "reply"], everything),
+        _rule("recorder-ask", "ingress", ["query"], [keys.state("*", "*")]),
+        _rule("recorder-token", "ingress", ["liveliness_token"], [keys.alive("_session", "*")]),
+    ]
+
+
+def access_control() -> dict[str, Any]:
+    """The router's ``access_control`` section: deny by default, each user its own rules."""
+    rules: list[dict[str, Any]] = []
+    policies = []
+    for user in USERS:
+        mine = recorder_rules() if user == RECORDER else service_rules(user)
+        rules += mine
+        policies.append({"rules": [r["id"] for r in mine], "subjects": [user]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules,
+            "subjects": [{"id": user, "usernames": [user]} for user in USERS], "policies": policies}
+
+
+def write_credentials(directory: Path) -> dict[str, Path]:
+    """A new random password for every user: ``users.txt`` for the router (``user:password`` per
+    line) and ``<user>.password`` for each service, readable by the owner only. Returns the
+    password files by user."""
+    directory.mkdir(parents=True, exist_ok=True)
+    directory.chmod(0o700)
+    passwords = {user: secrets.token_urlsafe(24) for user in USERS}
+    files = {}
+    for user, password in passwords.items():
+        files[user] = directory / f"{user}.password"
+        files[user].write_text(password)
+        files[user].chmod(0o600)
+    users = directory / "users.txt"
+    users.write_text("".join(f"{user}:{password}\n" for user, password in passwords.items()))
+    users.chmod(0o600)
+    return files
