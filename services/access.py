@@ -27,6 +27,7 @@ LOGIC: dict[str, type[Processor]] = {"observer": ObserverLogic, "estimator": Est
                                      "verifier": VerifierLogic, "adapter": AdapterLogic,
                                      "controller": SimulatedController}
 RECORDER = "recorder"
+EVERYTHING = f"{keys.ROOT}/**"  # as the recorder subscribes (rad/*/** would not include it)
 USERS = (*LOGIC, RECORDER)
 
 
@@ -40,7 +41,7 @@ def service_rules(name: str) -> list[dict[str, Any]]:
     every robot."""
     logic = LOGIC[name]
     outputs = [keys.key("*", t) for t, publisher in keys.PUBLISHER.items() if publisher == name]
-    inputs = [keys.key("*", t) for t in logic.inputs]
+    inputs = keys.subscriptions("*", logic.inputs)  # as the runner declares them (a stage's wildcard)
     watched = list(logic.watches)
     own = {"alive": keys.alive("*", name), "state": keys.state("*", name)}
     sent = [*outputs, keys.heartbeat("*", name), keys.dependency("*", name)]
@@ -48,6 +49,8 @@ def service_rules(name: str) -> list[dict[str, Any]]:
     tokens = [keys.alive("*", w) for w in watched]
     return [
         _rule(f"{name}-put", "ingress", ["put"], sent),
+        # a publisher sends only where it knows of a subscriber: it may learn of any (not their data)
+        _rule(f"{name}-learn", "egress", ["declare_subscriber"], [EVERYTHING]),
         _rule(f"{name}-subscribe", "ingress", ["declare_subscriber"], [*inputs, *beats]),
         _rule(f"{name}-receive", "egress", ["put"], [*inputs, *beats]),
         _rule(f"{name}-token", "ingress", ["liveliness_token"], [own["alive"]]),
@@ -62,12 +65,13 @@ def service_rules(name: str) -> list[dict[str, Any]]:
 
 def recorder_rules() -> list[dict[str, Any]]:
     """The recorder receives everything, asks every service's state, holds its ready token."""
-    everything = [keys.all_keys()]
+    everything = [EVERYTHING]
     return [
         _rule("recorder-subscribe", "ingress", ["declare_subscriber", "declare_liveliness_subscriber",
                                                 "liveliness_query"], everything),
         _rule("recorder-receive", "egress", ["put", "liveliness_token", "reply"], everything),
         _rule("recorder-ask", "ingress", ["query"], [keys.state("*", "*")]),
+        _rule("recorder-learn", "egress", ["declare_queryable"], [keys.state("*", "*")]),
         _rule("recorder-token", "ingress", ["liveliness_token"], [keys.alive("_session", "*")]),
     ]
 
@@ -86,15 +90,15 @@ def access_control() -> dict[str, Any]:
 
 def write_credentials(directory: Path) -> dict[str, Path]:
     """A new random password for every user: ``users.txt`` for the router (``user:password`` per
-    line) and ``<user>.password`` for each service, readable by the owner only. Returns the
-    password files by user."""
+    line) and ``<user>.credentials`` (the same line) for each service, readable by the owner only.
+    Returns the credentials files by user."""
     directory.mkdir(parents=True, exist_ok=True)
     directory.chmod(0o700)
     passwords = {user: secrets.token_urlsafe(24) for user in USERS}
     files = {}
     for user, password in passwords.items():
-        files[user] = directory / f"{user}.password"
-        files[user].write_text(password)
+        files[user] = directory / f"{user}.credentials"
+        files[user].write_text(f"{user}:{password}\n")
         files[user].chmod(0o600)
     users = directory / "users.txt"
     users.write_text("".join(f"{user}:{password}\n" for user, password in passwords.items()))

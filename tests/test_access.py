@@ -14,7 +14,7 @@ zenoh = pytest.importorskip("zenoh", reason="the router enforces the rules")
 
 from radrv.runtime import keys  # noqa: E402
 from radrv.runtime.router import Router, free_tcp_endpoint  # noqa: E402
-from radrv.runtime.service import zenoh_config  # noqa: E402
+from radrv.runtime.service import read_credentials, zenoh_config  # noqa: E402
 from radrv.services.access import USERS, access_control, service_rules, write_credentials  # noqa: E402
 
 
@@ -40,10 +40,15 @@ class Secured:
         self.sessions: list[Any] = []
 
     def session(self, user: str | None, password: str | None = None) -> Any:
-        credentials = None if user is None else (user, password or self.files[user].read_text())
+        credentials = None if user is None else (user, password or self.password(user))
         s = zenoh.open(zenoh_config("client", [self.endpoint], credentials=credentials))
         self.sessions.append(s)
         return s
+
+    def password(self, user: str) -> str:
+        credentials = read_credentials(self.files[user])
+        assert credentials is not None and credentials[0] == user
+        return credentials[1]
 
     def close(self) -> None:
         for s in self.sessions:
@@ -94,3 +99,53 @@ def test_another_services_credentials_cannot_command_the_robot_nor_pose_as_the_a
         assert seen == [f"SampleKind.PUT:{keys.alive('r1', 'adapter')}"]  # the real adapter's, once
     token.undeclare()
     fake.undeclare()
+
+
+def test_up_secure_runs_the_loop_with_every_service_held_to_its_part(tmp_path: Path) -> None:
+    """``radrv up --secure``: the whole loop runs under the generated rules (estimates, verdicts and
+    commands flow, the controller takes the adapter's commands); a stranger cannot connect."""
+    import subprocess
+    import sys
+
+    from radrv.cli.up import PER_ROBOT_SERVICES
+    from radrv.runtime.supervise import live_tokens
+
+    endpoint, state = free_tcp_endpoint(), tmp_path / "state"
+    proc = subprocess.Popen([sys.executable, "-m", "radrv.cli", "up", "--secure", "--listen", endpoint,
+                             "--state-dir", str(state), "--log-dir", str(tmp_path / "logs"),
+                             "--config", "paper-guard"],  # nominal speed: the controller changes mode
+                            stderr=subprocess.DEVNULL)
+    session = None
+    try:
+        deadline = time.monotonic() + 60
+        while session is None:
+            try:
+                credentials = read_credentials(state / "credentials" / "recorder.credentials")
+                session = zenoh.open(zenoh_config("client", [endpoint], credentials=credentials))
+            except Exception:  # not written yet, or the router not listening yet
+                assert time.monotonic() < deadline, "radrv up --secure never came up"
+                time.sleep(0.2)
+        wanted = {keys.alive("r1", s) for s in PER_ROBOT_SERVICES}
+        while live_tokens(session, keys.alive("*", "*")) < wanted:
+            assert time.monotonic() < deadline, "not every service came up"
+            time.sleep(0.2)
+        heard: dict[str, list[bytes]] = {}
+        subs = [session.declare_subscriber(keys.key("r1", t), lambda s: heard.setdefault(
+            str(s.key_expr), []).append(s.payload.to_bytes())) for t in
+                (keys.ESTIMATE, keys.VERDICT, keys.COMMAND, keys.CONTROLLER_STATE)]
+        time.sleep(12.0)
+        from radrv.runtime.messages import ControllerState, decode
+
+        for topic in (keys.ESTIMATE, keys.VERDICT, keys.COMMAND):
+            assert heard.get(keys.key("r1", topic)), f"nothing on {topic}"
+        states = [decode(p, ControllerState) for p in heard.get(keys.key("r1", keys.CONTROLLER_STATE), [])]
+        assert any(s.command_seq >= 0 for s in states), "the controller never took a command"
+        with pytest.raises(zenoh.ZError):
+            zenoh.open(zenoh_config("client", [endpoint]))
+        for sub in subs:
+            sub.undeclare()
+    finally:
+        if session is not None:
+            session.close()
+        proc.terminate()
+        proc.wait(30)

@@ -54,6 +54,7 @@ class RecorderService:
         listen: Sequence[str] = (),
         flush_interval_s: float = FLUSH_INTERVAL_S,
         log: Log | None = None,
+        credentials: tuple[str, str] | None = None,
     ) -> None:
         self.output = output
         self.key_exprs = list(key_exprs)
@@ -63,6 +64,7 @@ class RecorderService:
         self._metadata = metadata
         self._config = config
         self._flush_interval_s = flush_interval_s
+        self._credentials = credentials
         self._queue: QueuedWriter | None = None
         self._session: Any = None
         self._declared: list[Any] = []
@@ -77,7 +79,7 @@ class RecorderService:
     def start(self) -> None:
         import zenoh
 
-        self._session = open_session(self.mode, self.connect, self.listen)
+        self._session = open_session(self.mode, self.connect, self.listen, self._credentials)
         writer = SessionWriter(self.output)
         writer.add_metadata(self._metadata)
         writer.flush()

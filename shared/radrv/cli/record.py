@@ -17,6 +17,8 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         help="router endpoint (repeatable; default [zenoh] connect, else tcp/127.0.0.1:7447)")
     parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                         help="listen instead, as a peer (repeatable)")
+    parser.add_argument("--credentials", metavar="FILE",
+                        help="user:password file to authenticate to a secured router (the recorder's)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -26,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
     from radrv.record.metadata import session_metadata
     from radrv.runtime import keys
     from radrv.runtime.config import load_config
-    from radrv.runtime.service import Log
+    from radrv.runtime.service import Log, read_credentials
     from radrv.services.recorder.service import RecorderService
 
     cfg = load_config(args.config)
@@ -41,7 +43,8 @@ def run(args: argparse.Namespace) -> int:
     service = RecorderService(output, key_exprs, metadata=meta, config=cfg,
                               connect=args.connect or cfg.zenoh.connect,
                               listen=args.listen or cfg.zenoh.listen,
-                              log=Log("recorder", args.robot or "*"))
+                              log=Log("recorder", args.robot or "*"),
+                              credentials=read_credentials(args.credentials))
     try:
         return service.run_until_signal()
     except ConnectionError as err:

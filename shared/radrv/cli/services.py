@@ -22,6 +22,9 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         "others connect to (still connected to any --connect endpoints)")
     if name == "router":
         return
+    parser.add_argument("--credentials", metavar="FILE",
+                        help="user:password file to authenticate to a secured router (radrv up --secure "
+                        "passes one)")
     parser.add_argument("--robot", default="r1", metavar="ID", help="robot id, a key chunk (default r1)")
     parser.add_argument("--speedup", type=float, default=1.0,
                         help="run simulated time this many times faster than wall time (default 1)")
@@ -61,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     if args.command == "router":
         return _run_router(listen or cfg.zenoh.router_listen, connect)
     from radrv.runtime import keys
-    from radrv.runtime.service import Log, ScaledClock, ServiceRunner
+    from radrv.runtime.service import Log, ScaledClock, ServiceRunner, read_credentials
     from radrv.services.pipeline import Options, Pipeline
 
     try:
@@ -77,7 +80,8 @@ def run(args: argparse.Namespace) -> int:
     processor = Pipeline(cfg, options, log).processor(args.command, args.robot)
     runner = ServiceRunner(processor, args.robot, connect=connect, listen=listen, clock=clock, log=log,
                            state_file=Path(args.state) if args.state else None,
-                           skew_s=(cfg.zenoh.max_ahead_s, cfg.zenoh.max_behind_s))
+                           skew_s=(cfg.zenoh.max_ahead_s, cfg.zenoh.max_behind_s),
+                           credentials=read_credentials(args.credentials))
     try:
         return runner.run_until_signal()
     except ConnectionError as err:

@@ -37,6 +37,7 @@ class Launch:
     epoch_ns: int = field(default_factory=time.time_ns)
     seed: int | None = None
     state_dir: str | None = None  # where the STATEFUL services keep their state across a restart
+    credentials_dir: str | None = None  # secured: each service's <user>.credentials is there
 
 
 STATEFUL = ("observer", "estimator", "adapter")  # restarted, they continue from their state files
@@ -56,6 +57,9 @@ def service_command(service: str, robot: str | None, launch: Launch, extra: Sequ
         cmd += ["--config", launch.config]
     if service in STATEFUL and launch.state_dir is not None and robot is not None:
         cmd += ["--state", str(Path(launch.state_dir) / f"{service}-{robot}.json")]
+    if launch.credentials_dir is not None:
+        user = "recorder" if service == "record" else service
+        cmd += ["--credentials", str(Path(launch.credentials_dir) / f"{user}.credentials")]
     if service == WORLD:
         if launch.scenario:
             cmd += ["--scenario", launch.scenario]
@@ -134,6 +138,9 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         help="where a restarted observer, estimator or adapter finds its state (default: "
                         "a new temporary directory, removed at the end: each session starts afresh)")
     parser.add_argument("--record", metavar="FILE.mcap", help="also run the recorder, writing every message")
+    parser.add_argument("--secure", action="store_true",
+                        help="every service authenticates to the router with credentials made for this "
+                        "session, and may only do its own part of the key table (docs/security.md)")
 
 
 def client_endpoint(listen: str) -> str:
@@ -156,14 +163,22 @@ def run(args: argparse.Namespace) -> int:
     log = Log("up", "-")
     state_dir = args.state_dir or tempfile.mkdtemp(prefix="radrv-up-state-")
     Path(state_dir).mkdir(parents=True, exist_ok=True)
+    credentials = Path(state_dir) / "credentials" if args.secure else None
     launch = Launch(connect=client_endpoint(listen[0]), config=args.config, scenario=args.scenario,
-                    speedup=args.speedup, seed=args.seed, state_dir=state_dir)
+                    speedup=args.speedup, seed=args.seed, state_dir=state_dir,
+                    credentials_dir=None if credentials is None else str(credentials))
     robots = robot_ids(args.robots)
     log_dir = Path(args.log_dir) if args.log_dir else None
     if log_dir:
         log_dir.mkdir(parents=True, exist_ok=True)
     try:
-        router = Router(listen).open()
+        if credentials is None:
+            router = Router(listen).open()
+        else:
+            from radrv.services.access import access_control, write_credentials
+
+            write_credentials(credentials)  # new ones each session, removed with the state directory
+            router = Router(listen, users=credentials / "users.txt", access=access_control()).open()
     except ConnectionError as err:
         raise RadrvError(str(err)) from err
     supervisor = Supervisor(log, log_dir)

@@ -115,12 +115,27 @@ def zenoh_reason(err: Exception) -> str:
     return _RUST_PLACE.sub("", str(err)).strip()
 
 
-def open_session(mode: str, connect: Sequence[str], listen: Sequence[str]) -> Any:
+def read_credentials(path: str | Path | None) -> tuple[str, str] | None:
+    """(user, password) from a ``user:password`` file (``radrv.services.access`` writes them);
+    ``None`` without one."""
+    if path is None:
+        return None
+    try:
+        user, sep, password = Path(path).read_text().strip().partition(":")
+    except OSError as err:
+        raise RadrvError(f"cannot read credentials {path}: {err.strerror}") from None
+    if not (sep and user and password):
+        raise RadrvError(f"{path}: not a credentials file (one line user:password)")
+    return user, password
+
+
+def open_session(mode: str, connect: Sequence[str], listen: Sequence[str],
+                 credentials: tuple[str, str] | None = None) -> Any:
     """A Zenoh session; a failure is one ConnectionError saying what was tried, without Rust places."""
     import zenoh
 
     try:
-        return zenoh.open(zenoh_config(mode, connect, listen))
+        return zenoh.open(zenoh_config(mode, connect, listen, credentials))
     except zenoh.ZError as err:
         raise ConnectionError(f"cannot open a Zenoh session ({mode}, connect {list(connect)}, "
                               f"listen {list(listen)}): {zenoh_reason(err)}") from err
@@ -217,6 +232,7 @@ class ServiceRunner:
         log: Log | None = None,
         state_file: Path | None = None,
         skew_s: tuple[float, float] | None = None,
+        credentials: tuple[str, str] | None = None,
     ) -> None:
         self.processor = processor
         self.robot = keys.check_robot_id(robot)
@@ -230,6 +246,7 @@ class ServiceRunner:
         self.counters = Counters()
         self.state_file = state_file
         self._skew_s = skew_s
+        self.credentials = credentials  # (user, password) for a router that asks (radrv up --secure)
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self._publishers: dict[str, Any] = {}
         self._declared: list[Any] = []
@@ -275,7 +292,7 @@ class ServiceRunner:
         for topic in self.processor.inputs:
             if topic not in TOPIC_TYPES:
                 raise ValueError(f"{name}: input {topic} is not a topic of the wire contract")
-        self._session = open_session(self.mode, self.connect, self.listen)
+        self._session = open_session(self.mode, self.connect, self.listen, self.credentials)
         token = keys.alive(self.robot, name)
         if live_tokens(self._session, token, timeout_s=0.5):
             self._session.close()
