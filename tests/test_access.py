@@ -3,8 +3,12 @@ a service's credentials let it do only its own part (``radrv.services.access``).
 
 from __future__ import annotations
 
+import contextlib
+import subprocess
+import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -101,19 +105,16 @@ def test_another_services_credentials_cannot_command_the_robot_nor_pose_as_the_a
     fake.undeclare()
 
 
-def test_up_secure_runs_the_loop_with_every_service_held_to_its_part(tmp_path: Path) -> None:
-    """``radrv up --secure``: the whole loop runs under the generated rules (estimates, verdicts and
-    commands flow, the controller takes the adapter's commands); a stranger cannot connect."""
-    import subprocess
-    import sys
-
+@contextlib.contextmanager
+def secure_up(tmp_path: Path, *args: str) -> Iterator[tuple[Any, str]]:
+    """``radrv up --secure ARGS`` with every service alive; a session as the recorder's user, and
+    the endpoint. Stopped (SIGTERM) however the test ends."""
     from radrv.cli.up import PER_ROBOT_SERVICES
     from radrv.runtime.supervise import live_tokens
 
     endpoint, state = free_tcp_endpoint(), tmp_path / "state"
     proc = subprocess.Popen([sys.executable, "-m", "radrv.cli", "up", "--secure", "--listen", endpoint,
-                             "--state-dir", str(state), "--log-dir", str(tmp_path / "logs"),
-                             "--config", "paper-guard"],  # nominal speed: the controller changes mode
+                             "--state-dir", str(state), "--log-dir", str(tmp_path / "logs"), *args],
                             stderr=subprocess.DEVNULL)
     session = None
     try:
@@ -129,13 +130,26 @@ def test_up_secure_runs_the_loop_with_every_service_held_to_its_part(tmp_path: P
         while live_tokens(session, keys.alive("*", "*")) < wanted:
             assert time.monotonic() < deadline, "not every service came up"
             time.sleep(0.2)
+        yield session, endpoint
+    finally:
+        if session is not None:
+            session.close()
+        proc.terminate()
+        proc.wait(30)
+
+
+def test_up_secure_runs_the_loop_with_every_service_held_to_its_part(tmp_path: Path) -> None:
+    """``radrv up --secure``: the whole loop runs under the generated rules (estimates, verdicts and
+    commands flow, the controller takes the adapter's commands); a stranger cannot connect."""
+    from radrv.runtime.messages import ControllerState, decode
+
+    # paper-guard: the robot goes to nominal speed, so the controller's state changes with commands
+    with secure_up(tmp_path, "--config", "paper-guard") as (session, endpoint):
         heard: dict[str, list[bytes]] = {}
         subs = [session.declare_subscriber(keys.key("r1", t), lambda s: heard.setdefault(
             str(s.key_expr), []).append(s.payload.to_bytes())) for t in
                 (keys.ESTIMATE, keys.VERDICT, keys.COMMAND, keys.CONTROLLER_STATE)]
         time.sleep(12.0)
-        from radrv.runtime.messages import ControllerState, decode
-
         for topic in (keys.ESTIMATE, keys.VERDICT, keys.COMMAND):
             assert heard.get(keys.key("r1", topic)), f"nothing on {topic}"
         states = [decode(p, ControllerState) for p in heard.get(keys.key("r1", keys.CONTROLLER_STATE), [])]
@@ -144,8 +158,23 @@ def test_up_secure_runs_the_loop_with_every_service_held_to_its_part(tmp_path: P
             zenoh.open(zenoh_config("client", [endpoint]))
         for sub in subs:
             sub.undeclare()
-    finally:
-        if session is not None:
-            session.close()
-        proc.terminate()
-        proc.wait(30)
+
+
+def test_a_secure_recording_reproduces_exactly(tmp_path: Path) -> None:
+    """The recorder under the rules records everything the check needs (inputs, outputs, tokens,
+    states, dependency changes)."""
+    import io
+    from contextlib import redirect_stdout
+
+    from radrv.cli import main
+
+    out = tmp_path / "secure.mcap"
+    with secure_up(tmp_path, "--config", "paper-guard", "--record", str(out)):
+        time.sleep(10.0)
+    text = io.StringIO()
+    with redirect_stdout(text):
+        assert main(["replay", str(out), "--check"]) == 0, text.getvalue()
+    report = text.getvalue()
+    assert "reproduces exactly" in report and "note:" not in report, report
+    compared = int(report.split(" outputs compared")[0].rsplit(", ", 1)[-1])
+    assert compared > 20, report
