@@ -598,9 +598,7 @@ class ServiceRunner:
         now = self.clock()
         change = DependencyChange(robot=self.robot, stamp_ns=now, service=service, alive=alive,
                                   why="" if alive else why)
-        key_expr = keys.dependency(self.robot, self.processor.name)
-        payload = self._last_out[key_expr] = encode(change)
-        self._publisher(key_expr).put(payload)
+        self._send(keys.dependency(self.robot, self.processor.name), change)
         try:
             outputs = self.processor.dependency(service, alive, now, change.why)
         except Exception as err:
@@ -640,10 +638,13 @@ class ServiceRunner:
         if outputs and self.state_file is not None:
             self._save()  # before the outputs leave: a restart never repeats what was published
         for topic, msg in outputs:
-            key_expr = keys.key(self.robot, topic)
-            payload = self._last_out[key_expr] = encode(msg)
-            self._publisher(key_expr).put(payload)
+            self._send(keys.key(self.robot, topic), msg)
             self.counters.published["/".join(topic)] += 1
+
+    def _send(self, key_expr: str, msg: Message) -> None:
+        """Put one message, remembered as the key's last (which the state answer is after)."""
+        payload = self._last_out[key_expr] = encode(msg)
+        self._publisher(key_expr).put(payload)
 
     def _publisher(self, key_expr: str) -> Any:
         pub = self._publishers.get(key_expr)
