@@ -1,5 +1,5 @@
-"""Access control made from the key table, enforced by a real router: strangers cannot connect, and
-a service's credentials let it do only its own part (``radrv.services.access``)."""
+"""Access control made from the key table, enforced by a real router over mutual TLS: strangers
+cannot connect, and a service's credentials let it do only its own part (``radrv.services.access``)."""
 
 from __future__ import annotations
 
@@ -16,17 +16,29 @@ import pytest
 
 zenoh = pytest.importorskip("zenoh", reason="the router enforces the rules")
 
+from radrv.errors import RadrvError  # noqa: E402
 from radrv.runtime import keys  # noqa: E402
-from radrv.runtime.router import Router, free_tcp_endpoint  # noqa: E402
-from radrv.runtime.service import read_credentials, zenoh_config  # noqa: E402
-from radrv.services.access import USERS, access_control, service_rules, write_credentials  # noqa: E402
+from radrv.runtime.identity import Identity, read_identity, tls_endpoint  # noqa: E402
+from radrv.runtime.router import free_tcp_endpoint  # noqa: E402
+from radrv.runtime.service import open_session, zenoh_config  # noqa: E402
+from radrv.services.access import (  # noqa: E402
+    RECORDER,
+    USERS,
+    VIEWER,
+    access_control,
+    issue_credentials,
+    secured_router,
+    service_rules,
+)
 
 
 def test_only_a_topics_publisher_may_put_it() -> None:
     """Generated, not written: the put rules of every service are exactly its key-table outputs
     (and its own heartbeat and dependency keys)."""
     for topic, publisher in keys.PUBLISHER.items():
-        for user in USERS[:-1]:  # the recorder puts nothing
+        for user in USERS:
+            if user in (RECORDER, VIEWER):  # they put nothing
+                continue
             [put] = [r for r in service_rules(user) if r["id"] == f"{user}-put"]
             assert (keys.key("*", topic) in put["key_exprs"]) == (user == publisher), (topic, user)
     acl = access_control()
@@ -37,22 +49,21 @@ class Secured:
     """A router with the generated rules and fresh credentials; sessions as any user."""
 
     def __init__(self, tmp_path: Path) -> None:
-        self.files = write_credentials(tmp_path / "credentials")
-        self.endpoint = free_tcp_endpoint()
-        self.router = Router([self.endpoint], users=tmp_path / "credentials" / "users.txt",
-                             access=access_control()).open()
+        self.directory = tmp_path / "credentials"
+        self.files = issue_credentials(self.directory)
+        self.endpoint = tls_endpoint(free_tcp_endpoint())
+        self.router = secured_router(self.directory, [self.endpoint]).open()
         self.sessions: list[Any] = []
 
-    def session(self, user: str | None, password: str | None = None) -> Any:
-        credentials = None if user is None else (user, password or self.password(user))
-        s = zenoh.open(zenoh_config("client", [self.endpoint], credentials=credentials))
+    def identity(self, user: str) -> Identity:
+        identity = read_identity(self.files[user])
+        assert identity is not None and identity.user == user
+        return identity
+
+    def session(self, identity: Identity | None, endpoint: str | None = None) -> Any:
+        s = open_session("client", [endpoint or self.endpoint], [], identity)
         self.sessions.append(s)
         return s
-
-    def password(self, user: str) -> str:
-        credentials = read_credentials(self.files[user])
-        assert credentials is not None and credentials[0] == user
-        return credentials[1]
 
     def close(self) -> None:
         for s in self.sessions:
@@ -67,15 +78,40 @@ def secured(tmp_path: Path) -> Any:
     s.close()
 
 
-def test_no_credentials_or_wrong_ones_cannot_connect(secured: Secured) -> None:
-    for user, password in ((None, None), ("adapter", "guessed"), ("stranger", "x")):
-        with pytest.raises(zenoh.ZError):
-            secured.session(user, password)
+def test_strangers_cannot_connect(secured: Secured, tmp_path: Path) -> None:
+    """No TLS, no client certificate, a wrong password, or certificates of another authority: the
+    router refuses the session."""
+    adapter = secured.identity("adapter")
+    other = read_identity(issue_credentials(tmp_path / "other")["adapter"])
+    assert other is not None
+    attempts = {
+        "plain tcp": lambda: zenoh.open(zenoh_config("client", [secured.endpoint.replace("tls/", "tcp/")])),
+        "tls, no certificate": lambda: zenoh.open(zenoh_config("client", [secured.endpoint], settings={
+            "transport/link/tls/root_ca_certificate": str(adapter.ca)})),
+        "no password": lambda: zenoh.open(zenoh_config("client", [secured.endpoint], settings={
+            k: v for k, v in adapter.settings().items() if "usrpwd" not in k})),
+        "wrong password": lambda: secured.session(Identity("adapter", "guessed", adapter.ca,
+                                                           adapter.certificate, adapter.private_key)),
+        "another authority": lambda: secured.session(other),
+        "their certificate, our authority": lambda: secured.session(Identity(
+            "adapter", adapter.password, adapter.ca, other.certificate, other.private_key)),
+    }
+    for what, attempt in attempts.items():
+        with pytest.raises((zenoh.ZError, ConnectionError)):
+            attempt()
+            pytest.fail(f"{what}: connected")
+
+
+def test_a_secured_client_speaks_tls_to_its_router_only(secured: Secured) -> None:
+    with pytest.raises(RadrvError, match="tls/ endpoints"):
+        open_session("client", [secured.endpoint.replace("tls/", "tcp/")], [], secured.identity("observer"))
+    with pytest.raises(RadrvError, match="outside its rules"):
+        open_session("peer", [secured.endpoint], ["tls/127.0.0.1:0"], secured.identity("observer"))
 
 
 def test_another_services_credentials_cannot_command_the_robot_nor_pose_as_the_adapter(
         secured: Secured) -> None:
-    controller = secured.session("controller")
+    controller = secured.session(secured.identity("controller"))
     got: list[bytes] = []
     seen: list[str] = []
     lock = threading.Lock()
@@ -90,10 +126,15 @@ def test_another_services_credentials_cannot_command_the_robot_nor_pose_as_the_a
 
     controller.declare_subscriber(keys.key("r1", keys.COMMAND), on_command)
     controller.liveliness().declare_subscriber(keys.alive("r1", "adapter"), on_token)
-    adapter, observer = secured.session("adapter"), secured.session("observer")
+    a, o = secured.identity("adapter"), secured.identity("observer")
+    adapter, observer = secured.session(a), secured.session(o)
+    # the adapter's password with the observer's certificate: a valid session that no rule names
+    mixed = secured.session(Identity("adapter", a.password, o.ca, o.certificate, o.private_key))
     time.sleep(0.5)
-    observer.put(keys.key("r1", keys.COMMAND), b"rogue abort")  # refused by the router
-    fake = observer.liveliness().declare_token(keys.alive("r1", "adapter"))  # likewise
+    fakes = []
+    for rogue in (observer, mixed):
+        rogue.put(keys.key("r1", keys.COMMAND), b"rogue abort")  # refused by the router
+        fakes.append(rogue.liveliness().declare_token(keys.alive("r1", "adapter")))  # likewise
     time.sleep(0.5)
     adapter.put(keys.key("r1", keys.COMMAND), b"from the adapter")
     token = adapter.liveliness().declare_token(keys.alive("r1", "adapter"))
@@ -102,7 +143,8 @@ def test_another_services_credentials_cannot_command_the_robot_nor_pose_as_the_a
         assert got == [b"from the adapter"]
         assert seen == [f"SampleKind.PUT:{keys.alive('r1', 'adapter')}"]  # the real adapter's, once
     token.undeclare()
-    fake.undeclare()
+    for fake in fakes:
+        fake.undeclare()
 
 
 @contextlib.contextmanager
@@ -112,7 +154,7 @@ def secure_up(tmp_path: Path, *args: str) -> Iterator[tuple[Any, str]]:
     from radrv.cli.up import PER_ROBOT_SERVICES
     from radrv.runtime.supervise import live_tokens
 
-    endpoint, state = free_tcp_endpoint(), tmp_path / "state"
+    endpoint, state = tls_endpoint(free_tcp_endpoint()), tmp_path / "state"
     proc = subprocess.Popen([sys.executable, "-m", "radrv.cli", "up", "--secure", "--listen", endpoint,
                              "--state-dir", str(state), "--log-dir", str(tmp_path / "logs"), *args],
                             stderr=subprocess.DEVNULL)
@@ -121,8 +163,8 @@ def secure_up(tmp_path: Path, *args: str) -> Iterator[tuple[Any, str]]:
         deadline = time.monotonic() + 60
         while session is None:
             try:
-                credentials = read_credentials(state / "credentials" / "recorder.credentials")
-                session = zenoh.open(zenoh_config("client", [endpoint], credentials=credentials))
+                recorder = read_identity(state / "credentials" / "recorder.credentials")
+                session = open_session("client", [endpoint], [], recorder)
             except Exception:  # not written yet, or the router not listening yet
                 assert time.monotonic() < deadline, "radrv up --secure never came up"
                 time.sleep(0.2)
@@ -156,6 +198,8 @@ def test_up_secure_runs_the_loop_with_every_service_held_to_its_part(tmp_path: P
         assert any(s.command_seq >= 0 for s in states), "the controller never took a command"
         with pytest.raises(zenoh.ZError):
             zenoh.open(zenoh_config("client", [endpoint]))
+        with pytest.raises(zenoh.ZError):
+            zenoh.open(zenoh_config("client", [endpoint.replace("tls/", "tcp/")]))
         for sub in subs:
             sub.undeclare()
 

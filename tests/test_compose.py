@@ -1,14 +1,18 @@
-"""docker-compose.yml cannot rot: its service commands are run here, locally, against an embedded
-router, and must form a working session; ``docker-compose config`` must accept the file."""
+"""docker-compose.yml and its secured overlay cannot rot: their service commands are run here,
+locally, against an embedded router (the secured one opened from the very ``router.json5`` the
+compose router loads), and must form a working session; ``docker-compose config`` must accept them."""
 
 from __future__ import annotations
 
+import contextlib
 import io
+import json
 import queue
 import shutil
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -20,40 +24,59 @@ yaml = pytest.importorskip("ruamel.yaml", reason="ruamel.yaml (a rosbags depende
 from radrv.cli.up import PER_ROBOT_SERVICES, wait_alive  # noqa: E402
 from radrv.record.reader import Recording  # noqa: E402
 from radrv.runtime import keys  # noqa: E402
+from radrv.runtime.identity import read_identity, tls_endpoint  # noqa: E402
 from radrv.runtime.messages import Command, VerdictSet  # noqa: E402
 from radrv.runtime.router import Router, free_tcp_endpoint  # noqa: E402
-from radrv.runtime.service import Log, decode_sample, zenoh_config  # noqa: E402
+from radrv.runtime.service import Log, decode_sample, open_session  # noqa: E402
 from radrv.runtime.supervise import Supervisor, wait_for_tokens  # noqa: E402
+from radrv.services.access import issue_credentials  # noqa: E402
 from radrv.services.recorder.service import ready_token  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = ROOT / "docker-compose.yml"
+SECURE = ROOT / "docker-compose.secure.yml"
 ROUTER_ENDPOINT = "tcp/router:7447"
+SECURE_ENDPOINT = "tls/router:7447"
+CREDENTIALS = "./deploy/credentials"  # made by radrv credentials, never in the repository
 
 
-def compose() -> dict[str, Any]:
-    return yaml.YAML(typ="safe").load(COMPOSE.read_text())
+def compose(path: Path = COMPOSE) -> dict[str, Any]:
+    return yaml.YAML(typ="safe").load(path.read_text())
 
 
-def radrv_services() -> dict[str, dict[str, Any]]:
-    return {name: svc for name, svc in compose()["services"].items() if "build" in svc}
+def radrv_services(secure: bool = False) -> dict[str, dict[str, Any]]:
+    """The radrv containers; ``secure``: with the overlay merged as compose merges it (its command
+    replaces the base's, its volumes are added)."""
+    services = {name: svc for name, svc in compose()["services"].items() if "build" in svc}
+    if secure:
+        for name, over in compose(SECURE)["services"].items():
+            if name in services:
+                services[name] = {**services[name], "command": over["command"],
+                                  "volumes": [*services[name].get("volumes", []), *over["volumes"]]}
+    return services
 
 
-def local_command(svc: dict[str, Any], endpoint: str, writable: Path | None = None) -> list[str]:
+def local_command(svc: dict[str, Any], endpoint: str, writable: Path | None = None,
+                  credentials: Path | None = None) -> list[str]:
     """The container's command as a local process: router endpoint and mounted paths mapped (a
-    read-write mount to ``writable`` when given, so a test writes nothing into the repo)."""
+    read-write mount to ``writable`` when given, so a test writes nothing into the repo; the
+    credentials' mounts to ``credentials``)."""
     mounts = {}
     for volume in svc.get("volumes", []):
         host, _, rest = volume.partition(":")
-        if host.startswith("."):
+        inside = rest.split(":")[0]
+        if host.startswith(CREDENTIALS) and credentials is not None:
+            mounts[inside] = str(credentials / host.removeprefix(CREDENTIALS + "/"))
+        elif host.startswith("."):
             read_only = rest.endswith(":ro")
-            inside = rest.split(":")[0]
             mounts[inside] = str((ROOT / host).resolve()) if read_only or writable is None else str(writable)
     args = []
     for arg in svc["command"]:
-        arg = endpoint if arg == ROUTER_ENDPOINT else arg
+        arg = endpoint if arg in (ROUTER_ENDPOINT, SECURE_ENDPOINT) else arg
         for inside, outside in mounts.items():
-            if arg.startswith(inside + "/"):
+            if arg == inside:
+                arg = outside
+            elif arg.startswith(inside + "/"):
                 arg = outside + arg[len(inside):]
         args.append(arg)
     return [sys.executable, "-m", "radrv.cli", *args]
@@ -75,24 +98,75 @@ def test_compose_has_the_router_and_every_service_of_a_robot_as_clients() -> Non
         assert Path(local_command(svc, "x")[-1]).is_file(), f"{name}: {config} is not mounted from the repo"
 
 
-def test_compose_commands_run_a_session_locally(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_the_secured_overlay_is_the_base_over_tls_each_service_with_its_own_identity_only() -> None:
+    """As ``radrv up --secure`` runs them: the same commands on tls/, plus the service's own
+    credentials; each container mounts its own identity and the authority's certificate, never
+    another's key, and no container the authority's key."""
+    base, secure = radrv_services(), radrv_services(secure=True)
+    assert set(compose(SECURE)["services"]) == {"router", *base}
+    for name, svc in secure.items():
+        user = "recorder" if name == "recorder" else svc["command"][0]
+        plain = [SECURE_ENDPOINT if a == ROUTER_ENDPOINT else a for a in base[name]["command"]]
+        assert svc["command"] == [*plain, "--credentials", f"/credentials/{user}.credentials"], name
+        mounted = {v.split(":")[0].removeprefix(CREDENTIALS + "/") for v in svc["volumes"]
+                   if v.startswith(CREDENTIALS)}
+        assert mounted == {f"{user}.credentials", f"{user}.pem", f"{user}.key", "ca.pem"}, name
+    router = compose(SECURE)["services"]["router"]
+    mounted = {v.split(":")[0].removeprefix(CREDENTIALS + "/") for v in router["volumes"]}
+    assert mounted == {"router.json5", "users.txt", "router.pem", "router.key", "ca.pem"}
+    assert router["command"] == ["-c", "/credentials/router.json5"]
+    assert router["working_dir"] == "/credentials"
+
+
+@contextlib.contextmanager
+def compose_router(tmp_path: Path, secure: bool,
+                   monkeypatch: pytest.MonkeyPatch) -> Iterator[tuple[str, Any]]:
+    """The compose router on a free port (endpoint, and the credentials directory if secure):
+    secured, it is opened from the ``router.json5`` that ``radrv credentials`` made, as zenohd
+    would, from that directory."""
+    if not secure:
+        endpoint = free_tcp_endpoint()
+        with Router([endpoint]):
+            yield endpoint, None
+        return
+    credentials = tmp_path / "credentials"
+    issue_credentials(credentials)
+    endpoint = tls_endpoint(free_tcp_endpoint())
+    with monkeypatch.context() as m:
+        m.chdir(credentials)
+        conf = zenoh.Config.from_file(str(credentials / "router.json5"))
+        conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
+        router = zenoh.open(conf)
+    try:
+        yield endpoint, credentials
+    finally:
+        router.close()
+
+
+@pytest.mark.parametrize("secure", [False, True], ids=["plain", "secure"])
+def test_compose_commands_run_a_session_locally(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                secure: bool) -> None:
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))  # the verifier's artifact cache
-    endpoint = free_tcp_endpoint()
     logs = io.StringIO()
     inbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
-    with Router([endpoint]):
-        session = zenoh.open(zenoh_config("client", [endpoint]))
+    with compose_router(tmp_path, secure, monkeypatch) as (endpoint, credentials):
+        viewer = None if credentials is None else read_identity(credentials / "viewer.credentials")
+        session = open_session("client", [endpoint], [], viewer)
         session.declare_subscriber(keys.all_keys(), inbox.put)
         supervisor = Supervisor(Log("test", "-", logs), tmp_path)
         try:
-            services = radrv_services()
+            services = radrv_services(secure)
+
+            def command(name: str) -> list[str]:
+                return local_command(services.pop(name), endpoint, tmp_path, credentials)
+
             # the recorder first, as `radrv up --record` does: in compose it joins whenever it is up,
             # and here it must hear the first verdicts
-            supervisor.start("recorder", local_command(services.pop("recorder"), endpoint, writable=tmp_path))
+            supervisor.start("recorder", command("recorder"))
             missing = wait_for_tokens(session, ready_token(), [ready_token()], 40, supervisor)
             assert not missing, logs.getvalue()
-            for name, svc in services.items():
-                supervisor.start(name, local_command(svc, endpoint, writable=tmp_path))
+            for name in list(services):
+                supervisor.start(name, command(name))
             assert wait_alive(session, ["r1"], timeout_s=40, supervisor=supervisor), logs.getvalue()
             seen: set[type] = set()
             deadline = time.monotonic() + 40
@@ -118,7 +192,8 @@ def test_compose_commands_run_a_session_locally(tmp_path: Path, monkeypatch: pyt
 
 @pytest.mark.skipif(shutil.which("docker-compose") is None,
                     reason="docker-compose is not installed (Debian package docker-compose)")
-def test_docker_compose_accepts_the_file() -> None:
-    done = subprocess.run(["docker-compose", "-f", str(COMPOSE), "config", "-q"], capture_output=True,
-                          text=True, timeout=60)
-    assert done.returncode == 0, done.stderr
+def test_docker_compose_accepts_the_files() -> None:
+    for files in ([COMPOSE], [COMPOSE, SECURE]):
+        done = subprocess.run(["docker-compose", *(a for f in files for a in ("-f", str(f))), "config", "-q"],
+                              capture_output=True, text=True, timeout=60)
+        assert done.returncode == 0, done.stderr

@@ -17,10 +17,12 @@ from radrv.runtime.instance import instance_of
 from radrv.services.controller.scenario import load_scenario, model_params
 
 
-def test_demo_runs_a_session_and_summarises_it(tmp_path: Path) -> None:
+@pytest.mark.parametrize("secure", [[], ["--secure"]], ids=["plain", "secure"])
+def test_demo_runs_a_session_and_summarises_it(tmp_path: Path, secure: list[str]) -> None:
+    """Secured (TLS, one identity per service, the router's rules) it runs as before."""
     env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path)}  # a fresh install: the verifier compiles
-    done = subprocess.run([sys.executable, "-m", "radrv.cli", "demo", "--episodes", "2", "--speedup", "15"],
-                          capture_output=True, text=True, timeout=120, env=env)
+    done = subprocess.run([sys.executable, "-m", "radrv.cli", "demo", "--episodes", "2", "--speedup", "15",
+                           *secure], capture_output=True, text=True, timeout=120, env=env)
     assert done.returncode == 0, done.stderr
     out = done.stdout
     assert "== robot r1: 3 dressing attempts started" in out

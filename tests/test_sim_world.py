@@ -268,3 +268,14 @@ def test_an_abort_in_force_holds_the_robot_at_home_until_it_is_lifted() -> None:
     assert ctl.phase == "home" and ctl.episode == 0 and not [m for t, m in held if t == keys.TRAJECTORY]
     drive(3.0, "continue")
     assert ctl.episode == 1 and ctl.phase == "dressing"  # stay_home = 0: the next attempt at once
+
+
+def test_before_its_first_tick_the_controller_says_nothing() -> None:
+    """It has no time yet: a command or a lost adapter then publishes no state stamped 0 (a
+    receiver would refuse it as years behind its clock); the first tick says the state, stamped."""
+    ctl = controller(scenario(snag=0.0), seed=1)
+    go = Command(robot="r1", stamp_ns=5 * 10**18, seq=1, action="continue", reason="test", speed_scale=1.0,
+                 force_limit_n=30.0, valid_for_s=1.0)
+    assert ctl.handle(keys.COMMAND, go) == [] and ctl.dependency("adapter", False, 0) == []
+    first = [m for t, m in ctl.tick(5 * 10**18) if t == keys.CONTROLLER_STATE]
+    assert [m.stamp_ns for m in first] == [5 * 10**18]

@@ -372,6 +372,8 @@ class SimulatedController(Processor):
         return self.phase
 
     def _publish_state(self, force: bool = False) -> None:
+        if self._t0 is None:  # no time before the first tick: the first tick says the state
+            return
         mode = self._mode()
         moving = self.phase == "dressing"
         limit = self._set_point()[2] if self.phase != "home" else self.cfg.compliant_force_limit_n

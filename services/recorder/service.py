@@ -24,6 +24,7 @@ from radrv.record.artifacts import attach_artifacts
 from radrv.record.writer import FLUSH_INTERVAL_S, Liveliness, QueuedWriter, SessionWriter
 from radrv.runtime import keys
 from radrv.runtime.config import Config
+from radrv.runtime.identity import Identity
 from radrv.runtime.service import Log, open_session, session_mode
 from radrv.runtime.supervise import serve_until_signal
 
@@ -54,7 +55,7 @@ class RecorderService:
         listen: Sequence[str] = (),
         flush_interval_s: float = FLUSH_INTERVAL_S,
         log: Log | None = None,
-        credentials: tuple[str, str] | None = None,
+        identity: Identity | None = None,
     ) -> None:
         self.output = output
         self.key_exprs = list(key_exprs)
@@ -64,7 +65,7 @@ class RecorderService:
         self._metadata = metadata
         self._config = config
         self._flush_interval_s = flush_interval_s
-        self._credentials = credentials
+        self._identity = identity
         self._queue: QueuedWriter | None = None
         self._session: Any = None
         self._declared: list[Any] = []
@@ -79,7 +80,7 @@ class RecorderService:
     def start(self) -> None:
         import zenoh
 
-        self._session = open_session(self.mode, self.connect, self.listen, self._credentials)
+        self._session = open_session(self.mode, self.connect, self.listen, self._identity)
         writer = SessionWriter(self.output)
         writer.add_metadata(self._metadata)
         writer.flush()

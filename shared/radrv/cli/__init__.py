@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "adapter": ("services", "run the adapter service (commands for the low-level controller)"),
     "controller": ("services", "run the simulated low-level controller and dressing world"),
     "router": ("services", "run a Zenoh router opened from Python"),
+    "credentials": ("credentials", "make the certificates, passwords and rules of a secured deployment"),
     "up": ("up", "start a router and every service as its own process"),
     "demo": ("demo", "run a whole simulated dressing session with live progress and a summary"),
     "evaluate": ("evaluate_policy", "run the closed loop in-process and compare policies"),

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import queue
+import shutil
 import sys
 import tempfile
 import time
@@ -190,6 +191,7 @@ class DemoOptions:
     timeout_s: float = 150.0
     keep_messages: bool = False
     record: str | None = None  # also run the recorder, writing every message to this MCAP file
+    secure: bool = False  # as radrv up --secure; the watcher is the read-only viewer
 
 
 @dataclass
@@ -204,13 +206,14 @@ class DemoResult:
 def run_session(opts: DemoOptions, out: IO[str] | None = None, live: bool = False) -> DemoResult:
     """Router, services and watcher; returns when every robot started ``episodes + 1`` attempts
     (so ``episodes`` are over), on timeout, or when a child dies."""
-    import zenoh
 
-    from radrv.cli.up import Launch, robot_ids, start_session, stop_session, wait_alive
+    from radrv.cli.up import Launch, open_router, robot_ids, start_session, stop_session, wait_alive
     from radrv.runtime import keys
-    from radrv.runtime.router import Router, free_tcp_endpoint
-    from radrv.runtime.service import Log, zenoh_config
+    from radrv.runtime.identity import read_identity, tls_endpoint
+    from radrv.runtime.router import free_tcp_endpoint
+    from radrv.runtime.service import Log, open_session
     from radrv.runtime.supervise import Supervisor
+    from radrv.services.access import VIEWER
     from radrv.services.pipeline import WORLD
 
     endpoint = opts.listen or free_tcp_endpoint()
@@ -218,15 +221,20 @@ def run_session(opts: DemoOptions, out: IO[str] | None = None, live: bool = Fals
     log_dir = Path(tempfile.mkdtemp(prefix="radrv-demo-"))
     log_file = open(log_dir / "demo.log", "w")  # noqa: SIM115 - closed when the session ends
     log = Log("demo", "-", log_file)
+    secrets = Path(tempfile.mkdtemp(prefix="radrv-demo-credentials-")) if opts.secure else None
+    if secrets is not None:
+        endpoint = tls_endpoint(endpoint)
     launch = Launch(connect=endpoint, config=opts.config, scenario=opts.scenario, speedup=opts.speedup,
-                    seed=opts.seed)
+                    seed=opts.seed, credentials_dir=None if secrets is None else str(secrets))
     watcher = Watcher(opts.keep_messages)
     inbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
     start = time.monotonic()
     dead: list[str] = []
     finished = False
-    with Router([endpoint]):
-        session = zenoh.open(zenoh_config("client", [endpoint]))
+    router = open_router([endpoint], secrets)
+    try:
+        viewer = None if secrets is None else read_identity(secrets / f"{VIEWER}.credentials")
+        session = open_session("client", [endpoint], [], viewer)
         sub = session.declare_subscriber(keys.all_keys(), inbox.put)
         supervisor = Supervisor(log, log_dir)
         try:
@@ -255,6 +263,10 @@ def run_session(opts: DemoOptions, out: IO[str] | None = None, live: bool = Fals
             sub.undeclare()
             session.close()
             log_file.close()
+    finally:
+        router.close()
+        if secrets is not None:
+            shutil.rmtree(secrets, ignore_errors=True)
     return DemoResult(watcher, finished, dead, log_dir, time.monotonic() - start)
 
 
@@ -301,6 +313,9 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         help="router endpoint (default: a free loopback port, so it never clashes)")
     parser.add_argument("--timeout", type=float, default=d.timeout_s, help="give up after this many seconds")
     parser.add_argument("--record", metavar="FILE.mcap", help="also run the recorder, writing every message")
+    parser.add_argument("--secure", action="store_true",
+                        help="as radrv up --secure: TLS, one identity per service, the router's access "
+                        "rules; the demo watches as the read-only viewer")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -312,7 +327,7 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     opts = DemoOptions(episodes=args.episodes, speedup=args.speedup, scenario=args.scenario,
                        robots=args.robots, seed=args.seed, config=args.config, listen=args.listen,
-                       timeout_s=args.timeout, record=args.record)
+                       timeout_s=args.timeout, record=args.record, secure=args.secure)
     out = sys.stdout
     print(f"radrv demo: scenario {scenario.name} ({scenario.description}), {opts.episodes} episodes, "
           f"speed-up {opts.speedup:g}; starting router and services ...", file=out, flush=True)

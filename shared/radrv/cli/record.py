@@ -18,7 +18,8 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                         help="listen instead, as a peer (repeatable)")
     parser.add_argument("--credentials", metavar="FILE",
-                        help="user:password file to authenticate to a secured router (the recorder's)")
+                        help="the recorder's credentials file, to authenticate to a secured router (radrv "
+                        "credentials makes them)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -28,7 +29,8 @@ def run(args: argparse.Namespace) -> int:
     from radrv.record.metadata import session_metadata
     from radrv.runtime import keys
     from radrv.runtime.config import load_config
-    from radrv.runtime.service import Log, read_credentials
+    from radrv.runtime.identity import read_identity
+    from radrv.runtime.service import Log
     from radrv.services.recorder.service import RecorderService
 
     cfg = load_config(args.config)
@@ -44,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
                               connect=args.connect or cfg.zenoh.connect,
                               listen=args.listen or cfg.zenoh.listen,
                               log=Log("recorder", args.robot or "*"),
-                              credentials=read_credentials(args.credentials))
+                              identity=read_identity(args.credentials))
     try:
         return service.run_until_signal()
     except ConnectionError as err:

@@ -7,6 +7,7 @@ process around it is the generic ``ServiceRunner``. This module only turns flags
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 SERVICES = ("observer", "estimator", "verifier", "adapter", "controller")
 
@@ -21,10 +22,13 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         help="Zenoh endpoint to listen on (repeatable): the service becomes a peer "
                         "others connect to (still connected to any --connect endpoints)")
     if name == "router":
+        parser.add_argument("--secure", metavar="DIR",
+                            help="admit only the users of this credentials directory (radrv credentials), "
+                            "over TLS, each under its own access rules")
         return
     parser.add_argument("--credentials", metavar="FILE",
-                        help="user:password file to authenticate to a secured router (radrv up --secure "
-                        "passes one)")
+                        help="this service's credentials file, to authenticate to a secured router over "
+                        "TLS (radrv credentials makes them; radrv up --secure passes one)")
     parser.add_argument("--robot", default="r1", metavar="ID", help="robot id, a key chunk (default r1)")
     parser.add_argument("--speedup", type=float, default=1.0,
                         help="run simulated time this many times faster than wall time (default 1)")
@@ -53,8 +57,6 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from radrv.errors import RadrvError
     from radrv.runtime.config import load_config
 
@@ -62,9 +64,14 @@ def run(args: argparse.Namespace) -> int:
     connect = args.connect or cfg.zenoh.connect
     listen = args.listen or cfg.zenoh.listen
     if args.command == "router":
-        return _run_router(listen or cfg.zenoh.router_listen, connect)
+        if args.secure and not listen:
+            from radrv.runtime.identity import tls_endpoint
+
+            listen = [tls_endpoint(e) for e in cfg.zenoh.router_listen]
+        return _run_router(listen or cfg.zenoh.router_listen, connect, args.secure)
     from radrv.runtime import keys
-    from radrv.runtime.service import Log, ScaledClock, ServiceRunner, read_credentials
+    from radrv.runtime.identity import read_identity
+    from radrv.runtime.service import Log, ScaledClock, ServiceRunner
     from radrv.services.pipeline import Options, Pipeline
 
     try:
@@ -81,21 +88,28 @@ def run(args: argparse.Namespace) -> int:
     runner = ServiceRunner(processor, args.robot, connect=connect, listen=listen, clock=clock, log=log,
                            state_file=Path(args.state) if args.state else None,
                            skew_s=(cfg.zenoh.max_ahead_s, cfg.zenoh.max_behind_s),
-                           credentials=read_credentials(args.credentials))
+                           identity=read_identity(args.credentials))
     try:
         return runner.run_until_signal()
     except ConnectionError as err:
         raise RadrvError(str(err)) from err
 
 
-def _run_router(listen: list[str], connect: list[str]) -> int:
+def _run_router(listen: list[str], connect: list[str], secure: str | None) -> int:
     from radrv.errors import RadrvError
     from radrv.runtime.router import Router
     from radrv.runtime.service import Log
     from radrv.runtime.supervise import serve_until_signal
 
     log = Log("router", "-")
-    router = Router(listen, connect)
+    if secure is None:
+        router = Router(listen, connect)
+    else:
+        from radrv.services.access import secured_router
+
+        if connect:
+            raise RadrvError("a secured router connects to no other (its rules would not cover theirs)")
+        router = secured_router(Path(secure), listen)
 
     def start() -> None:
         router.open()

@@ -143,6 +143,21 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         "session, and may only do its own part of the key table (docs/security.md)")
 
 
+def open_router(listen: Sequence[str], credentials: Path | None) -> Any:
+    """The session's router, open: plain, or secured with credentials made anew in ``credentials``
+    for this session (its certificate also names the hosts it listens on)."""
+    from radrv.runtime.router import Router
+
+    if credentials is None:
+        return Router(listen).open()
+    from radrv.runtime.identity import DEFAULT_HOSTS, endpoint_host
+    from radrv.services.access import issue_credentials, secured_router
+
+    hosts = dict.fromkeys([*DEFAULT_HOSTS, *(endpoint_host(client_endpoint(e)) for e in listen)])
+    issue_credentials(credentials, list(hosts), replace=True)
+    return secured_router(credentials, listen).open()
+
+
 def client_endpoint(listen: str) -> str:
     """Where children connect for a router listening on ``listen`` (0.0.0.0 means loopback too)."""
     return listen.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]")
@@ -152,7 +167,6 @@ def run(args: argparse.Namespace) -> int:
     from radrv.errors import RadrvError
     from radrv.runtime import keys
     from radrv.runtime.config import load_config
-    from radrv.runtime.router import Router
     from radrv.runtime.service import Log
     from radrv.runtime.supervise import serve_until_signal
 
@@ -164,6 +178,10 @@ def run(args: argparse.Namespace) -> int:
     state_dir = args.state_dir or tempfile.mkdtemp(prefix="radrv-up-state-")
     Path(state_dir).mkdir(parents=True, exist_ok=True)
     credentials = Path(state_dir) / "credentials" if args.secure else None
+    if credentials is not None:
+        from radrv.runtime.identity import tls_endpoint
+
+        listen = [tls_endpoint(e) for e in listen]
     launch = Launch(connect=client_endpoint(listen[0]), config=args.config, scenario=args.scenario,
                     speedup=args.speedup, seed=args.seed, state_dir=state_dir,
                     credentials_dir=None if credentials is None else str(credentials))
@@ -172,13 +190,7 @@ def run(args: argparse.Namespace) -> int:
     if log_dir:
         log_dir.mkdir(parents=True, exist_ok=True)
     try:
-        if credentials is None:
-            router = Router(listen).open()
-        else:
-            from radrv.services.access import access_control, write_credentials
-
-            write_credentials(credentials)  # new ones each session, removed with the state directory
-            router = Router(listen, users=credentials / "users.txt", access=access_control()).open()
+        router = open_router(listen, credentials)
     except ConnectionError as err:
         raise RadrvError(str(err)) from err
     supervisor = Supervisor(log, log_dir)

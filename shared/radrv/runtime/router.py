@@ -6,10 +6,8 @@ any Zenoh tool connected to it can watch ``rad/**``.
 
 from __future__ import annotations
 
-import json
 import socket
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 from radrv.runtime.service import DEFAULT_ENDPOINT, zenoh_config, zenoh_reason
@@ -19,22 +17,18 @@ class Router:
     """A router session; use as a context manager or ``open()`` / ``close()``."""
 
     def __init__(self, listen: Sequence[str] = (DEFAULT_ENDPOINT,), connect: Sequence[str] = (), *,
-                 users: Path | None = None, access: Mapping[str, Any] | None = None) -> None:
-        """``users``: a ``user:password`` file every session must authenticate against;
-        ``access``: Zenoh's ``access_control`` section (``radrv.services.access``)."""
+                 settings: Mapping[str, Any] | None = None) -> None:
+        """``settings``: more configuration entries (path: value), e.g. a secured router's
+        (``radrv.runtime.identity.router_settings``)."""
         self.listen = list(listen) or [DEFAULT_ENDPOINT]
         self.connect = list(connect)
-        self.users, self.access = users, access
+        self.settings = dict(settings or {})
         self.session: Any = None
 
     def open(self) -> Router:
         import zenoh
 
-        conf = zenoh_config("router", self.connect, self.listen)
-        if self.users is not None:
-            conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(self.users)))
-        if self.access is not None:
-            conf.insert_json5("access_control", json.dumps(self.access))
+        conf = zenoh_config("router", self.connect, self.listen, self.settings)
         try:
             self.session = zenoh.open(conf)
         except zenoh.ZError as err:
@@ -52,7 +46,6 @@ class Router:
 
     def __exit__(self, *_exc: object) -> None:
         self.close()
-
 
 
 def free_tcp_endpoint(host: str = "127.0.0.1") -> str:

@@ -25,7 +25,7 @@ import sys
 import threading
 import time
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -34,6 +34,7 @@ import msgspec
 
 from radrv.errors import RadrvError
 from radrv.runtime import keys
+from radrv.runtime.identity import Identity, check_tls_endpoints
 from radrv.runtime.messages import (
     ENCODING,
     HEARTBEAT_S,
@@ -86,10 +87,10 @@ class Log:
 
 
 def zenoh_config(mode: str, connect: Sequence[str] = (), listen: Sequence[str] = (),
-                 credentials: tuple[str, str] | None = None) -> Any:
+                 settings: Mapping[str, Any] | None = None) -> Any:
     """A Zenoh config with explicit endpoints, multicast scouting off (docker drops multicast) and
-    the short lease that makes a hang visible; ``credentials`` (user, password) to authenticate to
-    a router that asks for them."""
+    the short lease that makes a hang visible; ``settings``: more entries (path: value), e.g. an
+    identity's (``radrv.runtime.identity``)."""
     import zenoh
 
     conf = zenoh.Config()
@@ -101,9 +102,8 @@ def zenoh_config(mode: str, connect: Sequence[str] = (), listen: Sequence[str] =
         conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     if listen:
         conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    if credentials is not None:
-        conf.insert_json5("transport/auth/usrpwd/user", json.dumps(credentials[0]))
-        conf.insert_json5("transport/auth/usrpwd/password", json.dumps(credentials[1]))
+    for path, value in (settings or {}).items():
+        conf.insert_json5(path, json.dumps(value))
     return conf
 
 
@@ -115,27 +115,20 @@ def zenoh_reason(err: Exception) -> str:
     return _RUST_PLACE.sub("", str(err)).strip()
 
 
-def read_credentials(path: str | Path | None) -> tuple[str, str] | None:
-    """(user, password) from a ``user:password`` file (``radrv.services.access`` writes them);
-    ``None`` without one."""
-    if path is None:
-        return None
-    try:
-        user, sep, password = Path(path).read_text().strip().partition(":")
-    except OSError as err:
-        raise RadrvError(f"cannot read credentials {path}: {err.strerror}") from None
-    if not (sep and user and password):
-        raise RadrvError(f"{path}: not a credentials file (one line user:password)")
-    return user, password
-
-
 def open_session(mode: str, connect: Sequence[str], listen: Sequence[str],
-                 credentials: tuple[str, str] | None = None) -> Any:
-    """A Zenoh session; a failure is one ConnectionError saying what was tried, without Rust places."""
+                 identity: Identity | None = None) -> Any:
+    """A Zenoh session; a failure is one ConnectionError saying what was tried, without Rust places.
+    With an ``identity`` it is a TLS client of a secured router: a peer (``listen``) would take
+    sessions the router's rules never see."""
     import zenoh
 
+    if identity is not None:
+        if listen:
+            raise RadrvError(f"{identity.user}: a secured session is a client of the router; listening "
+                             f"on {', '.join(listen)} would let peers in outside its rules")
+        check_tls_endpoints(connect, identity.user)
     try:
-        return zenoh.open(zenoh_config(mode, connect, listen, credentials))
+        return zenoh.open(zenoh_config(mode, connect, listen, identity and identity.settings()))
     except zenoh.ZError as err:
         raise ConnectionError(f"cannot open a Zenoh session ({mode}, connect {list(connect)}, "
                               f"listen {list(listen)}): {zenoh_reason(err)}") from err
@@ -232,7 +225,7 @@ class ServiceRunner:
         log: Log | None = None,
         state_file: Path | None = None,
         skew_s: tuple[float, float] | None = None,
-        credentials: tuple[str, str] | None = None,
+        identity: Identity | None = None,
     ) -> None:
         self.processor = processor
         self.robot = keys.check_robot_id(robot)
@@ -246,7 +239,7 @@ class ServiceRunner:
         self.counters = Counters()
         self.state_file = state_file
         self._skew_s = skew_s
-        self.credentials = credentials  # (user, password) for a router that asks (radrv up --secure)
+        self.identity = identity  # to authenticate to a secured router (radrv up --secure)
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self._publishers: dict[str, Any] = {}
         self._declared: list[Any] = []
@@ -292,7 +285,7 @@ class ServiceRunner:
         for topic in self.processor.inputs:
             if topic not in TOPIC_TYPES:
                 raise ValueError(f"{name}: input {topic} is not a topic of the wire contract")
-        self._session = open_session(self.mode, self.connect, self.listen, self.credentials)
+        self._session = open_session(self.mode, self.connect, self.listen, self.identity)
         token = keys.alive(self.robot, name)
         if live_tokens(self._session, token, timeout_s=0.5):
             self._session.close()
