@@ -96,6 +96,8 @@ def run(name: str, fuzz: random.Random | None) -> tuple[list[bytes], ServiceRunn
     assert len(inputs) > 10, name
     for i, (key, payload, stamp) in enumerate(inputs):
         clock.now = stamp
+        if proc.tick_period_s is not None:  # the controller: its world runs up to the input
+            outputs += [encode(m) for _, m in proc.tick(stamp)]
         outputs += [encode(m) for _, m in runner.handle_payload(key, payload)]
         for _ in range((FUZZ // len(inputs) + (i < FUZZ % len(inputs))) if fuzz else 0):
             bad_key = fuzz.choice([keys.key("r1", t) for t in proc.inputs])
@@ -112,3 +114,72 @@ def test_malformed_samples_on_every_input_key_are_refused_and_change_nothing(nam
     assert sum(runner.counters.rejected.values()) == sent  # every one refused, before the logic
     assert runner.counters.errors == 0
     assert fuzzed == clean and clean, f"{name}: the valid samples' outputs changed"
+
+
+EXTREMES = 300  # samples with extreme values per service
+EXTREME_FLOATS = (1e300, -1e300, 0.0, -0.0, 5e-324, 1.7976931348623157e308, -1.0)
+EXTREME_INTS = (0, -1, 2**63 - 1, -(2**63))
+
+
+def extreme(payload: bytes, rng: random.Random) -> bytes:
+    """The sample with one to three of its numbers or strings at an extreme a schema may still
+    accept (forces of 10^300, the largest int64, the smallest float, empty or long strings); its
+    stamp, version and robot kept."""
+    data = msgspec.json.decode(payload)
+
+    def change(value: Any) -> Any:
+        if isinstance(value, bool):
+            return not value
+        if isinstance(value, float):
+            return rng.choice(EXTREME_FLOATS)
+        if isinstance(value, int):
+            return rng.choice(EXTREME_INTS)
+        if isinstance(value, str):
+            return rng.choice(["", "é" * 4000, "x" * 200])
+        if isinstance(value, list):
+            return [change(v) for v in value] if value and rng.random() < 0.5 else value * rng.choice([0, 50])
+        if isinstance(value, dict):
+            return {k: change(v) if rng.random() < 0.5 else v for k, v in value.items()}
+        return value
+
+    fields = [f for f in sorted(data) if f not in ("stamp_ns", "v", "robot")]
+    for field in rng.sample(fields, min(len(fields), rng.randint(1, 3))):
+        data[field] = change(data[field])
+    return msgspec.json.encode(data)
+
+
+@pytest.mark.parametrize("name", SERVICES)
+def test_extreme_values_the_schema_accepts_neither_crash_nor_stop_a_service(name: str) -> None:
+    """300 samples with extreme values between the recorded ones: each is refused, or handled
+    into outputs that are themselves valid wire messages (finite numbers: they decode again);
+    the logic never raises; every valid sample after them is still handled; and nothing the
+    controller or the adapter says leaves the controller's envelope."""
+    from radrv.runtime.messages import TOPIC_TYPES, Command, ControllerState, decode
+
+    proc = processor(name)
+    clock = FollowingClock()
+    runner = ServiceRunner(proc, "r1", clock=clock, log=Log(name, "r1", io.StringIO()), skew_s=(0.5, 10.0))
+    runner.publish = lambda outputs: None  # type: ignore[method-assign]
+    rng = random.Random(f"extreme-{name}")
+    sim = load_config(None).simulation
+    inputs = recorded_inputs(proc)
+    sent = 0
+    for i, (key, payload, stamp) in enumerate(inputs):
+        clock.now = stamp
+        if proc.tick_period_s is not None:
+            proc.tick(stamp)
+        extremes = EXTREMES // len(inputs) + (i < EXTREMES % len(inputs))
+        for sample in (payload, *(extreme(payload, rng) for _ in range(extremes))):
+            sent += sample is not payload
+            handled = sum(runner.counters.handled.values())
+            outputs = runner.handle_payload(key, sample)
+            if sample is payload:
+                assert sum(runner.counters.handled.values()) == handled + 1, f"{name}: a valid sample refused"
+            for topic, msg in outputs:
+                again = decode(encode(msg), TOPIC_TYPES[topic])  # finite, within the schema
+                if isinstance(again, ControllerState | Command):
+                    assert again.speed_scale <= sim.max_speed_scale, again
+                    assert again.force_limit_n <= sim.nominal_force_limit_n, again
+    counted = runner.counters
+    assert sent == EXTREMES and counted.errors == 0, (name, counted.errors)
+    assert sum(counted.handled.values()) + sum(counted.rejected.values()) == len(inputs) + sent

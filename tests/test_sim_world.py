@@ -13,7 +13,7 @@ import pytest
 from radrv.errors import RadrvError
 from radrv.runtime import keys
 from radrv.runtime.config import ModelSection, SimulationSection
-from radrv.runtime.messages import Command, ControllerState, Wrench, encode
+from radrv.runtime.messages import Command, ControllerState, Wrench, decode, encode
 from radrv.services.controller.lowlevel import SimulatedController
 from radrv.services.controller.scenario import SHIPPED, Scenario, Truth, load_scenario, model_params
 from radrv.services.controller.world import DressingWorld
@@ -160,13 +160,14 @@ def test_mitigation_command_is_executed_and_hri_answers_come_from_the_user() -> 
     assert said[0] == "help_given" and ctl.records[0].hri_requests >= 1
 
 
-def test_a_command_that_stops_the_robot_is_rejected() -> None:
-    ctl = controller(scenario(), seed=1)
-    ctl.tick(0)
-    bad = Command(robot="r1", stamp_ns=0, seq=1, action="continue", speed_scale=0.0, force_limit_n=30.0,
-                  valid_for_s=1.0, reason="")
-    with pytest.raises(ValueError, match="speed_scale"):
-        ctl.handle(keys.COMMAND, bad)
+def test_a_command_that_stops_the_robot_where_it_stands_is_refused_on_the_wire() -> None:
+    """Speed or force limit 0 would freeze the robot mid-motion (abort is the way to stop): the
+    schema refuses them, naming the field."""
+    for field in ("speed_scale", "force_limit_n", "valid_for_s"):
+        bad = Command(robot="r1", stamp_ns=0, seq=1, action="continue", speed_scale=1.0, force_limit_n=30.0,
+                      valid_for_s=1.0, reason="")
+        with pytest.raises(msgspec.ValidationError, match=rf"\$\.{field}"):
+            decode(encode(msgspec.structs.replace(bad, **{field: 0.0})), Command)
 
 
 def test_a_rogue_command_never_takes_the_controller_outside_its_envelope() -> None:

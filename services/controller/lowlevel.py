@@ -393,8 +393,6 @@ class SimulatedController(Processor):
     def handle(self, topic: Topic, msg: Message) -> list[Output]:
         if not isinstance(msg, Command):
             raise ValueError(f"controller: unexpected message on {'/'.join(topic)}")
-        if not (msg.speed_scale > 0 and msg.force_limit_n > 0):
-            raise ValueError("speed_scale and force_limit_n must be positive")
         self._out = []
         self.command, self.envelope = self._within_envelope(msg)
         self._expiry_ns = self.now_ns + round(self.command.valid_for_s * 1e9)  # own clock, from arrival

@@ -18,6 +18,7 @@ ENCODING = "application/json"
 # (Constructing a Struct does not check them; producers are trusted, the wire is not.)
 NonNegInt = Annotated[int, msgspec.Meta(ge=0)]
 NonNeg = Annotated[float, msgspec.Meta(ge=0)]
+Positive = Annotated[float, msgspec.Meta(gt=0)]
 Probability = Annotated[float, msgspec.Meta(ge=0, le=1)]
 StateIndex = NonNegInt  # an abstract state: the model instance says which exist (runtime/instance.py)
 Stamp = Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)]  # nanoseconds; MCAP times are 64-bit
@@ -26,6 +27,10 @@ RobotId = Annotated[str, msgspec.Meta(min_length=1, max_length=64)]
 Name = Annotated[str, msgspec.Meta(max_length=200)]  # identifiers: kinds, names, keys
 Text = Annotated[str, msgspec.Meta(max_length=4000)]  # what people read: reasons, utterances
 MAX_PAYLOAD = 64 * 1024  # bytes of one message on the wire (the largest radrv sends: ~3 KB)
+# newtons or newton-metres: a force/torque sensor saturates far below; beyond, a sample is a fault
+# (and 1e300 squared is no longer a number)
+MAX_WRENCH = 1e6
+WrenchComponent = Annotated[float, msgspec.Meta(ge=-MAX_WRENCH, le=MAX_WRENCH)]
 
 
 class Message(msgspec.Struct, kw_only=True, frozen=True):
@@ -35,9 +40,9 @@ class Message(msgspec.Struct, kw_only=True, frozen=True):
 
 
 class Vector3(msgspec.Struct, frozen=True):
-    x: float
-    y: float
-    z: float
+    x: WrenchComponent
+    y: WrenchComponent
+    z: WrenchComponent
 
 
 class Wrench(Message, kw_only=True, frozen=True):
@@ -184,9 +189,9 @@ class Command(Message, kw_only=True, frozen=True):
 
     seq: NonNegInt
     action: CommandAction
-    speed_scale: NonNeg
-    force_limit_n: NonNeg
-    valid_for_s: Annotated[float, msgspec.Meta(gt=0)]  # stale after this: the controller goes compliant
+    speed_scale: Positive  # 0 would stop the robot where it stands: abort is the way to stop
+    force_limit_n: Positive
+    valid_for_s: Positive  # stale after this: the controller goes compliant
     reason: Text  # human readable: names the property, its value and bound
     property: Name = ""
     value: float | None = None
