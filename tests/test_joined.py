@@ -165,3 +165,27 @@ def test_a_recording_across_a_killed_estimator_reproduces_exactly(tmp_path: Path
     assert _without(out, tmp_path / "unheard.mcap", keys.DEPENDENCY) >= 2
     with redirect_stdout(io.StringIO()):
         assert main(["replay", str(tmp_path / "unheard.mcap"), "--check"]) == 1
+
+
+def test_a_recorded_state_that_does_not_restore_is_said_not_hidden(tmp_path: Path) -> None:
+    """A damaged snapshot: the check goes on from a fresh start for that service and says which
+    state would not restore and why (it used to count as no state at all, silently)."""
+    good, broken = tmp_path / "joined.mcap", tmp_path / "broken.mcap"
+    _joined_session(good, join=400, state_at=430, steps=1500, states=True)
+    with Recording(good) as rec:
+        writer = SessionWriter(str(broken))
+        writer.add_metadata(rec.metadata())
+        for _s, channel, message in rec.messages():
+            data = message.data
+            if channel.topic == keys.state("r1", "estimator"):
+                state = msgspec.json.decode(data)
+                data = msgspec.json.encode({**state, "snapshot": {"garbage": 1}})
+            writer.write(channel.topic, data, message.log_time, message.publish_time)
+        writer.close()
+    out = check_file(broken, Pipeline.for_recording)
+    assert [u.split(" (")[0] for u in out.unrestored] == ["estimator[r1]"]
+    assert "estimator[r1]" not in out.restored and len(out.restored) == len(PIPELINE) - 1
+    text = io.StringIO()
+    with redirect_stdout(text):
+        main(["replay", str(broken), "--check"])
+    assert "note: the state recorded for estimator[r1] (no " in text.getvalue()

@@ -46,6 +46,7 @@ from radrv.runtime import keys
 from radrv.runtime.config import Config
 from radrv.runtime.messages import TOPIC_TYPES, DependencyChange, Message, decode
 from radrv.runtime.processor import Job, Output, Processor, Topic
+from radrv.runtime.service import excerpt
 
 INPUT_TOPICS: tuple[Topic, ...] = (keys.WRENCH, keys.TRAJECTORY, keys.UTTERANCE, keys.CONTROLLER_STATE)
 
@@ -93,6 +94,7 @@ class Outcome:
     ticks: int = 0  # recorded outputs explained by a tick
     trailing: int = 0  # outputs the logic makes from the last inputs, after the recording stops
     joined: list[str] = field(default_factory=list)  # running when the recording began, state unknown
+    unrestored: list[str] = field(default_factory=list)  # a recorded state that would not restore, and why
     restored: list[str] = field(default_factory=list)  # lives started from a recorded state
     carried: int = 0  # recorded outputs a restored service had made before its state was taken
     dependencies: int = 0  # watched services' losses and returns handed to the watchers
@@ -276,7 +278,7 @@ class Checker:
             restored = self._restored(robot, service, life)
             if restored is not None:
                 svc = services[service] = restored
-            elif token.before and not svc.was_alive:
+            elif token.before and not svc.was_alive and (robot, service, life) not in self.starts:
                 self.outcome.joined.append(f"{service}[{robot}]")
             elif not svc.alive and svc.was_alive:  # a restart: a new process, fresh state
                 svc = services[service] = _Service(self.composer.processor(service, robot))
@@ -291,7 +293,9 @@ class Checker:
         proc = self.composer.processor(service, robot)
         try:
             proc.restore(start.state.snapshot)
-        except (KeyError, ValueError, TypeError):
+        except (KeyError, ValueError, TypeError) as err:
+            why = f"no {err}" if isinstance(err, KeyError) else str(err)
+            self.outcome.unrestored.append(f"{service}[{robot}] ({excerpt(why)})")
             return None
         self.outcome.restored.append(f"{service}[{robot}]")
         return _Service(proc, start)
@@ -456,6 +460,9 @@ def check_recording(path: str | Path, compose: Compose, override: str | Path | N
     if out.joined:
         print(f"note: {', '.join(out.joined)} ran before the recording started, with no state recorded: "
               f"state from messages the file does not hold may show as differences")
+    if out.unrestored:
+        print(f"note: the state recorded for {'; '.join(out.unrestored)} does not restore: checked from a "
+              f"fresh start, so state from messages the file does not hold may show as differences")
     if out.difference is not None:
         print(out.difference.describe())
         print(f"after {summary}")
