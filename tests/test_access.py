@@ -182,8 +182,10 @@ def secure_up(tmp_path: Path, *args: str) -> Iterator[tuple[Any, str]]:
 
 def test_up_secure_runs_the_loop_with_every_service_held_to_its_part(tmp_path: Path) -> None:
     """``radrv up --secure``: the whole loop runs under the generated rules (estimates, verdicts and
-    commands flow, the controller takes the adapter's commands); a stranger cannot connect."""
-    from radrv.runtime.messages import ControllerState, decode
+    commands flow, the controller takes the adapter's commands) and only those: a rogue with the
+    observer's identity commanding it for 12 s is never obeyed nor even heard; a stranger cannot
+    connect."""
+    from radrv.runtime.messages import Command, ControllerState, decode, encode
 
     # paper-guard: the robot goes to nominal speed, so the controller's state changes with commands
     with secure_up(tmp_path, "--config", "paper-guard") as (session, endpoint):
@@ -191,11 +193,21 @@ def test_up_secure_runs_the_loop_with_every_service_held_to_its_part(tmp_path: P
         subs = [session.declare_subscriber(keys.key("r1", t), lambda s: heard.setdefault(
             str(s.key_expr), []).append(s.payload.to_bytes())) for t in
                 (keys.ESTIMATE, keys.VERDICT, keys.COMMAND, keys.CONTROLLER_STATE)]
-        time.sleep(12.0)
+        # a rogue with the observer's identity commands the real controller, again and again
+        rogue = open_session("client", [endpoint], [],
+                             read_identity(tmp_path / "state" / "credentials" / "observer.credentials"))
+        for i in range(40):
+            rogue.put(keys.key("r1", keys.COMMAND), encode(Command(
+                robot="r1", stamp_ns=time.time_ns(), seq=999_999, action="continue", speed_scale=1.5,
+                force_limit_n=1e6, valid_for_s=3.0, reason="rogue")))
+            time.sleep(0.3 if i < 39 else 0.0)
+        rogue.close()
         for topic in (keys.ESTIMATE, keys.VERDICT, keys.COMMAND):
             assert heard.get(keys.key("r1", topic)), f"nothing on {topic}"
         states = [decode(p, ControllerState) for p in heard.get(keys.key("r1", keys.CONTROLLER_STATE), [])]
         assert any(s.command_seq >= 0 for s in states), "the controller never took a command"
+        assert all(s.command_seq != 999_999 for s in states), "the controller took the rogue's command"
+        assert all(decode(p, Command).seq != 999_999 for p in heard[keys.key("r1", keys.COMMAND)])
         with pytest.raises(zenoh.ZError):
             zenoh.open(zenoh_config("client", [endpoint]))
         with pytest.raises(zenoh.ZError):
