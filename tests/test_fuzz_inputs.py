@@ -5,7 +5,9 @@ logic makes of the valid samples around them is exactly what it makes without th
 from __future__ import annotations
 
 import io
+import itertools
 import random
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -148,9 +150,21 @@ def extreme(payload: bytes, rng: random.Random) -> bytes:
     return msgspec.json.encode(data)
 
 
+def first_of_each_key(proc: Processor) -> dict[str, bytes]:
+    """The first recorded message on each of the service's input keys."""
+    wanted = {keys.key("r1", t) for t in proc.inputs}
+    first: dict[str, bytes] = {}
+    with Recording(SESSION) as rec:
+        for _s, channel, message in rec.messages(topics=sorted(wanted)):
+            first.setdefault(channel.topic, message.data)
+    assert set(first) == wanted, wanted - set(first)
+    return first
+
+
 @pytest.mark.parametrize("name", SERVICES)
 def test_extreme_values_the_schema_accepts_neither_crash_nor_stop_a_service(name: str) -> None:
-    """300 samples with extreme values between the recorded ones: each is refused, or handled
+    """300 samples with extreme values between the recorded ones, on every input key in turn
+    (made from the key's first recorded message): each is refused, or handled
     into outputs that are themselves valid wire messages (finite numbers: they decode again);
     the logic never raises; every valid sample after them is still handled; and nothing the
     controller or the adapter says leaves the controller's envelope."""
@@ -163,16 +177,22 @@ def test_extreme_values_the_schema_accepts_neither_crash_nor_stop_a_service(name
     rng = random.Random(f"extreme-{name}")
     sim = load_config(None).simulation
     inputs = recorded_inputs(proc)
-    sent = 0
+    models = first_of_each_key(proc)
+    cycle = itertools.cycle(sorted(models))
+    sent: Counter[str] = Counter()
     for i, (key, payload, stamp) in enumerate(inputs):
         clock.now = stamp
         if proc.tick_period_s is not None:
             proc.tick(stamp)
         extremes = EXTREMES // len(inputs) + (i < EXTREMES % len(inputs))
-        for sample in (payload, *(extreme(payload, rng) for _ in range(extremes))):
-            sent += sample is not payload
+        samples = [(key, payload)]
+        for k in itertools.islice(cycle, extremes):  # every input key in turn, stamped now
+            samples.append((k, extreme(msgspec.json.encode({**msgspec.json.decode(models[k]),
+                                                            "stamp_ns": stamp}), rng)))
+            sent[k] += 1
+        for k, sample in samples:
             handled = sum(runner.counters.handled.values())
-            outputs = runner.handle_payload(key, sample)
+            outputs = runner.handle_payload(k, sample)
             if sample is payload:
                 assert sum(runner.counters.handled.values()) == handled + 1, f"{name}: a valid sample refused"
             for topic, msg in outputs:
@@ -181,5 +201,6 @@ def test_extreme_values_the_schema_accepts_neither_crash_nor_stop_a_service(name
                     assert again.speed_scale <= sim.max_speed_scale, again
                     assert again.force_limit_n <= sim.nominal_force_limit_n, again
     counted = runner.counters
-    assert sent == EXTREMES and counted.errors == 0, (name, counted.errors)
-    assert sum(counted.handled.values()) + sum(counted.rejected.values()) == len(inputs) + sent
+    assert sum(sent.values()) == EXTREMES and set(sent) == {keys.key("r1", t) for t in proc.inputs}
+    assert counted.errors == 0, (name, counted.errors)
+    assert sum(counted.handled.values()) + sum(counted.rejected.values()) == len(inputs) + EXTREMES
