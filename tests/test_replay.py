@@ -96,8 +96,8 @@ def test_key_matching_agrees_with_zenoh(pattern: str) -> None:
 
 # -- ROS 2 bags ------------------------------------------------------------------------------------
 
-MAP = ('"/ft_sensor/wrench" = {key = "sensor/wrench", type = "geometry_msgs/msg/WrenchStamped"}\n'
-       '"/chatbot/text" = {key = "sensor/utterance", type = "std_msgs/msg/String"}\n')
+MAP = ('[in]\n"ft_sensor/wrench" = {key = "sensor/wrench", type = "geometry_msgs/msg/WrenchStamped"}\n'
+       '"chatbot/text" = {key = "sensor/utterance", type = "std_msgs/msg/String"}\n')
 
 
 def make_ros2_bag(path: Path) -> None:
@@ -136,12 +136,13 @@ def make_ros2_bag(path: Path) -> None:
 
 def test_ros2_bag_becomes_wrench_and_utterance_messages(tmp_path: Path) -> None:
     pytest.importorskip("rosbags", reason="rosbags decodes CDR without ROS")
-    from radrv.record.ros2 import RosSource, load_mapping
+    from radrv.record.ros2 import RosSource
+    from radrv.ros2.topics import load_topic_map
 
     bag = tmp_path / "bag.mcap"
     make_ros2_bag(bag)
     (tmp_path / "map.toml").write_text(MAP)
-    src = RosSource(bag, load_mapping(tmp_path / "map.toml"), "r3")
+    src = RosSource(bag, *load_topic_map(tmp_path / "map.toml"), "r3")
     items = list(src.items())
     assert [i.log_time_ns for i in items] == sorted(i.log_time_ns for i in items)
     wrenches = [decode(i.payload, Wrench) for i in items if i.key == keys.key("r3", keys.WRENCH)]
@@ -155,30 +156,45 @@ def test_ros2_bag_becomes_wrench_and_utterance_messages(tmp_path: Path) -> None:
     assert src.skipped == {"/tf": 1}
 
 
+WRENCH_IN = 'key = "sensor/wrench", type = "geometry_msgs/msg/Wrench"'
+SPEED_OUT = 'key = "adapter/command", type = "std_msgs/msg/Float64"'
+
+
 @pytest.mark.parametrize(("text", "message"), [
-    ('"/a" = {key = "sensor/nope", type = "std_msgs/msg/String"}\n', "not a radrv topic"),
-    ('"/a" = {key = "sensor/wrench", type = "std_msgs/msg/String"}\n', "converts to Utterance"),
-    ('"/a" = {key = "sensor/wrench", type = "sensor_msgs/msg/Image"}\n', "no conversion"),
-    ('\n"/a" = {key = "sensor/wrench"}\n', "map.toml:2:2"),
+    ('[in]\n"a" = {key = "sensor/nope", type = "std_msgs/msg/String"}\n',
+     r"map.toml:2:2: a: key .* not a radrv topic"),
+    ('[in]\na = {key = "sensor/wrench", type = "std_msgs/msg/String"}\n',
+     "no conversion between std_msgs/msg/String and Wrench"),
+    ('[in]\na = {key = "sensor/wrench", type = "sensor_msgs/msg/Imagex"}\n', "unknown ROS 2 type"),
+    ('[in]\n\n"a" = {key = "sensor/wrench"}\n', "map.toml:3:2"),
+    (f'[in]\n"/a" = {{{WRENCH_IN}}}\n', "relative to the namespace"),
+    (f'[in]\n"rad/a" = {{{WRENCH_IN}}}\n', "none under /rad"),
+    (f'[out]\nx = {{{SPEED_OUT}}}\n', "field = one of"),
+    (f'[out]\nx = {{{SPEED_OUT}, field = "nope"}}\n', "field = one of"),
+    (f'[in]\nx = {{{WRENCH_IN}, qos = "fast"}}\n', "qos 'fast'"),
+    ('[prompt]\ntopic = "p"\n', r"map.toml:1:1: \[prompt\]: expected topic and text"),
+    ('[inn]\n', "unknown table 'inn'"),
+    ('msg_dirs = ["nowhere"]\n', "nowhere: no .msg files"),
 ])
 def test_bad_topic_maps_are_reported_with_their_place(tmp_path: Path, text: str, message: str) -> None:
-    from radrv.record.ros2 import load_mapping
+    from radrv.ros2.topics import load_topic_map
 
     (tmp_path / "map.toml").write_text(text)
     with pytest.raises(RadrvError, match=message):
-        load_mapping(tmp_path / "map.toml")
+        load_topic_map(tmp_path / "map.toml")
 
 
 def test_type_mismatch_between_bag_and_map_is_an_error(tmp_path: Path) -> None:
     pytest.importorskip("rosbags", reason="rosbags decodes CDR without ROS")
-    from radrv.record.ros2 import RosSource, load_mapping
+    from radrv.record.ros2 import RosSource
+    from radrv.ros2.topics import load_topic_map
 
     bag = tmp_path / "bag.mcap"
     make_ros2_bag(bag)
-    (tmp_path / "map.toml").write_text('"/chatbot/text" = {key = "sensor/wrench", type = '
+    (tmp_path / "map.toml").write_text('[in]\n"chatbot/text" = {key = "sensor/wrench", type = '
                                        '"geometry_msgs/msg/WrenchStamped"}\n')
     with pytest.raises(RadrvError, match="holds std_msgs/msg/String"):
-        RosSource(bag, load_mapping(tmp_path / "map.toml"), "r1")
+        RosSource(bag, *load_topic_map(tmp_path / "map.toml"), "r1")
 
 
 def test_msgspec_is_the_json_of_the_wire() -> None:

@@ -37,7 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         help="play as robot ID: rewrites the key's robot chunk and the messages' robot field "
                         "(for ROS 2 bags: the robot to publish for, default r1)")
     parser.add_argument("--topic-map", metavar="FILE.toml",
-                        help="ROS 2 topic -> radrv key and type, for ROS 2 bags (ros2msg/cdr)")
+                        help="the ROS 2 topic map for a ROS 2 bag (ros2msg/cdr): its [in] routes "
+                        "(default: the bridge's shipped map)")
     parser.add_argument("--delay", type=float, default=0.5, metavar="S",
                         help="wait S seconds after connecting, so the router learns the subscribers first")
     parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
@@ -83,15 +84,15 @@ def _source(args: argparse.Namespace) -> tuple[Source, int, Counter[str] | None]
     from radrv.errors import RadrvError
     from radrv.record import replay
     from radrv.record.reader import Recording
-    from radrv.record.ros2 import RosSource, is_ros2_bag, load_mapping
+    from radrv.record.ros2 import RosSource, is_ros2_bag
+    from radrv.ros2.topics import load_topic_map
 
     with Recording(args.file) as rec:
         ros = is_ros2_bag(rec)
     if ros:
-        if not args.topic_map:
-            raise RadrvError(f"{args.file} is a ROS 2 bag (ros2msg schemas): give --topic-map FILE.toml")
+        topic_map, types = load_topic_map(args.topic_map)
         try:
-            src = RosSource(args.file, load_mapping(args.topic_map), args.robot or "r1")
+            src = RosSource(args.file, topic_map, types, args.robot or "r1")
         except ValueError as err:
             raise RadrvError(str(err)) from err
         return src.items, src.origin_ns, src.skipped
