@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from radrv.runtime.messages import Message
@@ -19,6 +20,16 @@ from radrv.runtime.messages import Message
 Topic = tuple[str, str]
 Output = tuple[Topic, Message]
 Job = Callable[[], list[Output]]
+
+
+@dataclass(frozen=True)
+class RawSample:
+    """A sample on a key outside radrv's own (a ROS 2 robot's topic): bytes in a foreign format."""
+
+    key: str
+    payload: bytes
+    attachment: bytes | None = None
+    reliable: bool = True  # best effort for sensor streams, which drop rather than wait
 
 
 class Processor:
@@ -35,6 +46,12 @@ class Processor:
       whose state is worth keeping across a restart, the estimator) the way back from it.
     - ``close()``: called once when the driver stops, after the last input; e.g. the verifier
       releases its confidence process.
+    - ``raw_inputs``/``handle_raw()``, ``raw_outputs()``, ``tokens()``: for a processor that speaks a
+      foreign wire format on keys outside radrv's (the ROS 2 bridge): the key expressions it
+      subscribes to as they are, what it makes of one sample (a ``ValueError`` refuses it, counted
+      and logged with its reason), the foreign samples it has made since the last call (the driver
+      puts them after every call), and the liveliness tokens it holds besides its own (the ROS
+      graph's), given the session's Zenoh id.
     - ``watches``/``dependency()``: services of the same robot the logic depends on, and what it
       does when one is lost or comes back (the adapter goes safe, the controller treats a lost
       adapter as a silent one). The service runner follows their liveliness tokens and, with
@@ -48,6 +65,7 @@ class Processor:
     tick_period_s: float | None = None
     watches: tuple[str, ...] = ()  # services (same robot) whose liveliness it depends on
     stale_after_s: float | None = None  # a watched service is lost after this long without a heartbeat
+    raw_inputs: tuple[str, ...] = ()  # key expressions outside radrv's own, subscribed as they are
 
     def handle(self, topic: Topic, msg: Message) -> list[Output]:
         """React to one input message; return what to publish, in order."""
@@ -55,6 +73,18 @@ class Processor:
 
     def tick(self, now_ns: int) -> list[Output]:
         """Advance time (timeouts, periodic samples); return what to publish."""
+        return []
+
+    def handle_raw(self, key: str, payload: bytes, attachment: bytes | None, now_ns: int) -> list[Output]:
+        """One sample on a raw input, received at ``now_ns``; return what to publish."""
+        raise NotImplementedError
+
+    def raw_outputs(self) -> list[RawSample]:
+        """Foreign samples made since the last call, in order."""
+        return []
+
+    def tokens(self, zid: str) -> list[str]:
+        """Liveliness tokens to hold besides the service's own, for a session with Zenoh id ``zid``."""
         return []
 
     def offload(self) -> list[Job]:

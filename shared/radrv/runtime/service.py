@@ -25,7 +25,7 @@ import sys
 import threading
 import time
 from collections import Counter
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -298,6 +298,8 @@ class ServiceRunner:
         # order matters share a stage, and the whole stage is one subscription.
         for key_expr in keys.subscriptions(self.robot, self.processor.inputs):
             self._declared.append(self._session.declare_subscriber(key_expr, self._on_sample))
+        for key_expr in self.processor.raw_inputs:
+            self._declared.append(self._session.declare_subscriber(key_expr, self._on_raw))
         self._declared.append(self._session.declare_queryable(keys.state(self.robot, name),
                                                               self._on_query))
         liveliness = self._session.liveliness()
@@ -308,6 +310,8 @@ class ServiceRunner:
                 self._declared.append(self._session.declare_subscriber(
                     keys.heartbeat(self.robot, service), self._on_heartbeat(service)))
         self._declared.append(liveliness.declare_token(token))
+        for foreign in self.processor.tokens(str(self._session.info.zid())):
+            self._declared.append(liveliness.declare_token(foreign))
         self._helper = threading.Thread(target=self._run_jobs, name=f"{name}-offload", daemon=True)
         self._helper.start()
         self._worker = threading.Thread(target=self._work, name=f"{name}-worker", daemon=True)
@@ -363,6 +367,13 @@ class ServiceRunner:
     # -- Zenoh threads: enqueue only -------------------------------------------------------------
 
     def _on_sample(self, sample: Any) -> None:
+        self._enqueue("sample", sample, None)
+
+    def _on_raw(self, sample: Any) -> None:
+        attachment = sample.attachment
+        self._enqueue("raw", sample, None if attachment is None else attachment.to_bytes())
+
+    def _enqueue(self, kind: str, sample: Any, attachment: bytes | None) -> None:
         key_expr = str(sample.key_expr)
         with self._received_lock:
             self.counters.received[key_expr] += 1
@@ -370,7 +381,7 @@ class ServiceRunner:
                 self.counters.dropped[key_expr] += 1
                 return
             self._waiting[key_expr] += 1
-        self._queue.put(("sample", key_expr, sample.payload.to_bytes(), time.monotonic_ns()))
+        self._queue.put((kind, key_expr, sample.payload.to_bytes(), time.monotonic_ns(), attachment))
 
     def _on_query(self, query: Any) -> None:
         self._queue.put(("query", query))
@@ -433,11 +444,14 @@ class ServiceRunner:
 
     def _dispatch(self, item: tuple[Any, ...]) -> None:
         kind = item[0]
-        if kind == "sample":
+        if kind in ("sample", "raw"):
             with self._received_lock:
                 self._waiting[item[1]] -= 1
             self._lag_ms = (time.monotonic_ns() - item[3]) / 1e6
-            self.handle_payload(item[1], item[2])
+            if kind == "sample":
+                self.handle_payload(item[1], item[2])
+            else:
+                self.handle_raw_payload(item[1], item[2], item[4])
         elif kind == "beat":
             self._heard(*item[1:])
         elif kind == "done":
@@ -500,9 +514,29 @@ class ServiceRunner:
         if self._skew_s is not None and (skew := self._skewed(msg.stamp_ns)):
             self._reject(key_expr, label, "stamp_ns", skew)
             return []
+        return self._logic(key_expr, label, lambda: self.processor.handle(topic, msg))
+
+    def handle_raw_payload(self, key_expr: str, payload: bytes, attachment: bytes | None) -> list[Output]:
+        """Hand one sample of a raw input (a foreign format) to the processor, which may refuse it
+        (``ValueError``: counted and logged as a rejection, with its reason); returns what was
+        published (for tests)."""
+        self._last_in[key_expr] = payload
+        if len(payload) > MAX_PAYLOAD:
+            self._reject(key_expr, key_expr, "", f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
+            return []
+        return self._logic(key_expr, key_expr, lambda: self.processor.handle_raw(
+            key_expr, payload, attachment, self.clock()), refusals=True)
+
+    def _logic(self, key_expr: str, label: str, call: Callable[[], list[Output]],
+               refusals: bool = False) -> list[Output]:
+        """Run the processor on one input and publish what it makes; it never kills the service.
+        ``refusals``: its ``ValueError`` refuses the input (rejected, with the reason)."""
         try:
-            outputs = self.processor.handle(topic, msg)
+            outputs = call()
         except Exception as err:  # a logic bug (or input it refuses) must not kill the service
+            if refusals and isinstance(err, ValueError):
+                self._reject(key_expr, label, "", str(err))
+                return []
             self.counters.errors += 1
             self._failed[label] += 1
             if _sparse(self._failed[label]):
@@ -628,26 +662,37 @@ class ServiceRunner:
             return
 
     def publish(self, outputs: list[Output]) -> None:
-        if outputs and self.state_file is not None:
+        """Put the processor's outputs, then the foreign samples it made (``raw_outputs``)."""
+        raw = self.processor.raw_outputs()
+        if (outputs or raw) and self.state_file is not None:
             self._save()  # before the outputs leave: a restart never repeats what was published
         for topic, msg in outputs:
             self._send(keys.key(self.robot, topic), msg)
             self.counters.published["/".join(topic)] += 1
+        for sample in raw:
+            self._last_out[sample.key] = sample.payload
+            self._publisher(sample.key, sample.reliable, raw=True).put(sample.payload,
+                                                                        attachment=sample.attachment)
+            self.counters.published[sample.key] += 1
 
     def _send(self, key_expr: str, msg: Message) -> None:
         """Put one message, remembered as the key's last (which the state answer is after)."""
         payload = self._last_out[key_expr] = encode(msg)
         self._publisher(key_expr).put(payload)
 
-    def _publisher(self, key_expr: str) -> Any:
+    def _publisher(self, key_expr: str, reliable: bool = True, raw: bool = False) -> Any:
         pub = self._publishers.get(key_expr)
         if pub is None:
             import zenoh
 
             # BLOCK, not Zenoh's default DROP: a congested link slows the worker down instead of
-            # silently losing samples, and the counters stay exact.
-            pub = self._session.declare_publisher(key_expr, encoding=zenoh.Encoding(ENCODING),
-                                                  congestion_control=zenoh.CongestionControl.BLOCK)
+            # silently losing samples, and the counters stay exact. A foreign best-effort stream (a
+            # ROS sensor topic) drops instead, as ROS does; foreign payloads carry no radrv encoding.
+            congestion = zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP
+            pub = self._session.declare_publisher(
+                key_expr, encoding=zenoh.Encoding.ZENOH_BYTES if raw else zenoh.Encoding(ENCODING),
+                congestion_control=congestion,
+                reliability=zenoh.Reliability.RELIABLE if reliable else zenoh.Reliability.BEST_EFFORT)
             self._publishers[key_expr] = pub
         return pub
 
