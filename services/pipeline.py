@@ -27,8 +27,12 @@ from radrv.runtime.config import Config
 from radrv.runtime.processor import LocalBus, Processor, Topic
 
 if TYPE_CHECKING:
+    from radrv.ros2.codec import RosCodec
+    from radrv.ros2.topics import TopicMap
+    from radrv.ros2.types import RosTypes
     from radrv.runtime.instance import Instance
     from radrv.services.adapter.policy import AdapterLogic
+    from radrv.services.bridge.logic import BridgeLogic
     from radrv.services.controller.lowlevel import EpisodeRecord, SimulatedController
     from radrv.services.controller.scenario import Scenario
     from radrv.services.estimator.bayes import EstimatorLogic
@@ -38,6 +42,7 @@ if TYPE_CHECKING:
 WORLD = "controller"  # the simulated low-level controller and dressing world (a robot bridge on hardware)
 PIPELINE = ("observer", "estimator", "verifier", "adapter")  # each publishes under its own stage name
 SERVICES = (WORLD, *PIPELINE)  # data-flow order, the world first
+BRIDGE = "bridge"  # a ROS 2 robot's topics <-> radrv's keys
 Policy = Literal["adaptive", "fixed", "none"]
 LogFn = Callable[..., None]
 
@@ -60,6 +65,8 @@ class Options:
     scenario: str | Scenario | None = None  # the world's scenario instead of [simulation] scenario
     seed: int | None = None  # the world's seed instead of [simulation] seed
     rate_hz: float | None = None  # force samples per simulated second instead of [simulation]'s
+    ros: bool = False  # the simulated robot speaks ROS 2 ([ros]), through the bridge
+    speedup: float = 1.0  # simulated time per wall time (the bridge's skew bounds are in wall time)
 
 
 class Pipeline:
@@ -85,10 +92,11 @@ class Pipeline:
         return cls(cfg, Options(pinned=pinned or None, conformance=keys.CONFORMANCE in topics))
 
     def processor(self, name: str, robot: str) -> Processor:
-        build = {WORLD: self.controller, "observer": self.observer, "estimator": self.estimator,
-                 "verifier": self.verifier, "adapter": self.adapter}.get(name)
+        world = self.ros_robot if self.options.ros else self.controller
+        build = {WORLD: world, "observer": self.observer, "estimator": self.estimator,
+                 "verifier": self.verifier, "adapter": self.adapter, BRIDGE: self.bridge}.get(name)
         if build is None:
-            raise ValueError(f"no service {name!r} (known: {', '.join(SERVICES)})")
+            raise ValueError(f"no service {name!r} (known: {', '.join((*SERVICES, BRIDGE))})")
         return build(robot)
 
     def closed_loop(self, robot: str, seed: int | None = None, record: bool = False) -> ClosedLoop:
@@ -104,6 +112,42 @@ class Pipeline:
 
         return SimulatedController(robot, self.cfg.simulation, self.cfg.model, scenario=self.scenario,
                                    seed=seed if seed is not None else self.options.seed)
+
+    def ros_robot(self, robot: str) -> Processor:
+        """The simulated robot speaking ROS 2 only, as [ros] says a robot does."""
+        from radrv.services.controller.ros_robot import RosRobot
+
+        try:
+            return RosRobot(self.controller(robot), self.codec("radrv_sim_robot"))
+        except ValueError as err:
+            raise RadrvError(str(err)) from err
+
+    def bridge(self, robot: str) -> BridgeLogic:
+        from radrv.services.bridge.logic import BridgeLogic
+
+        zenoh, scale = self.cfg.zenoh, 1e9 * self.options.speedup
+        return BridgeLogic(robot, self.codec(self.cfg.ros.node),
+                           (round(zenoh.max_ahead_s * scale), round(zenoh.max_behind_s * scale)))
+
+    def codec(self, node: str) -> RosCodec:
+        """The [ros] flavour, namespace and topic map, for one ROS node. rmw_zenoh puts the namespace
+        in the topic names; zenoh-bridge-ros2dds in front of its keys."""
+        from radrv.ros2.codec import RosCodec
+        from radrv.ros2.topics import check_namespace
+        from radrv.ros2.wire import RmwZenoh, Ros2Dds
+
+        ros = self.cfg.ros
+        topic_map, types = self._topic_map
+        namespace = check_namespace(ros.namespace)
+        if ros.flavour == "rmw_zenoh":
+            return RosCodec(topic_map, types, RmwZenoh(types, ros.domain), namespace, node)
+        return RosCodec(topic_map, types, Ros2Dds(types, namespace), "/", node)
+
+    @functools.cached_property
+    def _topic_map(self) -> tuple[TopicMap, RosTypes]:
+        from radrv.ros2.topics import load_topic_map
+
+        return load_topic_map(self.cfg.ros.topic_map or None, self.cfg.ros.distro)
 
     @functools.cached_property
     def scenario(self) -> Scenario:

@@ -2,7 +2,7 @@
 and ``importlib.import_module("...")`` included), goes to its own layer or a lower one.
 
     radrv.errors, radrv.tomlfile  <  radrv.prism, radrv.dtmc  <  radrv.check, radrv.param  <  radrv.runtime,
-    radrv.record  <  the services (radrv.services.<name>)  <  their composition and its in-process
+    radrv.record, radrv.ros2  <  the services (radrv.services.<name>)  <  their composition and its in-process
     drivers (radrv.services.pipeline, .sessions, .calibration)  <  radrv.cli
 
 The services' logic (processors) opens no Zenoh session, reads no clock and starts no thread or
@@ -21,7 +21,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("radrv.errors", "radrv.tomlfile"),
     ("radrv.prism", "radrv.dtmc"),
     ("radrv.check", "radrv.param"),
-    ("radrv.runtime", "radrv.record"),
+    ("radrv.runtime", "radrv.record", "radrv.ros2"),
     ("radrv.services",),
     ("radrv.services.pipeline", "radrv.services.sessions", "radrv.services.calibration"),
     ("radrv.cli",),

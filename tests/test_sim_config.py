@@ -13,6 +13,7 @@ from radrv.runtime.config import (
     EstimatorSection,
     ModelSection,
     ObserverSection,
+    RosSection,
     SimulationSection,
     VerifierSection,
     default_toml,
@@ -20,7 +21,8 @@ from radrv.runtime.config import (
 )
 
 SECTIONS = {"model": ModelSection, "observer": ObserverSection, "estimator": EstimatorSection,
-            "verifier": VerifierSection, "adapter": AdapterSection, "simulation": SimulationSection}
+            "verifier": VerifierSection, "adapter": AdapterSection, "simulation": SimulationSection,
+            "ros": RosSection}
 
 
 @pytest.mark.parametrize("name", sorted(SECTIONS))

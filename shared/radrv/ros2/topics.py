@@ -50,8 +50,7 @@ class Route:
     field: str = ""  # a standard scalar's field of the radrv message
 
     def name(self, namespace: str) -> str:
-        """The fully qualified ROS name under ``namespace``."""
-        return f"{namespace.rstrip('/')}/{self.ros_topic}"
+        return qualified(namespace, self.ros_topic)
 
 
 @dataclass(frozen=True)
@@ -67,6 +66,11 @@ class TopicMap:
     prompt: Prompt | None
     msg_dirs: tuple[Path, ...]
     path: Path
+
+
+def qualified(namespace: str, ros_topic: str) -> str:
+    """The fully qualified ROS name of a topic relative to ``namespace``."""
+    return f"{namespace.rstrip('/')}/{ros_topic}"
 
 
 def default_map() -> Path:

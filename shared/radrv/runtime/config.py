@@ -217,6 +217,21 @@ class SimulationSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True
             raise ValueError("rasa_fraction must be in [0, 1]")
 
 
+class RosSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+    """How the bridge (and the simulated robot of ``radrv up --ros``) speak ROS 2 on Zenoh."""
+
+    flavour: Literal["rmw_zenoh", "ros2dds"] = "rmw_zenoh"
+    domain: int = 0  # ROS_DOMAIN_ID (rmw_zenoh's keys and tokens begin with it)
+    distro: Literal["humble", "jazzy", "kilted", "rolling"] = "jazzy"
+    namespace: str = "/"
+    topic_map: str = ""  # "" for the shipped one
+    node: str = "radrv_bridge"
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.domain <= 232:
+            raise ValueError("domain must be a ROS domain id, 0..232")
+
+
 class Config(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     zenoh: ZenohSection = msgspec.field(default_factory=ZenohSection)
     model: ModelSection = msgspec.field(default_factory=ModelSection)
@@ -225,6 +240,7 @@ class Config(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     verifier: VerifierSection = msgspec.field(default_factory=VerifierSection)
     adapter: AdapterSection = msgspec.field(default_factory=AdapterSection)
     simulation: SimulationSection = msgspec.field(default_factory=SimulationSection)
+    ros: RosSection = msgspec.field(default_factory=RosSection)
 
     def __post_init__(self) -> None:
         adapter, sim = self.adapter, self.simulation

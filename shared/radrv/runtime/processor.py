@@ -52,6 +52,8 @@ class Processor:
       and logged with its reason), the foreign samples it has made since the last call (the driver
       puts them after every call), and the liveliness tokens it holds besides its own (the ROS
       graph's), given the session's Zenoh id.
+    - ``notices()``: warnings the logic wants said (it has no log of its own), drained after every
+      call; the service runner logs them.
     - ``watches``/``dependency()``: services of the same robot the logic depends on, and what it
       does when one is lost or comes back (the adapter goes safe, the controller treats a lost
       adapter as a silent one). The service runner follows their liveliness tokens and, with
@@ -85,6 +87,10 @@ class Processor:
 
     def tokens(self, zid: str) -> list[str]:
         """Liveliness tokens to hold besides the service's own, for a session with Zenoh id ``zid``."""
+        return []
+
+    def notices(self) -> list[str]:
+        """What the logic found worth a warning since the last call (a driver logs them)."""
         return []
 
     def offload(self) -> list[Job]:

@@ -662,7 +662,8 @@ class ServiceRunner:
             return
 
     def publish(self, outputs: list[Output]) -> None:
-        """Put the processor's outputs, then the foreign samples it made (``raw_outputs``)."""
+        """Put the processor's outputs, then the foreign samples it made (``raw_outputs``); log its
+        notices."""
         raw = self.processor.raw_outputs()
         if (outputs or raw) and self.state_file is not None:
             self._save()  # before the outputs leave: a restart never repeats what was published
@@ -674,6 +675,8 @@ class ServiceRunner:
             self._publisher(sample.key, sample.reliable, raw=True).put(sample.payload,
                                                                         attachment=sample.attachment)
             self.counters.published[sample.key] += 1
+        for notice in self.processor.notices():
+            self.log("warning", "notice", text=excerpt(notice))
 
     def _send(self, key_expr: str, msg: Message) -> None:
         """Put one message, remembered as the key's last (which the state answer is after)."""
