@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "verifier": ("services", "run the verifier service (evaluates H1-H5 on each estimate)"),
     "adapter": ("services", "run the adapter service (commands for the low-level controller)"),
     "controller": ("services", "run the simulated low-level controller and dressing world"),
+    "bridge": ("services", "run the ROS 2 bridge: a robot's topics on Zenoh <-> radrv's keys"),
     "router": ("services", "run a Zenoh router opened from Python"),
     "credentials": ("credentials", "make the certificates, passwords and rules of a secured deployment"),
     "up": ("up", "start a router and every service as its own process"),

@@ -192,6 +192,7 @@ class DemoOptions:
     keep_messages: bool = False
     record: str | None = None  # also run the recorder, writing every message to this MCAP file
     secure: bool = False  # as radrv up --secure; the watcher is the read-only viewer
+    ros: bool = False  # as radrv up --ros: the robot speaks ROS 2, through the bridge
 
 
 @dataclass
@@ -225,7 +226,7 @@ def run_session(opts: DemoOptions, out: IO[str] | None = None, live: bool = Fals
     if secrets is not None:
         endpoint = tls_endpoint(endpoint)
     launch = Launch(connect=endpoint, config=opts.config, scenario=opts.scenario, speedup=opts.speedup,
-                    seed=opts.seed, credentials_dir=None if secrets is None else str(secrets))
+                    seed=opts.seed, credentials_dir=None if secrets is None else str(secrets), ros=opts.ros)
     watcher = Watcher(opts.keep_messages)
     inbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
     start = time.monotonic()
@@ -240,7 +241,8 @@ def run_session(opts: DemoOptions, out: IO[str] | None = None, live: bool = Fals
         try:
             recorder = [("record", ("-o", opts.record))] if opts.record else []
             start_session(supervisor, session, robots, launch, recorder)
-            if not wait_alive(session, robots, timeout_s=60.0, supervisor=supervisor):
+            if not wait_alive(session, robots, timeout_s=60.0, supervisor=supervisor,
+                              services=launch.services()):
                 dead = supervisor.check() or ["(start-up timed out)"]
             shown = 0
             next_draw = 0.0
@@ -316,6 +318,8 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     parser.add_argument("--secure", action="store_true",
                         help="as radrv up --secure: TLS, one identity per service, the router's access "
                         "rules; the demo watches as the read-only viewer")
+    parser.add_argument("--ros", action="store_true",
+                        help="as radrv up --ros: the simulated robot speaks ROS 2 and a bridge translates")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -327,7 +331,8 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     opts = DemoOptions(episodes=args.episodes, speedup=args.speedup, scenario=args.scenario,
                        robots=args.robots, seed=args.seed, config=args.config, listen=args.listen,
-                       timeout_s=args.timeout, record=args.record, secure=args.secure)
+                       timeout_s=args.timeout, record=args.record, secure=args.secure,
+                       ros=args.ros)
     out = sys.stdout
     print(f"radrv demo: scenario {scenario.name} ({scenario.description}), {opts.episodes} episodes, "
           f"speed-up {opts.speedup:g}; starting router and services ...", file=out, flush=True)

@@ -1,4 +1,4 @@
-"""``radrv observer|estimator|verifier|adapter|controller|router``: one long-running process each.
+"""``radrv observer|estimator|verifier|adapter|controller|bridge|router``: one long-running process each.
 
 The processor comes from ``radrv.services.pipeline`` (built as for every other driver, with ``live`` set), the
 process around it is the generic ``ServiceRunner``. This module only turns flags into options.
@@ -8,8 +8,12 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-SERVICES = ("observer", "estimator", "verifier", "adapter", "controller")
+if TYPE_CHECKING:
+    from radrv.runtime.config import Config
+
+FLAVOURS = ("rmw_zenoh", "ros2dds")
 
 
 def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
@@ -35,7 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     parser.add_argument("--epoch-ns", type=int, default=None, metavar="NS",
                         help="common origin of sped-up clocks (radrv up passes one to every service)")
     # every service's namespace has every option; each service adds the flags that set its own
-    parser.set_defaults(policy=None, scenario=None, seed=None, rate=None, state=None, artifact=None)
+    parser.set_defaults(policy=None, scenario=None, seed=None, rate=None, state=None, artifact=None, ros=None,
+                        domain=None, ros_distro=None, namespace=None, topic_map=None, node=None)
     from radrv.cli.up import STATEFUL
 
     if name in STATEFUL:
@@ -51,9 +56,53 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
         parser.add_argument("--seed", type=int, help="world seed (default: [simulation] seed)")
         parser.add_argument("--rate", type=float, metavar="HZ",
                             help="force samples per simulated second (default: [simulation] force_rate_hz)")
+        parser.add_argument("--ros", nargs="?", const="", choices=("", *FLAVOURS), metavar="FLAVOUR",
+                            help="speak ROS 2 as a robot would (through radrv bridge): rmw_zenoh or ros2dds "
+                            "(default: [ros] flavour)")
+        _ros_arguments(parser)
     elif name == "verifier":
         parser.add_argument("--artifact", metavar="FILE",
                             help="compiled artifact to load (overrides [verifier] artifact)")
+    elif name == "bridge":
+        parser.add_argument("--ros", choices=FLAVOURS,
+                            help="the robot's ROS 2 on Zenoh: rmw_zenoh (ROS 2 Jazzy and later) or ros2dds "
+                            "(zenoh-bridge-ros2dds) (default: [ros] flavour)")
+        _ros_arguments(parser)
+        parser.add_argument("--node", help="the bridge's ROS node name (default: [ros] node)")
+
+
+def _ros_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--domain", type=int, metavar="N",
+                        help="ROS domain id (default: ROS_DOMAIN_ID, else [ros] domain)")
+    parser.add_argument("--ros-distro", choices=("humble", "jazzy", "kilted", "rolling"),
+                        help="the robot's ROS 2 distribution (default: [ros] distro)")
+    parser.add_argument("--namespace", metavar="NS",
+                        help="the robot's ROS namespace (default: [ros] namespace)")
+    parser.add_argument("--map", dest="topic_map", metavar="FILE.toml",
+                        help="topic map: ROS topics <-> radrv keys (default: [ros] topic_map, else the "
+                        "shipped one; docs/ros2.md)")
+
+
+def ros_section(cfg: Config, args: argparse.Namespace) -> Config:
+    """[ros] with the command line's ROS options on top (ROS_DOMAIN_ID too, as ROS reads it)."""
+    import os
+
+    import msgspec
+
+    from radrv.errors import RadrvError
+
+    given = {"flavour": args.ros or None, "distro": args.ros_distro, "namespace": args.namespace,
+             "topic_map": args.topic_map, "node": args.node, "domain": args.domain}
+    if given["domain"] is None and os.environ.get("ROS_DOMAIN_ID", "").strip():
+        try:
+            given["domain"] = int(os.environ["ROS_DOMAIN_ID"])
+        except ValueError:
+            raise RadrvError(f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']!r} is not a domain id") from None
+    try:
+        ros = msgspec.structs.replace(cfg.ros, **{k: v for k, v in given.items() if v is not None})
+        return msgspec.structs.replace(cfg, ros=msgspec.convert(msgspec.to_builtins(ros), type(ros)))
+    except (msgspec.ValidationError, ValueError) as err:
+        raise RadrvError(f"ROS options: {err}") from None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -82,8 +131,10 @@ def run(args: argparse.Namespace) -> int:
     if args.rate is not None and args.rate <= 0:
         raise RadrvError("--rate must be positive")
     log = Log(args.command, args.robot)
+    cfg = ros_section(cfg, args)
+    speaks_ros = args.command == "controller" and args.ros is not None
     options = Options(live=True, policy=args.policy, artifact=args.artifact, scenario=args.scenario,
-                      seed=args.seed, rate_hz=args.rate)
+                      seed=args.seed, rate_hz=args.rate, ros=speaks_ros, speedup=args.speedup)
     processor = Pipeline(cfg, options, log).processor(args.command, args.robot)
     runner = ServiceRunner(processor, args.robot, connect=connect, listen=listen, clock=clock, log=log,
                            state_file=Path(args.state) if args.state else None,

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from radrv.runtime.supervise import Supervisor, wait_for_tokens
-from radrv.services.pipeline import PIPELINE, SERVICES, WORLD
+from radrv.services.pipeline import BRIDGE, PIPELINE, SERVICES, WORLD
 
 PER_ROBOT_SERVICES = SERVICES
 # A once-per-session service: (subcommand, extra arguments), e.g. ("record", ("-o", "s.mcap")).
@@ -38,6 +38,11 @@ class Launch:
     seed: int | None = None
     state_dir: str | None = None  # where the STATEFUL services keep their state across a restart
     credentials_dir: str | None = None  # secured: each service's <user>.credentials is there
+    ros: bool = False  # the simulated robot speaks ROS 2, and each robot has a bridge
+
+    def services(self) -> tuple[str, ...]:
+        """Every robot's services, in data-flow order (the bridge between the world and the rest)."""
+        return (WORLD, BRIDGE, *PIPELINE) if self.ros else PER_ROBOT_SERVICES
 
 
 STATEFUL = ("observer", "estimator", "adapter")  # restarted, they continue from their state files
@@ -61,6 +66,8 @@ def service_command(service: str, robot: str | None, launch: Launch, extra: Sequ
         user = "recorder" if service == "record" else service
         cmd += ["--credentials", str(Path(launch.credentials_dir) / f"{user}.credentials")]
     if service == WORLD:
+        if launch.ros:
+            cmd += ["--ros"]
         if launch.scenario:
             cmd += ["--scenario", launch.scenario]
         if launch.seed is not None:
@@ -75,7 +82,7 @@ def service_commands(robots: Sequence[str], launch: Launch,
     out = [(name, service_command(name, None, launch, extra)) for name, extra in session_services]
     for i, robot in enumerate(robots):
         out += [(f"{svc}[{robot}]", service_command(svc, robot, launch, index=i))
-                for svc in PER_ROBOT_SERVICES]
+                for svc in launch.services()]
     return out
 
 
@@ -90,11 +97,11 @@ def stop_session(supervisor: Supervisor, robots: Sequence[str]) -> None:
 
 
 def wait_alive(session: Any, robots: Sequence[str], timeout_s: float = 30.0,
-               supervisor: Supervisor | None = None) -> bool:
+               supervisor: Supervisor | None = None, services: Sequence[str] = PER_ROBOT_SERVICES) -> bool:
     """Block until every per-robot service holds its liveliness token (or a child died)."""
     from radrv.runtime import keys
 
-    wanted = {keys.alive(r, s) for r in robots for s in PER_ROBOT_SERVICES}
+    wanted = {keys.alive(r, s) for r in robots for s in services}
     return not wait_for_tokens(session, keys.alive("*", "*"), wanted, timeout_s, supervisor)
 
 
@@ -107,10 +114,11 @@ def start_session(supervisor: Supervisor, session: Any, robots: Sequence[str], l
     from radrv.services.recorder.service import ready_token
 
     commands = dict(service_commands(robots, launch, session_services))
+    before_world = [s for s in launch.services() if s != WORLD]
     stages = [
         ([name for name, _ in session_services], {ready_token(name) for name, _ in session_services}),
-        ([f"{s}[{r}]" for r in robots for s in PIPELINE],
-         {keys.alive(r, s) for r in robots for s in PIPELINE}),
+        ([f"{s}[{r}]" for r in robots for s in before_world],
+         {keys.alive(r, s) for r in robots for s in before_world}),
         ([f"{WORLD}[{r}]" for r in robots], set()),
     ]
     for labels, tokens in stages:
@@ -139,8 +147,11 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         "a new temporary directory, removed at the end: each session starts afresh)")
     parser.add_argument("--record", metavar="FILE.mcap", help="also run the recorder, writing every message")
     parser.add_argument("--secure", action="store_true",
-                        help="every service authenticates to the router with credentials made for this "
-                        "session, and may only do its own part of the key table (docs/security.md)")
+                        help="mutual TLS: every service authenticates to the router with an identity made "
+                        "for this session, and may only do its own part of the key table (docs/security.md)")
+    parser.add_argument("--ros", action="store_true",
+                        help="the simulated robot speaks ROS 2 ([ros] flavour), each robot's bridge "
+                        "translates (docs/ros2.md)")
 
 
 def open_router(listen: Sequence[str], credentials: Path | None) -> Any:
@@ -184,7 +195,7 @@ def run(args: argparse.Namespace) -> int:
         listen = [tls_endpoint(e) for e in listen]
     launch = Launch(connect=client_endpoint(listen[0]), config=args.config, scenario=args.scenario,
                     speedup=args.speedup, seed=args.seed, state_dir=state_dir,
-                    credentials_dir=None if credentials is None else str(credentials))
+                    credentials_dir=None if credentials is None else str(credentials), ros=args.ros)
     robots = robot_ids(args.robots)
     log_dir = Path(args.log_dir) if args.log_dir else None
     if log_dir:
@@ -198,7 +209,7 @@ def run(args: argparse.Namespace) -> int:
 
     def start() -> None:
         start_session(supervisor, router.session, robots, launch, extra)
-        if wait_alive(router.session, robots, supervisor=supervisor):
+        if wait_alive(router.session, robots, supervisor=supervisor, services=launch.services()):
             log("info", "ready", robots=robots, router=listen, watch=keys.all_keys())
 
     def healthy() -> bool:
