@@ -5,7 +5,9 @@ The world is snag_prone with one change: compliant speed does not lower the snag
 the shipped exponent a short session can see a single detected snag (about 1 run in 20), too few to
 check the snag branches; with it, a detected snag is expected in a quarter of the segments.
 
-One session (``radrv demo``'s machinery, on a free port) is watched on ``rad/**``; then:
+One session (``radrv demo``'s machinery, on a free port) is watched on ``rad/**``, once as it is and
+once with the robot speaking ROS 2 (rmw_zenoh) through the bridge (``--ros``: every robot-side
+message passes through CDR, attachments and the bridge); then:
 - the estimates converge to the hidden probabilities, within a tolerance derived from the
   observation counts (binomial standard error plus the prior's known pull);
 - the verifier's values are ``radrv eval``'s on the same estimates (the CLI, on the same artifact);
@@ -44,13 +46,14 @@ C0 = 2.0  # a weak prior, so a short session says something; no ageing: every ob
 Z = 3.5  # per-parameter tolerance in standard errors (up to 7 parameters checked: < 0.4 % false alarm)
 
 
-@pytest.fixture(scope="module")
-def session(tmp_path_factory: pytest.TempPathFactory) -> tuple[DemoResult, Path]:
+@pytest.fixture(scope="module", params=[False, True], ids=["plain", "ros"])
+def session(tmp_path_factory: pytest.TempPathFactory,
+            request: pytest.FixtureRequest) -> tuple[DemoResult, Path]:
     tmp = tmp_path_factory.mktemp("e2e")
     config = tmp / "radrv.toml"
     config.write_text(f'[estimator]\nc0 = {C0}\nalpha = 1.0\n\n[verifier]\ncache_dir = "{tmp / "cache"}"\n')
     opts = DemoOptions(episodes=10, speedup=15.0, scenario=str(SCENARIO), seed=7, config=str(config),
-                       timeout_s=50.0, keep_messages=True)
+                       timeout_s=50.0, keep_messages=True, ros=request.param)
     result = run_session(opts)
     assert result.dead == [] and result.finished, f"session failed; logs in {result.log_dir}"
     return result, tmp
