@@ -1,0 +1,193 @@
+"""A live ``radrv bridge`` against a Zenoh client doing exactly what a ROS 2 robot does on the wire.
+
+The robot side here is written from the published formats, not from radrv's code: rmw_zenoh's keys
+(``<domain>/<topic>/<DDS type>/<RIHS01 hash>``), its 33-byte attachment and its liveliness tokens
+(``ros2/rmw_zenoh`` docs/design.md), zenoh-bridge-ros2dds's keys (the topic name under the bridge's
+namespace, no attachment); CDR bytes and hashes come from rosbags, radrv's own messages from the
+shipped ``.msg`` files read by rosbags directly.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+zenoh = pytest.importorskip("zenoh", reason="a live bridge needs Zenoh")
+rosbags_typesys = pytest.importorskip("rosbags.typesys", reason="rosbags makes the robot's CDR")
+
+from radrv.runtime import keys  # noqa: E402
+from radrv.runtime.messages import Command, Utterance, Wrench, decode, encode  # noqa: E402
+from radrv.runtime.router import Router, free_tcp_endpoint  # noqa: E402
+from radrv.runtime.service import query_state, zenoh_config  # noqa: E402
+from radrv.runtime.supervise import live_tokens  # noqa: E402
+
+MSGS = Path(__file__).resolve().parents[1] / "ros2" / "radrv_msgs" / "msg"
+GID = bytes(range(16))
+
+
+def robot_types() -> Any:
+    """The robot's typestore: Jazzy's standard messages and radrv_msgs from its .msg files."""
+    store = rosbags_typesys.get_typestore(rosbags_typesys.Stores.ROS2_JAZZY)
+    types: dict[str, Any] = {}
+    for file in sorted(MSGS.glob("*.msg")):
+        types.update(rosbags_typesys.get_types_from_msg(file.read_text(), f"radrv_msgs/msg/{file.stem}"))
+    store.register(types)
+    return store
+
+
+def rmw_key(store: Any, topic: str, ros_type: str, domain: int = 0) -> str:
+    package, _, name = ros_type.split("/")
+    return f"{domain}/{topic}/{package}::msg::dds_::{name}_/{store.hash_rihs01(ros_type)}"
+
+
+def attachment(seq: int, stamp_ns: int) -> bytes:
+    return struct.pack("<qq", seq, stamp_ns) + bytes([16]) + GID
+
+
+@pytest.fixture
+def bridge(tmp_path: Path,
+           request: pytest.FixtureRequest) -> Iterator[tuple[Any, subprocess.Popen[bytes], Path]]:
+    """A router, ``radrv bridge`` with the given extra arguments, and a client session (the robot)."""
+    endpoint = free_tcp_endpoint()
+    log = tmp_path / "bridge.log"
+    with Router([endpoint]):
+        session = zenoh.open(zenoh_config("client", [endpoint]))
+        with log.open("w") as err:
+            proc = subprocess.Popen([sys.executable, "-m", "radrv.cli", "bridge", "--robot", "r1",
+                                     "--connect", endpoint, *request.param], stderr=err)
+        try:
+            deadline = time.monotonic() + 30
+            while keys.alive("r1", "bridge") not in live_tokens(session, keys.alive("r1", "*")):
+                assert proc.poll() is None and time.monotonic() < deadline, log.read_text()
+                time.sleep(0.1)
+            yield session, proc, log
+        finally:
+            proc.terminate()
+            proc.wait(20)
+            session.close()
+
+
+def collect(session: Any, key_expr: str) -> list[Any]:
+    got: list[Any] = []
+    session.declare_subscriber(key_expr, got.append)
+    return got
+
+
+@pytest.mark.parametrize("bridge", [[]], indirect=True, ids=["rmw_zenoh"])
+def test_rmw_zenoh_robot_and_bridge(bridge: tuple[Any, subprocess.Popen[bytes], Path]) -> None:
+    session, proc, log = bridge
+    store = robot_types()
+    t = store.types
+    # the graph, as `ros2 node list` / `ros2 topic list` on the robot would see it
+    tokens = live_tokens(session, "@ros2_lv/0/**")
+    zid = next(tok.split("/")[2] for tok in tokens if tok.endswith("/NN/%/%/radrv_bridge"))
+    def token(kind: str, n: int, topic: str, ros_type: str, qos: str) -> str:
+        package, _, name = ros_type.split("/")
+        return (f"@ros2_lv/0/{zid}/0/{n}/{kind}/%/%/radrv_bridge/%{topic.replace('/', '%')}/"
+                f"{package}::msg::dds_::{name}_/{store.hash_rihs01(ros_type)}/{qos}")
+    assert token("MP", 1, "dressing/command", "radrv_msgs/msg/Command", "::,10:,:,:,,") in tokens
+    assert any(tok.startswith(f"@ros2_lv/0/{zid}/0/") and "/MS/%/%/radrv_bridge/%wrench/"
+               "geometry_msgs::msg::dds_::WrenchStamped_/" in tok and tok.endswith("/2::,5:,:,:,,")
+               for tok in tokens), tokens
+    assert any("/MP/%/%/radrv_bridge/%chat%prompt/std_msgs::msg::dds_::String_/" in tok for tok in tokens)
+
+    wrenches = collect(session, keys.key("r1", keys.WRENCH))
+    said = collect(session, keys.key("r1", keys.UTTERANCE))
+    commands = collect(session, "0/dressing/command/**")
+    speeds, prompts = collect(session, "0/dressing/speed_scale/**"), collect(session, "0/chat/prompt/**")
+    time.sleep(0.5)
+    now = time.time_ns()
+    sec, nanosec = divmod(now, 10**9)
+    header = t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec),
+                                      frame_id="ft_link")
+    vec = t["geometry_msgs/msg/Vector3"]
+    wrench = t["geometry_msgs/msg/WrenchStamped"](header=header, wrench=t["geometry_msgs/msg/Wrench"](
+        force=vec(x=1.5, y=-2.0, z=9.25), torque=vec(x=0.0, y=0.125, z=0.0)))
+    wrench_key = rmw_key(store, "wrench", "geometry_msgs/msg/WrenchStamped")
+    data = bytes(store.serialize_cdr(wrench, "geometry_msgs/msg/WrenchStamped"))
+    # bad samples first: each refused with its reason, and the bridge goes on
+    session.put(wrench_key, data[:10], attachment=attachment(1, now))  # cut CDR
+    session.put(wrench_key, data, attachment=attachment(2, now)[:20])  # truncated attachment
+    session.put(wrench_key, data)  # no attachment
+    other_hash = wrench_key.rsplit("/", 1)[0] + "/RIHS01_" + "ab" * 32  # another definition: read, warned
+    session.put(other_hash, data, attachment=attachment(3, now))
+    session.put(wrench_key, data, attachment=attachment(4, now))
+    utterance_key = rmw_key(store, "chat/utterance", "std_msgs/msg/String")
+    ouch = bytes(store.serialize_cdr(t["std_msgs/msg/String"](data="ouch"), "std_msgs/msg/String"))
+    session.put(utterance_key, ouch, attachment=attachment(1, now))
+    # radrv's adapter turns to the user
+    hri = Command(robot="r1", stamp_ns=time.time_ns(), seq=3, action="hri", speed_scale=0.5,
+                  force_limit_n=20.0, valid_for_s=1.0, reason="snag: ask", property="mitigation_success_hri",
+                  value=0.9, bound=None)
+    session.put(keys.key("r1", keys.COMMAND), encode(hri))
+    deadline = time.monotonic() + 10
+    while (len(wrenches) < 2 or not said or not commands or not prompts) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    got = [decode(s.payload.to_bytes(), Wrench) for s in wrenches]
+    assert len(got) == 2 and all(w.stamp_ns == now and w.frame_id == "ft_link" for w in got)
+    assert (got[0].force.x, got[0].force.y, got[0].force.z, got[0].torque.y) == (1.5, -2.0, 9.25, 0.125)
+    assert decode(said[0].payload.to_bytes(), Utterance).text == "ouch"
+    [cmd] = commands
+    assert str(cmd.key_expr) == rmw_key(store, "dressing/command", "radrv_msgs/msg/Command")
+    ros = store.deserialize_cdr(cmd.payload.to_bytes(), "radrv_msgs/msg/Command")
+    assert (ros.seq, ros.action, ros.speed_scale, ros.force_limit_n, ros.valid_for_s, ros.reason,
+            ros.property) == (3, "hri", 0.5, 20.0, 1.0, "snag: ask", "mitigation_success_hri")
+    assert ros.value == 0.9 and ros.bound != ros.bound  # no bound: NaN
+    assert ros.header.stamp.sec * 10**9 + ros.header.stamp.nanosec == hri.stamp_ns
+    raw = cmd.attachment.to_bytes()
+    assert len(raw) == 33 and struct.unpack_from("<qqB", raw) == (1, hri.stamp_ns, 16)
+    assert store.deserialize_cdr(speeds[0].payload.to_bytes(), "std_msgs/msg/Float64").data == 0.5
+    assert "caught" in store.deserialize_cdr(prompts[0].payload.to_bytes(), "std_msgs/msg/String").data
+    state = query_state(session, "r1", "bridge")
+    assert state is not None and state["counters"]["rejected"] == {wrench_key: 3}
+    assert state["snapshot"]["foreign_type_hashes"] == {other_hash: "RIHS01_" + "ab" * 32}
+    proc.terminate()
+    proc.wait(20)
+    records = [json.loads(line) for line in log.read_text().splitlines() if line.startswith("{")]
+    reasons = [r["reason"] for r in records if r["event"] == "rejected"]
+    assert [r["key"] for r in records if r["event"] == "rejected"] == [wrench_key] * 3
+    assert "not a CDR" in reasons[0] and "attachment of 20 bytes" in reasons[1]
+    assert "no attachment" in reasons[2]
+    assert [r["event"] for r in records].count("notice") == 1
+    assert records[-1]["event"] == "stopped" and records[-1]["errors"] == 0
+
+
+@pytest.mark.parametrize("bridge", [["--ros", "ros2dds", "--namespace", "/bot1"]], indirect=True,
+                         ids=["ros2dds"])
+def test_ros2dds_robot_and_bridge(bridge: tuple[Any, subprocess.Popen[bytes], Path]) -> None:
+    """zenoh-bridge-ros2dds with namespace /bot1: keys bot1/<topic>, plain CDR, no attachment."""
+    session, _proc, _log = bridge
+    store = robot_types()
+    t = store.types
+    routes = live_tokens(session, "@/*/@ros2_lv/**")
+    assert any(tok.endswith("/@ros2_lv/MP/bot1§dressing§command/radrv_msgs§msg§Command/:1::0,10")
+               for tok in routes), routes
+    wrenches = collect(session, keys.key("r1", keys.WRENCH))
+    commands = collect(session, "bot1/dressing/command")
+    time.sleep(0.5)
+    now = time.time_ns()
+    sec, nanosec = divmod(now, 10**9)
+    vec = t["geometry_msgs/msg/Vector3"]
+    wrench = t["geometry_msgs/msg/WrenchStamped"](
+        header=t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec),
+                                        frame_id=""),
+        wrench=t["geometry_msgs/msg/Wrench"](force=vec(x=0.0, y=0.0, z=3.0), torque=vec(x=0.0, y=0.0, z=0.0)))
+    session.put("bot1/wrench", bytes(store.serialize_cdr(wrench, "geometry_msgs/msg/WrenchStamped")))
+    go = Command(robot="r1", stamp_ns=time.time_ns(), seq=1, action="continue", speed_scale=1.0,
+                 force_limit_n=30.0, valid_for_s=1.0, reason="fine")
+    session.put(keys.key("r1", keys.COMMAND), encode(go))
+    deadline = time.monotonic() + 10
+    while (not wrenches or not commands) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert decode(wrenches[0].payload.to_bytes(), Wrench).force.z == 3.0
+    assert commands[0].attachment is None
+    ros = store.deserialize_cdr(commands[0].payload.to_bytes(), "radrv_msgs/msg/Command")
+    assert ros.action == "continue"
