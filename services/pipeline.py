@@ -125,9 +125,14 @@ class Pipeline:
     def bridge(self, robot: str) -> BridgeLogic:
         from radrv.services.bridge.logic import BridgeLogic
 
-        zenoh, scale = self.cfg.zenoh, 1e9 * self.options.speedup
-        return BridgeLogic(robot, self.codec(self.cfg.ros.node),
-                           (round(zenoh.max_ahead_s * scale), round(zenoh.max_behind_s * scale)))
+        zenoh, ros, scale = self.cfg.zenoh, self.cfg.ros, 1e9 * self.options.speedup
+        nlu = None
+        if ros.rasa_url:
+            from radrv.runtime.rasa import RasaNlu
+
+            nlu = RasaNlu(ros.rasa_url, ros.rasa_timeout_s).parse
+        return BridgeLogic(robot, self.codec(ros.node),
+                           (round(zenoh.max_ahead_s * scale), round(zenoh.max_behind_s * scale)), nlu)
 
     def codec(self, node: str) -> RosCodec:
         """The [ros] flavour, namespace and topic map, for one ROS node. rmw_zenoh puts the namespace

@@ -40,7 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         help="common origin of sped-up clocks (radrv up passes one to every service)")
     # every service's namespace has every option; each service adds the flags that set its own
     parser.set_defaults(policy=None, scenario=None, seed=None, rate=None, state=None, artifact=None, ros=None,
-                        domain=None, ros_distro=None, namespace=None, topic_map=None, node=None)
+                        domain=None, ros_distro=None, namespace=None, topic_map=None, node=None, rasa=None)
     from radrv.cli.up import STATEFUL
 
     if name in STATEFUL:
@@ -69,6 +69,9 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                             "(zenoh-bridge-ros2dds) (default: [ros] flavour)")
         _ros_arguments(parser)
         parser.add_argument("--node", help="the bridge's ROS node name (default: [ros] node)")
+        parser.add_argument("--rasa", metavar="URL",
+                            help="a Rasa server to parse plain-text utterances (its /model/parse; default: "
+                            "[ros] rasa_url); unanswered, the keyword rules read them")
 
 
 def _ros_arguments(parser: argparse.ArgumentParser) -> None:
@@ -92,7 +95,7 @@ def ros_section(cfg: Config, args: argparse.Namespace) -> Config:
     from radrv.errors import RadrvError
 
     given = {"flavour": args.ros or None, "distro": args.ros_distro, "namespace": args.namespace,
-             "topic_map": args.topic_map, "node": args.node, "domain": args.domain}
+             "topic_map": args.topic_map, "node": args.node, "domain": args.domain, "rasa_url": args.rasa}
     if given["domain"] is None and os.environ.get("ROS_DOMAIN_ID", "").strip():
         try:
             given["domain"] = int(os.environ["ROS_DOMAIN_ID"])

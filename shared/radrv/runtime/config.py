@@ -226,10 +226,16 @@ class RosSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     namespace: str = "/"
     topic_map: str = ""  # "" for the shipped one
     node: str = "radrv_bridge"
+    rasa_url: str = ""  # a Rasa server parsing plain-text utterances ("" for none)
+    rasa_timeout_s: float = 0.5
 
     def __post_init__(self) -> None:
         if not 0 <= self.domain <= 232:
             raise ValueError("domain must be a ROS domain id, 0..232")
+        if self.rasa_url and not self.rasa_url.startswith(("http://", "https://")):
+            raise ValueError("rasa_url must be an http:// or https:// URL")
+        if not self.rasa_timeout_s > 0:
+            raise ValueError("rasa_timeout_s must be positive")
 
 
 class Config(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
