@@ -30,11 +30,13 @@ from radrv.runtime.router import Router, free_tcp_endpoint  # noqa: E402
 from radrv.runtime.service import Log, decode_sample, open_session  # noqa: E402
 from radrv.runtime.supervise import Supervisor, wait_for_tokens  # noqa: E402
 from radrv.services.access import issue_credentials  # noqa: E402
+from radrv.services.pipeline import PIPELINE  # noqa: E402
 from radrv.services.recorder.service import ready_token  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = ROOT / "docker-compose.yml"
 SECURE = ROOT / "docker-compose.secure.yml"
+ROS = ROOT / "docker-compose.ros.yml"
 ROUTER_ENDPOINT = "tcp/router:7447"
 SECURE_ENDPOINT = "tls/router:7447"
 CREDENTIALS = "./deploy/credentials"  # made by radrv credentials, never in the repository
@@ -44,15 +46,16 @@ def compose(path: Path = COMPOSE) -> dict[str, Any]:
     return yaml.YAML(typ="safe").load(path.read_text())
 
 
-def radrv_services(secure: bool = False) -> dict[str, dict[str, Any]]:
-    """The radrv containers; ``secure``: with the overlay merged as compose merges it (its command
-    replaces the base's, its volumes are added)."""
+def radrv_services(overlay: Path | None = None) -> dict[str, dict[str, Any]]:
+    """The radrv containers, with ``overlay`` merged as compose merges it (its command replaces the
+    base's, its volumes are added, its new services join)."""
     services = {name: svc for name, svc in compose()["services"].items() if "build" in svc}
-    if secure:
-        for name, over in compose(SECURE)["services"].items():
-            if name in services:
-                services[name] = {**services[name], "command": over["command"],
-                                  "volumes": [*services[name].get("volumes", []), *over["volumes"]]}
+    for name, over in (compose(overlay)["services"] if overlay else {}).items():
+        if name in services:
+            services[name] = {**services[name], "command": over["command"],
+                              "volumes": [*services[name].get("volumes", []), *over.get("volumes", [])]}
+        elif "build" in over:
+            services[name] = over
     return services
 
 
@@ -102,7 +105,7 @@ def test_the_secured_overlay_is_the_base_over_tls_each_service_with_its_own_iden
     """As ``radrv up --secure`` runs them: the same commands on tls/, plus the service's own
     credentials; each container mounts its own identity and the authority's certificate, never
     another's key, and no container the authority's key."""
-    base, secure = radrv_services(), radrv_services(secure=True)
+    base, secure = radrv_services(), radrv_services(SECURE)
     assert set(compose(SECURE)["services"]) == {"router", *base}
     for name, svc in secure.items():
         user = "recorder" if name == "recorder" else svc["command"][0]
@@ -143,9 +146,22 @@ def compose_router(tmp_path: Path, secure: bool,
         router.close()
 
 
-@pytest.mark.parametrize("secure", [False, True], ids=["plain", "secure"])
+def test_the_ros_overlay_is_radrv_up_ros() -> None:
+    """The simulated robot speaks ROS 2 and a bridge translates, as ``radrv up --ros`` runs them."""
+    from radrv.cli.up import Launch, service_commands
+
+    services = radrv_services(ROS)
+    up = {label.split("[")[0]: cmd[3:] for label, cmd in service_commands(["r1"], Launch("x", ros=True))}
+    commands = sorted(svc["command"][0] for svc in services.values() if svc["command"][0] != "record")
+    assert commands == sorted(up)
+    assert "--ros" in services["controller-r1"]["command"] and "--ros" in up["controller"]
+    assert services["bridge-r1"]["command"][:3] == ["bridge", "--robot", "r1"]
+
+
+@pytest.mark.parametrize("overlay", [None, SECURE, ROS], ids=["plain", "secure", "ros"])
 def test_compose_commands_run_a_session_locally(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
-                                                secure: bool) -> None:
+                                                overlay: Path | None) -> None:
+    secure = overlay == SECURE
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))  # the verifier's artifact cache
     logs = io.StringIO()
     inbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
@@ -155,7 +171,7 @@ def test_compose_commands_run_a_session_locally(tmp_path: Path, monkeypatch: pyt
         session.declare_subscriber(keys.all_keys(), inbox.put)
         supervisor = Supervisor(Log("test", "-", logs), tmp_path)
         try:
-            services = radrv_services(secure)
+            services = radrv_services(overlay)
 
             def command(name: str) -> list[str]:
                 return local_command(services.pop(name), endpoint, tmp_path, credentials)
@@ -167,7 +183,9 @@ def test_compose_commands_run_a_session_locally(tmp_path: Path, monkeypatch: pyt
             assert not missing, logs.getvalue()
             for name in list(services):
                 supervisor.start(name, command(name))
-            assert wait_alive(session, ["r1"], timeout_s=40, supervisor=supervisor), logs.getvalue()
+            robot = ("controller", "bridge", *PIPELINE) if overlay == ROS else PER_ROBOT_SERVICES
+            alive = wait_alive(session, ["r1"], timeout_s=40, supervisor=supervisor, services=robot)
+            assert alive, logs.getvalue()
             seen: set[type] = set()
             deadline = time.monotonic() + 40
             while seen != {VerdictSet, Command} and time.monotonic() < deadline:
@@ -193,7 +211,7 @@ def test_compose_commands_run_a_session_locally(tmp_path: Path, monkeypatch: pyt
 @pytest.mark.skipif(shutil.which("docker-compose") is None,
                     reason="docker-compose is not installed (Debian package docker-compose)")
 def test_docker_compose_accepts_the_files() -> None:
-    for files in ([COMPOSE], [COMPOSE, SECURE]):
+    for files in ([COMPOSE], [COMPOSE, SECURE], [COMPOSE, ROS]):
         done = subprocess.run(["docker-compose", *(a for f in files for a in ("-f", str(f))), "config", "-q"],
                               capture_output=True, text=True, timeout=60)
         assert done.returncode == 0, done.stderr
