@@ -9,6 +9,7 @@ shipped ``.msg`` files read by rosbags directly.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import struct
 import subprocess
@@ -52,27 +53,34 @@ def attachment(seq: int, stamp_ns: int) -> bytes:
     return struct.pack("<qq", seq, stamp_ns) + bytes([16]) + GID
 
 
-@pytest.fixture
-def bridge(tmp_path: Path,
-           request: pytest.FixtureRequest) -> Iterator[tuple[Any, subprocess.Popen[bytes], Path]]:
-    """A router, ``radrv bridge`` with the given extra arguments, and a client session (the robot)."""
+@contextlib.contextmanager
+def running_bridge(tmp_path: Path,
+                   args: list[str]) -> Iterator[tuple[Any, subprocess.Popen[bytes], Path, str]]:
+    """A router, ``radrv bridge ARGS``, a client session (the robot) and the router's endpoint."""
     endpoint = free_tcp_endpoint()
     log = tmp_path / "bridge.log"
     with Router([endpoint]):
         session = zenoh.open(zenoh_config("client", [endpoint]))
         with log.open("w") as err:
             proc = subprocess.Popen([sys.executable, "-m", "radrv.cli", "bridge", "--robot", "r1",
-                                     "--connect", endpoint, *request.param], stderr=err)
+                                     "--connect", endpoint, *args], stderr=err)
         try:
             deadline = time.monotonic() + 30
             while keys.alive("r1", "bridge") not in live_tokens(session, keys.alive("r1", "*")):
                 assert proc.poll() is None and time.monotonic() < deadline, log.read_text()
                 time.sleep(0.1)
-            yield session, proc, log
+            yield session, proc, log, endpoint
         finally:
             proc.terminate()
             proc.wait(20)
             session.close()
+
+
+@pytest.fixture
+def bridge(tmp_path: Path,
+           request: pytest.FixtureRequest) -> Iterator[tuple[Any, subprocess.Popen[bytes], Path]]:
+    with running_bridge(tmp_path, request.param) as (session, proc, log, _endpoint):
+        yield session, proc, log
 
 
 def collect(session: Any, key_expr: str) -> list[Any]:
@@ -191,3 +199,31 @@ def test_ros2dds_robot_and_bridge(bridge: tuple[Any, subprocess.Popen[bytes], Pa
     assert commands[0].attachment is None
     ros = store.deserialize_cdr(commands[0].payload.to_bytes(), "radrv_msgs/msg/Command")
     assert ros.action == "continue"
+
+
+def test_a_ros2_bag_replayed_on_the_robots_keys_feeds_the_bridge(tmp_path: Path) -> None:
+    """``radrv replay BAG --to-ros``: the bag's CDR on the robot's rmw_zenoh keys, restamped to now
+    (the bridge refuses stamps far from its clock), with attachments; the bridge makes radrv
+    messages of every mapped sample."""
+    from tests.test_replay import MAP, make_ros2_bag
+
+    bag, topic_map = tmp_path / "bag.mcap", tmp_path / "map.toml"
+    make_ros2_bag(bag)
+    topic_map.write_text(MAP)
+    with running_bridge(tmp_path, ["--map", str(topic_map)]) as (session, _proc, _log, endpoint):
+        wrenches = collect(session, keys.key("r1", keys.WRENCH))
+        said = collect(session, keys.key("r1", keys.UTTERANCE))
+        started = time.time_ns()
+        done = subprocess.run([sys.executable, "-m", "radrv.cli", "replay", str(bag), "--to-ros",
+                               "--topic-map", str(topic_map), "--connect", endpoint, "--rate", "10"],
+                              capture_output=True, text=True, timeout=60)
+        assert done.returncode == 0, done.stderr
+        deadline = time.monotonic() + 5
+        while (len(wrenches) < 5 or len(said) < 2) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        got = [decode(s.payload.to_bytes(), Wrench) for s in wrenches]
+        assert [w.force.x for w in got] == [0.5 * i for i in range(5)]
+        assert all(started <= w.stamp_ns <= time.time_ns() for w in got)  # restamped to now
+        assert [decode(s.payload.to_bytes(), Utterance).text for s in said] == ["ouch that hurts", "done"]
+        state = query_state(session, "r1", "bridge")
+        assert state is not None and state["counters"]["rejected"] == {}

@@ -34,7 +34,7 @@ def _items() -> list[Item]:
 def test_play_keeps_the_recorded_spacing_divided_by_the_rate(rate: float) -> None:
     clock = FakeClock()
     sent: list[tuple[float, str]] = []
-    n = play(_items(), lambda k, p: sent.append((clock(), k)), rate, clock=clock, sleep=clock.sleep)
+    n = play(_items(), lambda i: sent.append((clock(), i.key)), rate, clock=clock, sleep=clock.sleep)
     assert n == 4
     assert [t - 100.0 for t, _ in sent] == pytest.approx([0.0, 0.1 / rate, 0.3 / rate, 1.0 / rate])
 
@@ -48,7 +48,7 @@ def test_play_restamps_each_message_as_it_is_published(rate: float | None) -> No
                   b'{"robot":"r1","stamp_ns":%d}' % (5_000_000_000 + round(t * 1e9) - 2_000_000))
              for t in (0.0, 0.5, 2.0)]
     sent: list[bytes] = []
-    play(items, lambda k, p: sent.append(p), rate, clock=clock, sleep=clock.sleep,
+    play(items, lambda i: sent.append(i.payload), rate, clock=clock, sleep=clock.sleep,
          restamp=lambda: round(clock() * 1e9))
     stamps = [msgspec.json.decode(p)["stamp_ns"] for p in sent]
     start = 100_000_000_000
@@ -61,7 +61,7 @@ def test_play_restamps_each_message_as_it_is_published(rate: float | None) -> No
 def test_fast_play_never_waits() -> None:
     clock = FakeClock()
     sent: list[str] = []
-    play(_items(), lambda k, p: sent.append(k), None, clock=clock, sleep=clock.sleep)
+    play(_items(), lambda i: sent.append(i.key), None, clock=clock, sleep=clock.sleep)
     assert clock.now == 100.0 and len(sent) == 4
 
 

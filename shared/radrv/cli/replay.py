@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from radrv.record.replay import Source
+    from radrv.record.replay import Item, Retime, Source
 
 
 def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
@@ -39,6 +41,14 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     parser.add_argument("--topic-map", metavar="FILE.toml",
                         help="the ROS 2 topic map for a ROS 2 bag (ros2msg/cdr): its [in] routes "
                         "(default: the bridge's shipped map)")
+    parser.add_argument("--to-ros", action="store_true",
+                        help="play a ROS 2 bag's CDR on the robot's own keys ([ros] flavour, as a ROS 2 "
+                        "robot publishes it) for a radrv bridge to take, instead of as radrv messages")
+    from radrv.cli.services import ros_arguments
+
+    ros_arguments(parser, topic_map=False)
+    parser.add_argument("--ros", choices=("rmw_zenoh", "ros2dds"), help="with --to-ros: the flavour")
+    parser.set_defaults(node=None, rasa=None)
     parser.add_argument("--delay", type=float, default=0.5, metavar="S",
                         help="wait S seconds after connecting, so the router learns the subscribers first")
     parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
@@ -67,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
             ("--keys", bool(args.keys)), ("--exclude", bool(args.exclude)), ("--inputs", args.inputs),
             ("--remap", bool(args.remap)), ("--robot", args.robot is not None),
             ("--keep-stamps", args.keep_stamps), ("--topic-map", args.topic_map is not None),
+            ("--to-ros", args.to_ros),
             ("--connect", bool(args.connect)),
             ("--listen", bool(args.listen))) if used]
         if publishing:
@@ -75,12 +86,22 @@ def run(args: argparse.Namespace) -> int:
         return check_recording(args.file, Pipeline.for_recording, args.config)
     if args.config:
         raise RadrvError("--config is only used with --check")
-    source, origin, skipped = _source(args)
-    return _publish(args, source, origin, skipped)
+    return _publish(args, _source(args))
 
 
-def _source(args: argparse.Namespace) -> tuple[Source, int, Counter[str] | None]:
-    """(items factory, origin of the time window, counter of skipped ROS topics or None)."""
+@dataclass
+class Played:
+    """What replay publishes: items in log-time order, where its time window starts, the ROS topics
+    skipped (a ROS 2 bag), how a payload's stamp moves, and what sending adds (an attachment)."""
+
+    items: Source
+    origin: int
+    skipped: Counter[str] | None = None
+    retime: Retime | None = None
+    sent: Callable[[Item, int], Item] | None = None
+
+
+def _source(args: argparse.Namespace) -> Played:
     from radrv.errors import RadrvError
     from radrv.record import replay
     from radrv.record.reader import Recording
@@ -89,20 +110,31 @@ def _source(args: argparse.Namespace) -> tuple[Source, int, Counter[str] | None]
 
     with Recording(args.file) as rec:
         ros = is_ros2_bag(rec)
-    if ros:
+    if not ros:
+        if args.topic_map or args.to_ros:
+            raise RadrvError(f"{args.file} is a radrv recording: --topic-map and --to-ros are for ROS 2 bags")
+        items, origin = replay.recording_source(args.file)
+        return Played(items, origin)
+    codec = None
+    if args.to_ros:
+        from radrv.cli.services import ros_section
+        from radrv.runtime.config import load_config
+        from radrv.services.pipeline import Pipeline
+
+        codec = Pipeline(ros_section(load_config(None), args)).codec("radrv_replay")
+        topic_map, types = codec.map, codec.types
+    else:
         topic_map, types = load_topic_map(args.topic_map)
-        try:
-            src = RosSource(args.file, topic_map, types, args.robot or "r1")
-        except ValueError as err:
-            raise RadrvError(str(err)) from err
-        return src.items, src.origin_ns, src.skipped
-    if args.topic_map:
-        raise RadrvError(f"{args.file} is a radrv recording: --topic-map is for ROS 2 bags")
-    items, origin = replay.recording_source(args.file)
-    return items, origin, None
+    try:
+        src = RosSource(args.file, topic_map, types, args.robot or "r1", codec=codec)
+    except ValueError as err:
+        raise RadrvError(str(err)) from err
+    if codec is None:
+        return Played(src.items, src.origin_ns, src.skipped)
+    return Played(src.items, src.origin_ns, src.skipped, src.retime, src.sent)
 
 
-def _publish(args: argparse.Namespace, source: Source, origin: int, skipped: Counter[str] | None) -> int:
+def _publish(args: argparse.Namespace, played: Played) -> int:
     import time
 
     from radrv.errors import RadrvError
@@ -119,19 +151,23 @@ def _publish(args: argparse.Namespace, source: Source, origin: int, skipped: Cou
         except ValueError as err:
             raise RadrvError(str(err)) from err
     only = list(args.keys) + ([keys.key("*", t) for t in INPUT_TOPICS] if args.inputs else [])
+    skipped = played.skipped
     sel = replay.Selection(
         start_offset_s=args.start_offset, duration_s=args.duration, keys=only, exclude=args.exclude,
         remap=[replay.parse_remap(r) for r in args.remap], robot=None if skipped is not None else robot,
     )
+    sent = played.sent
     rate = None if args.fast else args.rate
     cfg = load_config(None)
     log = Log("replay", robot or "*")
     with replay.ZenohPublisher(args.connect or cfg.zenoh.connect, args.listen or cfg.zenoh.listen) as pub:
         time.sleep(max(0.0, args.delay))
         total, t0 = 0, time.monotonic()
+        publish = pub.put if sent is None else (lambda item: pub.put(sent(item, time.time_ns())))
         while True:
-            count = replay.play(replay.select(source(), sel, origin), pub.put, rate,
-                                restamp=None if args.keep_stamps else time.time_ns)
+            count = replay.play(replay.select(played.items(), sel, played.origin), publish, rate,
+                                restamp=None if args.keep_stamps else time.time_ns,
+                                retime=played.retime or replay.json_retime)
             total += count
             if not args.loop or count == 0:
                 break

@@ -59,7 +59,7 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
         parser.add_argument("--ros", nargs="?", const="", choices=("", *FLAVOURS), metavar="FLAVOUR",
                             help="speak ROS 2 as a robot would (through radrv bridge): rmw_zenoh or ros2dds "
                             "(default: [ros] flavour)")
-        _ros_arguments(parser)
+        ros_arguments(parser)
     elif name == "verifier":
         parser.add_argument("--artifact", metavar="FILE",
                             help="compiled artifact to load (overrides [verifier] artifact)")
@@ -67,23 +67,25 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
         parser.add_argument("--ros", choices=FLAVOURS,
                             help="the robot's ROS 2 on Zenoh: rmw_zenoh (ROS 2 Jazzy and later) or ros2dds "
                             "(zenoh-bridge-ros2dds) (default: [ros] flavour)")
-        _ros_arguments(parser)
+        ros_arguments(parser)
         parser.add_argument("--node", help="the bridge's ROS node name (default: [ros] node)")
         parser.add_argument("--rasa", metavar="URL",
                             help="a Rasa server to parse plain-text utterances (its /model/parse; default: "
                             "[ros] rasa_url); unanswered, the keyword rules read them")
 
 
-def _ros_arguments(parser: argparse.ArgumentParser) -> None:
+def ros_arguments(parser: argparse.ArgumentParser, topic_map: bool = True) -> None:
+    """How to speak ROS 2 (over [ros]); ``topic_map``: with ``--map`` (a command may have its own)."""
     parser.add_argument("--domain", type=int, metavar="N",
                         help="ROS domain id (default: ROS_DOMAIN_ID, else [ros] domain)")
     parser.add_argument("--ros-distro", choices=("humble", "jazzy", "kilted", "rolling"),
                         help="the robot's ROS 2 distribution (default: [ros] distro)")
     parser.add_argument("--namespace", metavar="NS",
                         help="the robot's ROS namespace (default: [ros] namespace)")
-    parser.add_argument("--map", dest="topic_map", metavar="FILE.toml",
-                        help="topic map: ROS topics <-> radrv keys (default: [ros] topic_map, else the "
-                        "shipped one; docs/ros2.md)")
+    if topic_map:
+        parser.add_argument("--map", dest="topic_map", metavar="FILE.toml",
+                            help="topic map: ROS topics <-> radrv keys (default: [ros] topic_map, else the "
+                            "shipped one; docs/ros2.md)")
 
 
 def ros_section(cfg: Config, args: argparse.Namespace) -> Config:

@@ -28,6 +28,8 @@ class Item(NamedTuple):
     log_time_ns: int
     key: str
     payload: bytes
+    attachment: bytes | None = None
+    foreign: bool = False  # a ROS 2 robot's CDR on its own key, not a radrv message
 
 
 Source = Callable[[], Iterator[Item]]
@@ -103,23 +105,34 @@ def select(items: Iterable[Item], sel: Selection, origin_ns: int) -> Iterator[It
         if end is not None and item.log_time_ns >= end:
             return
         key = sel.rename(item.key)
-        payload = item.payload if sel.robot is None else _with(item.payload, robot=sel.robot)
-        yield Item(item.log_time_ns, key, payload)
+        payload = item.payload if sel.robot is None or item.foreign else _with(item.payload, robot=sel.robot)
+        yield item._replace(key=key, payload=payload)
+
+
+Retime = Callable[[Item, Callable[[int], int]], Item]  # (item, recorded stamp -> new stamp) -> item
+
+
+def json_retime(item: Item, new: Callable[[int], int]) -> Item:
+    """A radrv message with its ``stamp_ns`` moved."""
+    stamp = message_stamp(item.payload, item.log_time_ns)
+    return item._replace(payload=_with(item.payload, stamp_ns=new(stamp)))
 
 
 def play(
     items: Iterable[Item],
-    publish: Callable[[str, bytes], None],
+    publish: Callable[[Item], None],
     rate: float | None,
     clock: Callable[[], float] = time.monotonic,
     sleep: Callable[[float], None] = time.sleep,
     restamp: Callable[[], int] | None = None,
+    retime: Retime = json_retime,
 ) -> int:
     """Publish ``items`` keeping their log-time spacing divided by ``rate`` (``None``: no waiting).
 
     ``restamp``: a clock (ns); each message is stamped with its time at publication, plus how far
     its stamp was from its log time (divided by ``rate``), so running services, which refuse
-    messages stamped far from their own clocks, take it as happening now."""
+    messages stamped far from their own clocks, take it as happening now; ``retime`` moves the
+    stamp inside the payload (JSON for radrv's messages, CDR for a ROS 2 bag's)."""
     count = 0
     t0 = first = None
     for item in items:
@@ -129,11 +142,10 @@ def play(
             delay = t0 + (item.log_time_ns - first) / 1e9 / rate - clock()
             if delay > 0:
                 sleep(delay)
-        payload = item.payload
         if restamp is not None:
-            stamp = message_stamp(payload, item.log_time_ns)
-            payload = _with(payload, stamp_ns=restamp() + round((stamp - item.log_time_ns) / (rate or 1.0)))
-        publish(item.key, payload)
+            now, log_time = restamp(), item.log_time_ns
+            item = retime(item, lambda stamp: now + round((stamp - log_time) / (rate or 1.0)))  # noqa: B023
+        publish(item)
         count += 1
     return count
 
@@ -154,16 +166,17 @@ class ZenohPublisher:
             raise RadrvError(str(err)) from err
         return self
 
-    def put(self, key: str, payload: bytes) -> None:
-        pub = self._publishers.get(key)
+    def put(self, item: Item) -> None:
+        pub = self._publishers.get(item.key)
         if pub is None:
             import zenoh
 
+            encoding = zenoh.Encoding.ZENOH_BYTES if item.foreign else zenoh.Encoding(ENCODING)
             pub = self._session.declare_publisher(
-                key, encoding=zenoh.Encoding(ENCODING), congestion_control=zenoh.CongestionControl.BLOCK,
+                item.key, encoding=encoding, congestion_control=zenoh.CongestionControl.BLOCK,
                 reliability=zenoh.Reliability.RELIABLE)
-            self._publishers[key] = pub
-        pub.put(payload)
+            self._publishers[item.key] = pub
+        pub.put(item.payload, attachment=item.attachment)
 
     def __exit__(self, *exc: object) -> None:
         for pub in self._publishers.values():

@@ -88,16 +88,17 @@ class RosCodec:
             conv = conversion(route.ros_type, type(msg))
             assert conv is not None  # the map was checked
             ros = conv.to_ros(self.types, msg)
-        return self._raw(self.key(route), self.types.serialize(ros, route.ros_type), msg.stamp_ns,
-                         route.qos.reliable)
+        return self.raw_sample(self.key(route), self.types.serialize(ros, route.ros_type), msg.stamp_ns,
+                               route.qos.reliable)
 
     def text(self, ros_topic: str, text: str, stamp_ns: int) -> RawSample:
         """A ``std_msgs/String`` on a topic relative to the namespace (the HRI prompt)."""
         key = self.flavour.key(qualified(self.namespace, ros_topic), STRING)
         data = self.types.serialize(scalar(self.types, STRING, text), STRING)
-        return self._raw(key, data, stamp_ns, True)
+        return self.raw_sample(key, data, stamp_ns, True)
 
-    def _raw(self, key: str, payload: bytes, stamp_ns: int, reliable: bool) -> RawSample:
+    def raw_sample(self, key: str, payload: bytes, stamp_ns: int, reliable: bool) -> RawSample:
+        """CDR on a key as this flavour sends it: with the next sequence number's attachment."""
         self._seq[key] += 1  # rmw_zenoh's sequence numbers start at 1, per publisher
         attachment = self.flavour.attachment(self._seq[key], stamp_ns, self._gids.get(key, bytes(16)))
         return RawSample(key, payload, attachment, reliable)
