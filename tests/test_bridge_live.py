@@ -227,3 +227,39 @@ def test_a_ros2_bag_replayed_on_the_robots_keys_feeds_the_bridge(tmp_path: Path)
         assert [decode(s.payload.to_bytes(), Utterance).text for s in said] == ["ouch that hurts", "done"]
         state = query_state(session, "r1", "bridge")
         assert state is not None and state["counters"]["rejected"] == {}
+
+
+def test_a_recording_of_radrv_up_ros_holds_both_sides_and_reproduces(tmp_path: Path) -> None:
+    """``--ros --record``: radrv's keys and the robot's ROS 2 topics (as ros2 bag would record them:
+    ros2msg schemas, CDR) in one file; every force sample on both sides, the same values; the
+    radrv side reproduces exactly under ``--check``."""
+    from radrv.cli.demo import DemoOptions, run_session
+    from radrv.record.check import check_file
+    from radrv.record.reader import Recording
+    from radrv.record.ros2 import is_ros2_bag
+    from radrv.services.pipeline import Pipeline
+
+    out = tmp_path / "both.mcap"
+    config = tmp_path / "radrv.toml"
+    config.write_text(f'[verifier]\ncache_dir = "{tmp_path / "cache"}"\n')
+    result = run_session(DemoOptions(episodes=2, speedup=15.0, ros=True, record=str(out), config=str(config),
+                                     timeout_s=60.0))
+    assert result.finished and not result.dead, result.log_dir
+    store = robot_types()
+    with Recording(out) as rec:
+        assert not is_ros2_bag(rec)
+        schemas = {ch.topic: rec.summary.schemas[ch.schema_id] for ch in rec.summary.channels.values()}
+        assert (schemas["/wrench"].name, schemas["/wrench"].encoding) == ("geometry_msgs/msg/WrenchStamped",
+                                                                        "ros2msg")
+        ros, radrv = [], []
+        for _s, channel, message in rec.messages(topics=["/wrench", keys.key("r1", keys.WRENCH)]):
+            if channel.topic == "/wrench":
+                m = store.deserialize_cdr(message.data, "geometry_msgs/msg/WrenchStamped")
+                ros.append((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m.wrench.force.z))
+            else:
+                w = decode(message.data, Wrench)
+                radrv.append((w.stamp_ns, w.force.z))
+    assert len(ros) > 500 and sorted(ros) == sorted(radrv)
+    checked = check_file(out, Pipeline.for_recording)
+    assert checked.difference is None, checked.difference.describe()
+    assert checked.compared > 20

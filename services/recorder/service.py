@@ -16,12 +16,13 @@ from __future__ import annotations
 import queue
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import msgspec
 from radrv.record.artifacts import attach_artifacts
 from radrv.record.writer import FLUSH_INTERVAL_S, Liveliness, QueuedWriter, SessionWriter
+from radrv.ros2.codec import BagChannel
 from radrv.runtime import keys
 from radrv.runtime.config import Config
 from radrv.runtime.identity import Identity
@@ -56,9 +57,14 @@ class RecorderService:
         flush_interval_s: float = FLUSH_INTERVAL_S,
         log: Log | None = None,
         identity: Identity | None = None,
+        foreign_keys: Sequence[str] = (),
+        foreign: Callable[[str], BagChannel | None] | None = None,
     ) -> None:
+        """``foreign_keys``: a ROS 2 robot's keys to record too, each as ``foreign`` says (its ROS
+        topic, type and definition: ``RosCodec.recorded``)."""
         self.output = output
         self.key_exprs = list(key_exprs)
+        self.foreign_keys, self._foreign = list(foreign_keys), foreign
         self.mode, self.connect = session_mode(connect, listen)
         self.listen = list(listen)
         self.log = log or Log("recorder", "-")
@@ -81,7 +87,7 @@ class RecorderService:
         import zenoh
 
         self._session = open_session(self.mode, self.connect, self.listen, self._identity)
-        writer = SessionWriter(self.output)
+        writer = SessionWriter(self.output, foreign=self._foreign)
         writer.add_metadata(self._metadata)
         writer.flush()
         self._queue = QueuedWriter(writer, self._flush_interval_s)
@@ -98,7 +104,8 @@ class RecorderService:
                 self._asks.put((str(sample.key_expr), 0.0))
 
         joined_ns = time.time_ns()  # what runs already was alive before anything is recorded
-        self._declared = [self._session.declare_subscriber(k, on_sample) for k in self.key_exprs]
+        self._declared = [self._session.declare_subscriber(k, on_sample)
+                          for k in (*self.key_exprs, *self.foreign_keys)]
         self._declared += [self._session.liveliness().declare_subscriber(k, on_token) for k in self.key_exprs]
         before = msgspec.json.encode(Liveliness(True, before=True))
         for k in self.key_exprs:  # tokens that were there first: services running before we started
@@ -109,8 +116,8 @@ class RecorderService:
         self._asker = threading.Thread(target=self._ask_states, name="recorder-states", daemon=True)
         self._asker.start()
         self._declared.append(self._session.liveliness().declare_token(ready_token()))
-        self.log("info", "started", output=self.output, keys=self.key_exprs, mode=self.mode,
-                 connect=self.connect, listen=self.listen)
+        self.log("info", "started", output=self.output, keys=self.key_exprs, ros=self.foreign_keys,
+                 mode=self.mode, connect=self.connect, listen=self.listen)
 
     def stop(self) -> None:
         """Undeclare first (no more callbacks), then write what is queued and finish the file."""

@@ -208,7 +208,7 @@ def run_session(opts: DemoOptions, out: IO[str] | None = None, live: bool = Fals
     """Router, services and watcher; returns when every robot started ``episodes + 1`` attempts
     (so ``episodes`` are over), on timeout, or when a child dies."""
 
-    from radrv.cli.up import Launch, open_router, robot_ids, start_session, stop_session, wait_alive
+    from radrv.cli.up import Launch, open_router, recorder, robot_ids, start_session, stop_session, wait_alive
     from radrv.runtime import keys
     from radrv.runtime.identity import read_identity, tls_endpoint
     from radrv.runtime.router import free_tcp_endpoint
@@ -239,8 +239,8 @@ def run_session(opts: DemoOptions, out: IO[str] | None = None, live: bool = Fals
         sub = session.declare_subscriber(keys.all_keys(), inbox.put)
         supervisor = Supervisor(log, log_dir)
         try:
-            recorder = [("record", ("-o", opts.record))] if opts.record else []
-            start_session(supervisor, session, robots, launch, recorder)
+            extra = [recorder(opts.record, launch)] if opts.record else []
+            start_session(supervisor, session, robots, launch, extra)
             if not wait_alive(session, robots, timeout_s=60.0, supervisor=supervisor,
                               services=launch.services()):
                 dead = supervisor.check() or ["(start-up timed out)"]

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from radrv.ros2.codec import BagChannel
 
 
 def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
@@ -17,6 +21,13 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         help="router endpoint (repeatable; default [zenoh] connect, else tcp/127.0.0.1:7447)")
     parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                         help="listen instead, as a peer (repeatable)")
+    parser.add_argument("--ros", nargs="?", const="", choices=("", "rmw_zenoh", "ros2dds"), metavar="FLAVOUR",
+                        help="also record the robot's side: its ROS 2 topics of the topic map, as ROS 2 "
+                        "channels (ros2msg/cdr) a ROS tool reads ([ros] flavour unless given)")
+    from radrv.cli.services import ros_arguments
+
+    ros_arguments(parser)
+    parser.set_defaults(node=None, rasa=None)
     parser.add_argument("--credentials", metavar="FILE",
                         help="the recorder's credentials file, to authenticate to a secured router (radrv "
                         "credentials makes them)")
@@ -42,7 +53,19 @@ def run(args: argparse.Namespace) -> int:
     key_exprs = args.keys or [keys.all_keys(args.robot) if args.robot else f"{keys.ROOT}/**"]
     output = args.output or time.strftime("radrv-%Y%m%d-%H%M%S.mcap", time.gmtime())
     meta = session_metadata(cfg, args.config, args.robot, key_exprs)
-    service = RecorderService(output, key_exprs, metadata=meta, config=cfg,
+    foreign_keys: tuple[str, ...] = ()
+    foreign = None
+    if args.ros is not None:
+        from radrv.cli.services import ros_section
+        from radrv.services.pipeline import Pipeline
+
+        codec = Pipeline(ros_section(cfg, args)).codec("radrv_recorder")
+        foreign_keys, channels = codec.recorded()
+
+        def foreign(key: str) -> BagChannel | None:
+            return codec.bag_channel(channels, key)
+    service = RecorderService(output, key_exprs, metadata=meta, config=cfg, foreign_keys=foreign_keys,
+                              foreign=foreign,
                               connect=args.connect or cfg.zenoh.connect,
                               listen=args.listen or cfg.zenoh.listen,
                               log=Log("recorder", args.robot or "*"),

@@ -86,6 +86,11 @@ def service_commands(robots: Sequence[str], launch: Launch,
     return out
 
 
+def recorder(output: str, launch: Launch) -> SessionService:
+    """The recorder of a session: with ``--ros``, the robots' ROS 2 side too."""
+    return ("record", ("-o", output, *(("--ros",) if launch.ros else ())))
+
+
 def stop_session(supervisor: Supervisor, robots: Sequence[str]) -> None:
     """Stop a session in the reverse of its start: the worlds, then the adapters, then the other
     services, then the session services: a service always stops before what it watches, so nobody
@@ -205,7 +210,7 @@ def run(args: argparse.Namespace) -> int:
     except ConnectionError as err:
         raise RadrvError(str(err)) from err
     supervisor = Supervisor(log, log_dir)
-    extra: list[SessionService] = [("record", ("-o", args.record))] if args.record else []
+    extra = [recorder(args.record, launch)] if args.record else []
 
     def start() -> None:
         start_session(supervisor, router.session, robots, launch, extra)

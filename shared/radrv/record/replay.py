@@ -19,6 +19,7 @@ from radrv.errors import RadrvError
 from radrv.record.reader import Recording
 from radrv.record.schema import schema_name
 from radrv.record.writer import Liveliness, message_stamp
+from radrv.ros2.codec import CDR
 from radrv.runtime import keys
 from radrv.runtime.messages import ENCODING
 from radrv.runtime.service import open_session, session_mode
@@ -90,6 +91,8 @@ def recording_source(path: str | Path) -> tuple[Source, int]:
             for schema, channel, message in rec.messages():
                 if schema is not None and schema.name == LIVELINESS_SCHEMA:
                     continue  # who was alive when: a fact about the recorded session, not a message
+                if channel.message_encoding == CDR:
+                    continue  # the robot's side of the session (its ROS 2 topics), recorded as heard
                 yield Item(message.log_time, keys.current(channel.topic), message.data)
 
     return items, first

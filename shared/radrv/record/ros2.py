@@ -17,19 +17,19 @@ from pathlib import Path
 from radrv.errors import RadrvError
 from radrv.record.reader import Recording
 from radrv.record.replay import Item
-from radrv.ros2.codec import RosCodec
+from radrv.ros2.codec import CDR, ROS2_SCHEMA, RosCodec
 from radrv.ros2.convert import conversion, header_stamp
 from radrv.ros2.topics import Route, TopicMap
 from radrv.ros2.types import RosTypes
 from radrv.runtime import keys
 from radrv.runtime.messages import TOPIC_TYPES, encode
 
-ROS2_SCHEMA = "ros2msg"
-CDR = "cdr"
-
 
 def is_ros2_bag(rec: Recording) -> bool:
-    return any(s.encoding == ROS2_SCHEMA for s in rec.summary.schemas.values())
+    """Only ROS 2 topics (a radrv recording of both sides also holds some: it is not a bag)."""
+    channels = rec.summary.channels.values()
+    return bool(channels) and all(ch.message_encoding == CDR for ch in channels) and any(
+        s.encoding == ROS2_SCHEMA for s in rec.summary.schemas.values())
 
 
 class RosSource:

@@ -17,6 +17,7 @@ import msgspec
 from mcap.writer import CompressionType, Writer
 
 from radrv.record import schema
+from radrv.ros2.codec import CDR, ROS2_SCHEMA, BagChannel
 from radrv.runtime import keys
 from radrv.runtime.messages import TOPIC_TYPES, DependencyChange, Heartbeat, ServiceState
 
@@ -60,8 +61,11 @@ def message_stamp(payload: bytes, default: int) -> int:
 class SessionWriter:
     """An MCAP file of radrv messages; not thread-safe (``QueuedWriter`` owns one from one thread)."""
 
-    def __init__(self, output: str | IO[bytes], chunk_size: int = CHUNK_SIZE) -> None:
+    def __init__(self, output: str | IO[bytes], chunk_size: int = CHUNK_SIZE,
+                 foreign: Callable[[str], BagChannel | None] | None = None) -> None:
+        """``foreign``: how a key outside radrv's (a ROS 2 robot's) is recorded, if it is one."""
         self._file: IO[bytes] = open(output, "wb") if isinstance(output, str) else output  # noqa: SIM115
+        self._foreign = foreign
         self._owns_file = isinstance(output, str)
         self._mcap = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._mcap.start(library=LIBRARY)
@@ -100,6 +104,13 @@ class SessionWriter:
             self._file.flush()
 
     def _register(self, key: str) -> int:
+        bag = self._foreign(key) if self._foreign is not None else None
+        if bag is not None:  # a ROS 2 topic, as ros2 bag records it
+            schema_id = self._mcap.register_schema(bag.ros_type, ROS2_SCHEMA, bag.definition)
+            channel = self._mcap.register_channel(bag.topic, CDR, schema_id)
+            self._channels[key] = channel
+            self._sequence[channel] = 0
+            return channel
         cls = _message_type(key)
         schema_id = 0
         if cls is not None:

@@ -23,6 +23,18 @@ from radrv.runtime.messages import TOPIC_TYPES, Message, decode, encode
 from radrv.runtime.processor import RawSample
 
 STRING = "std_msgs/msg/String"
+ROS2_SCHEMA = "ros2msg"  # MCAP's names, as ros2 bag writes them
+CDR = "cdr"
+
+
+@dataclass(frozen=True)
+class BagChannel:
+    """How a robot's key is recorded: as the ROS 2 topic a ``ros2 bag`` would hold (MCAP
+    ``ros2msg`` schema, ``cdr`` messages), so ROS tools and ``radrv replay --to-ros`` read it."""
+
+    topic: str  # the fully qualified ROS name
+    ros_type: str
+    definition: bytes  # the schema: the type's message definition, dependencies included
 
 
 @dataclass(frozen=True)
@@ -59,6 +71,23 @@ class RosCodec:
             self._by_prefix[self._prefix(self.key(route))] = route
             out.append(self.subscription(route))
         return tuple(out)
+
+    def recorded(self) -> tuple[tuple[str, ...], dict[str, BagChannel]]:
+        """Every key of the map both ways (and the prompt's), to subscribe to; and how each is
+        recorded, by key without its type hash (``bag_channel`` finds them)."""
+        routes = [*self.map.inputs, *self.map.outputs]
+        names = [(r.name(self.namespace), r.ros_type) for r in routes]
+        if self.map.prompt is not None:
+            names.append((qualified(self.namespace, self.map.prompt.ros_topic), STRING))
+        channels = {}
+        for name, ros_type in dict.fromkeys(names):
+            definition = self.types.store.generate_msgdef(ros_type, ros_version=2)[0].encode()
+            channels[self._prefix(self.flavour.key(name, ros_type))] = BagChannel(name, ros_type, definition)
+        subscriptions = tuple(dict.fromkeys(self.flavour.subscription(n, t) for n, t in names))
+        return subscriptions, channels
+
+    def bag_channel(self, channels: dict[str, BagChannel], key: str) -> BagChannel | None:
+        return channels.get(self._prefix(key))
 
     def _prefix(self, key: str) -> str:
         return key.rsplit("/", 1)[0] if isinstance(self.flavour, RmwZenoh) else key
