@@ -13,14 +13,20 @@ made from the processors' declared inputs and watches, so they cannot drift from
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from radrv.ros2.codec import STRING, RosCodec
+from radrv.ros2.topics import qualified
+from radrv.ros2.wire import RmwZenoh
 from radrv.runtime import identity, keys
 from radrv.runtime.processor import Processor
 from radrv.runtime.router import Router
 from radrv.services.adapter.policy import AdapterLogic
+from radrv.services.bridge.logic import BridgeLogic
 from radrv.services.controller.lowlevel import SimulatedController
+from radrv.services.controller.ros_robot import RosRobot
 from radrv.services.estimator.bayes import EstimatorLogic
 from radrv.services.observer.tracker import ObserverLogic
 from radrv.services.verifier.logic import VerifierLogic
@@ -31,7 +37,8 @@ LOGIC: dict[str, type[Processor]] = {"observer": ObserverLogic, "estimator": Est
 RECORDER = "recorder"
 VIEWER = "viewer"
 EVERYTHING = f"{keys.ROOT}/**"  # as the recorder subscribes (rad/*/** would not include it)
-USERS = (*LOGIC, RECORDER, VIEWER)
+BRIDGE = "bridge"
+USERS = (*LOGIC, BRIDGE, RECORDER, VIEWER)
 ROUTER_LISTEN = ("tls/0.0.0.0:7447",)  # the compose router's
 
 
@@ -40,24 +47,69 @@ def _rule(rule_id: str, flow: str, messages: list[str], key_exprs: list[str]) ->
             "key_exprs": sorted(set(key_exprs))}
 
 
-def service_rules(name: str) -> list[dict[str, Any]]:
-    """What service ``name`` may send to the router (ingress) and receive from it (egress), for
-    every robot."""
+@dataclass(frozen=True)
+class Part:
+    """What one service does on the wire, for every robot: the key expressions it puts and
+    subscribes to (radrv's and a ROS 2 robot's), the services it watches, the liveliness tokens it
+    holds besides its own (the ROS graph's)."""
+
+    name: str
+    puts: tuple[str, ...]
+    subscribes: tuple[str, ...]
+    watches: tuple[str, ...] = ()
+    tokens: tuple[str, ...] = ()
+
+
+def part_of(name: str) -> Part:
+    """A service of the key table: its outputs (``keys.PUBLISHER``), its inputs as the runner
+    declares them (a stage's wildcard), its watches."""
     logic = LOGIC[name]
-    outputs = [keys.key("*", t) for t, publisher in keys.PUBLISHER.items() if publisher == name]
-    inputs = keys.subscriptions("*", logic.inputs)  # as the runner declares them (a stage's wildcard)
-    watched = list(logic.watches)
+    return Part(name, tuple(keys.key("*", t) for t, publisher in keys.PUBLISHER.items() if publisher == name),
+                tuple(keys.subscriptions("*", logic.inputs)), tuple(logic.watches))
+
+
+def bridge_part(codec: RosCodec) -> Part:
+    """The bridge: the robot's inputs put on radrv's keys, commands and verdicts taken from them;
+    the map's ROS keys the other way round; the ROS graph's tokens."""
+    bridge = BridgeLogic("*", codec, (0, 0))
+    ros_out = [codec.key(r) for r in codec.map.outputs]
+    if codec.map.prompt is not None:
+        ros_out.append(codec.flavour.key(qualified(codec.namespace, codec.map.prompt.ros_topic), STRING))
+    return Part(BRIDGE, (*(keys.key("*", r.topic) for r in codec.map.inputs), *ros_out),
+                (*keys.subscriptions("*", bridge.inputs), *bridge.raw_inputs), tokens=_graph(codec))
+
+
+def ros_robot_part(codec: RosCodec) -> Part:
+    """The simulated robot speaking ROS 2: its topics on the robot's keys, commands from them."""
+    return Part("controller", tuple(codec.key(r) for r in codec.map.inputs),
+                codec.listen(RosRobot.command_routes(codec)), tuple(SimulatedController.watches),
+                _graph(codec))
+
+
+def _graph(codec: RosCodec) -> tuple[str, ...]:
+    """Where a ROS node's liveliness tokens go (rmw_zenoh's graph, or ros2dds's route announcements)."""
+    flavour = codec.flavour
+    return (f"@ros2_lv/{flavour.domain}/**",) if isinstance(flavour, RmwZenoh) else ("@/*/@ros2_lv/**",)
+
+
+def service_rules(part: Part) -> list[dict[str, Any]]:
+    """What a service may send to the router (ingress) and receive from it (egress), for every robot."""
+    name = part.name
     own = {"alive": keys.alive("*", name), "state": keys.state("*", name)}
-    sent = [*outputs, keys.heartbeat("*", name), keys.dependency("*", name)]
-    beats = [keys.heartbeat("*", w) for w in watched]
-    tokens = [keys.alive("*", w) for w in watched]
+    sent = [*part.puts, keys.heartbeat("*", name), keys.dependency("*", name)]
+    beats = [keys.heartbeat("*", w) for w in part.watches]
+    tokens = [keys.alive("*", w) for w in part.watches]
+    inputs = list(part.subscribes)
+    foreign = [k for k in part.puts if not k.startswith(f"{keys.ROOT}/")]
+    # a ROS subscriber may declare any type hash (the bridge does): learn of those too
+    learn = [EVERYTHING, *foreign, *(k.rsplit("/", 1)[0] + "/*" for k in foreign)]
     return [
         _rule(f"{name}-put", "ingress", ["put"], sent),
         # a publisher sends only where it knows of a subscriber: it may learn of any (not their data)
-        _rule(f"{name}-learn", "egress", ["declare_subscriber"], [EVERYTHING]),
+        _rule(f"{name}-learn", "egress", ["declare_subscriber"], learn),
         _rule(f"{name}-subscribe", "ingress", ["declare_subscriber"], [*inputs, *beats]),
         _rule(f"{name}-receive", "egress", ["put"], [*inputs, *beats]),
-        _rule(f"{name}-token", "ingress", ["liveliness_token"], [own["alive"]]),
+        _rule(f"{name}-token", "ingress", ["liveliness_token"], [own["alive"], *part.tokens]),
         # its own token is asked for at start (a second one refuses to run), and those it watches
         _rule(f"{name}-watch", "ingress", ["declare_liveliness_subscriber", "liveliness_query"],
               [own["alive"], *tokens]),
@@ -77,23 +129,35 @@ def viewer_rules(name: str = VIEWER) -> list[dict[str, Any]]:
     ]
 
 
-def recorder_rules() -> list[dict[str, Any]]:
-    """The recorder views everything, asks every service's state, holds its ready token."""
+def recorder_rules(ros: Sequence[str] = ()) -> list[dict[str, Any]]:
+    """The recorder views everything (and the robot's ``ros`` keys), asks every service's state,
+    holds its ready token."""
     return [
         *viewer_rules(RECORDER),
+        _rule("recorder-ros", "ingress", ["declare_subscriber"], list(ros)),
+        _rule("recorder-ros-receive", "egress", ["put"], list(ros)),
         _rule("recorder-ask", "ingress", ["query"], [keys.state("*", "*")]),
         _rule("recorder-learn", "egress", ["declare_queryable"], [keys.state("*", "*")]),
         _rule("recorder-token", "ingress", ["liveliness_token"], [keys.alive("_session", "*")]),
     ]
 
 
-def access_control() -> dict[str, Any]:
-    """The router's ``access_control`` section: deny by default, each user its own rules."""
+def access_control(ros: RosCodec | None = None) -> dict[str, Any]:
+    """The router's ``access_control`` section: deny by default, each user its own rules; ``ros``:
+    the robot speaks ROS 2 through this codec (the bridge's rules, the controller's on the robot's
+    keys, the recorder's on both sides)."""
+    parts = {name: part_of(name) for name in LOGIC}
+    if ros is not None:
+        parts[BRIDGE], parts["controller"] = bridge_part(ros), ros_robot_part(ros)
     rules: list[dict[str, Any]] = []
     policies = []
     for user in USERS:
-        mine = (recorder_rules() if user == RECORDER else viewer_rules() if user == VIEWER
-                else service_rules(user))
+        if user == RECORDER:
+            mine = recorder_rules(() if ros is None else ros.recorded()[0])
+        elif user == VIEWER:
+            mine = viewer_rules()
+        else:
+            mine = service_rules(parts[user]) if user in parts else []
         rules += mine
         policies.append({"rules": [r["id"] for r in mine], "subjects": [user]})
     return {"enabled": True, "default_permission": "deny", "rules": rules,
@@ -112,8 +176,8 @@ def issue_credentials(directory: Path, hosts: Sequence[str] | None = None,
     return files
 
 
-def secured_router(directory: Path, listen: Sequence[str]) -> Router:
+def secured_router(directory: Path, listen: Sequence[str], ros: RosCodec | None = None) -> Router:
     """A router (not yet open) that admits only the users of ``directory``, over TLS, under these
     rules: what ``radrv router --secure`` and ``radrv up --secure`` run."""
     identity.check_tls_endpoints(listen, "router")
-    return Router(listen, settings=identity.router_settings(directory, access_control()))
+    return Router(listen, settings=identity.router_settings(directory, access_control(ros)))

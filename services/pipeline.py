@@ -135,18 +135,10 @@ class Pipeline:
                            (round(zenoh.max_ahead_s * scale), round(zenoh.max_behind_s * scale)), nlu)
 
     def codec(self, node: str) -> RosCodec:
-        """The [ros] flavour, namespace and topic map, for one ROS node. rmw_zenoh puts the namespace
-        in the topic names; zenoh-bridge-ros2dds in front of its keys."""
-        from radrv.ros2.codec import RosCodec
-        from radrv.ros2.topics import check_namespace
-        from radrv.ros2.wire import RmwZenoh, Ros2Dds
+        """[ros]'s codec for one ROS node (the topic map read once)."""
+        from radrv.ros2.codec import codec_for
 
-        ros = self.cfg.ros
-        topic_map, types = self._topic_map
-        namespace = check_namespace(ros.namespace)
-        if ros.flavour == "rmw_zenoh":
-            return RosCodec(topic_map, types, RmwZenoh(types, ros.domain), namespace, node)
-        return RosCodec(topic_map, types, Ros2Dds(types, namespace), "/", node)
+        return codec_for(self.cfg.ros, node, self._topic_map)
 
     @functools.cached_property
     def _topic_map(self) -> tuple[TopicMap, RosTypes]:

@@ -22,11 +22,13 @@ from radrv.runtime.identity import Identity, read_identity, tls_endpoint  # noqa
 from radrv.runtime.router import free_tcp_endpoint  # noqa: E402
 from radrv.runtime.service import open_session, zenoh_config  # noqa: E402
 from radrv.services.access import (  # noqa: E402
+    EVERYTHING,
     RECORDER,
     USERS,
     VIEWER,
     access_control,
     issue_credentials,
+    part_of,
     secured_router,
     service_rules,
 )
@@ -37,9 +39,9 @@ def test_only_a_topics_publisher_may_put_it() -> None:
     (and its own heartbeat and dependency keys)."""
     for topic, publisher in keys.PUBLISHER.items():
         for user in USERS:
-            if user in (RECORDER, VIEWER):  # they put nothing
+            if user in (RECORDER, VIEWER, "bridge"):  # they put nothing of the key table
                 continue
-            [put] = [r for r in service_rules(user) if r["id"] == f"{user}-put"]
+            [put] = [r for r in service_rules(part_of(user)) if r["id"] == f"{user}-put"]
             assert (keys.key("*", topic) in put["key_exprs"]) == (user == publisher), (topic, user)
     acl = access_control()
     assert acl["default_permission"] == "deny" and {s["id"] for s in acl["subjects"]} == set(USERS)
@@ -234,3 +236,44 @@ def test_a_secure_recording_reproduces_exactly(tmp_path: Path) -> None:
     assert "reproduces exactly" in report and "note:" not in report, report
     compared = int(report.split(" outputs compared")[0].rsplit(", ", 1)[-1])
     assert compared > 20, report
+
+
+def test_with_a_ros_robot_only_the_bridge_commands_it(tmp_path: Path) -> None:
+    """Under the rules for a robot speaking ROS 2: the bridge may put the robot's command key, the
+    observer's identity may not; the bridge may not put radrv's command key (only the adapter)."""
+    from radrv.runtime.config import load_config
+    from radrv.services.controller.ros_robot import RosRobot
+    from radrv.services.pipeline import Pipeline
+
+    codec = Pipeline(load_config(None)).codec("rules")
+    directory = tmp_path / "credentials"
+    files = issue_credentials(directory)
+    endpoint = tls_endpoint(free_tcp_endpoint())
+    sessions = []
+
+    def session(user: str) -> Any:
+        sessions.append(open_session("client", [endpoint], [], read_identity(files[user])))
+        return sessions[-1]
+
+    with secured_router(directory, [endpoint], codec):
+        try:
+            [command_route] = RosRobot.command_routes(codec)
+            ros_key = codec.key(command_route)
+            heard: list[bytes] = []
+            robot = session("controller")
+            robot.declare_subscriber(codec.listen([command_route])[0],
+                                     lambda s: heard.append(s.payload.to_bytes()))
+            seen: list[str] = []
+            session("viewer").declare_subscriber(EVERYTHING, lambda s: seen.append(str(s.key_expr)))
+            bridge, observer = session("bridge"), session("observer")
+            time.sleep(0.5)
+            observer.put(ros_key, b"rogue")
+            bridge.put(keys.key("r1", keys.COMMAND), b"not the adapter")
+            time.sleep(0.3)
+            bridge.put(ros_key, b"from the bridge")
+            time.sleep(1.0)
+            assert heard == [b"from the bridge"]
+            assert keys.key("r1", keys.COMMAND) not in seen
+        finally:
+            for s in sessions:
+                s.close()

@@ -17,9 +17,11 @@ from radrv.runtime.instance import instance_of
 from radrv.services.controller.scenario import load_scenario, model_params
 
 
-@pytest.mark.parametrize("secure", [[], ["--secure"]], ids=["plain", "secure"])
+@pytest.mark.parametrize("secure", [[], ["--secure"], ["--secure", "--ros"]],
+                         ids=["plain", "secure", "secure-ros"])
 def test_demo_runs_a_session_and_summarises_it(tmp_path: Path, secure: list[str]) -> None:
-    """Secured (TLS, one identity per service, the router's rules) it runs as before."""
+    """Secured (TLS, one identity per service, the router's rules) it runs as before; so it does
+    with the robot speaking ROS 2 through the bridge, each under its own rules."""
     env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path)}  # a fresh install: the verifier compiles
     done = subprocess.run([sys.executable, "-m", "radrv.cli", "demo", "--episodes", "2", "--speedup", "15",
                            *secure], capture_output=True, text=True, timeout=120, env=env)

@@ -12,6 +12,7 @@ from typing import Any
 
 from radrv.ros2.codec import RosCodec
 from radrv.ros2.convert import conversion
+from radrv.ros2.topics import Route
 from radrv.runtime import keys
 from radrv.runtime.messages import Command
 from radrv.runtime.processor import Output, Processor, RawSample
@@ -25,13 +26,18 @@ class RosRobot(Processor):
         self.controller, self.codec = controller, codec
         self.tick_period_s = controller.tick_period_s
         self.watches, self.stale_after_s = controller.watches, controller.stale_after_s
-        self.commands = tuple(r for r in codec.map.outputs
-                              if r.topic == keys.COMMAND and conversion(r.ros_type, Command) is not None)
+        self.commands = self.command_routes(codec)
         if not self.commands:
             raise ValueError(f"{codec.map.path}: no radrv_msgs/msg/Command route out: the robot would hear "
                              "no command")
         self.raw_inputs = codec.listen(self.commands)
         self._raw: list[RawSample] = []
+
+    @staticmethod
+    def command_routes(codec: RosCodec) -> tuple[Route, ...]:
+        """The map's routes that carry whole commands to the robot (not a scalar of them)."""
+        return tuple(r for r in codec.map.outputs
+                     if r.topic == keys.COMMAND and conversion(r.ros_type, Command) is not None)
 
     def tokens(self, zid: str) -> list[str]:
         return self.codec.tokens(zid, self.codec.map.inputs, self.commands)

@@ -232,7 +232,9 @@ def run_session(opts: DemoOptions, out: IO[str] | None = None, live: bool = Fals
     start = time.monotonic()
     dead: list[str] = []
     finished = False
-    router = open_router([endpoint], secrets)
+    from radrv.runtime.config import load_config
+
+    router = open_router([endpoint], secrets, launch, load_config(opts.config))
     try:
         viewer = None if secrets is None else read_identity(secrets / f"{VIEWER}.credentials")
         session = open_session("client", [endpoint], [], viewer)

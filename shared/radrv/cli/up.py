@@ -159,19 +159,22 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         "translates (docs/ros2.md)")
 
 
-def open_router(listen: Sequence[str], credentials: Path | None) -> Any:
+def open_router(listen: Sequence[str], credentials: Path | None, launch: Launch, config: Any) -> Any:
     """The session's router, open: plain, or secured with credentials made anew in ``credentials``
-    for this session (its certificate also names the hosts it listens on)."""
+    for this session (its certificate also names the hosts it listens on), under the rules of the
+    session's services (with ``--ros``, the bridge's and the ROS-speaking robot's)."""
     from radrv.runtime.router import Router
 
     if credentials is None:
         return Router(listen).open()
     from radrv.runtime.identity import DEFAULT_HOSTS, endpoint_host
     from radrv.services.access import issue_credentials, secured_router
+    from radrv.services.pipeline import Pipeline
 
     hosts = dict.fromkeys([*DEFAULT_HOSTS, *(endpoint_host(client_endpoint(e)) for e in listen)])
     issue_credentials(credentials, list(hosts), replace=True)
-    return secured_router(credentials, listen).open()
+    ros = Pipeline(config).codec("rules") if launch.ros else None
+    return secured_router(credentials, listen, ros).open()
 
 
 def client_endpoint(listen: str) -> str:
@@ -206,7 +209,7 @@ def run(args: argparse.Namespace) -> int:
     if log_dir:
         log_dir.mkdir(parents=True, exist_ok=True)
     try:
-        router = open_router(listen, credentials)
+        router = open_router(listen, credentials, launch, cfg)
     except ConnectionError as err:
         raise RadrvError(str(err)) from err
     supervisor = Supervisor(log, log_dir)

@@ -16,9 +16,10 @@ from dataclasses import dataclass
 import msgspec
 
 from radrv.ros2.convert import SCALARS, conversion, header_stamp, scalar
-from radrv.ros2.topics import Route, TopicMap, qualified
+from radrv.ros2.topics import Route, TopicMap, check_namespace, load_topic_map, qualified
 from radrv.ros2.types import RosTypes
-from radrv.ros2.wire import RELIABLE_QOS, Entity, Flavour, RmwZenoh, gid
+from radrv.ros2.wire import RELIABLE_QOS, Entity, Flavour, RmwZenoh, Ros2Dds, gid
+from radrv.runtime.config import RosSection
 from radrv.runtime.messages import TOPIC_TYPES, Message, decode, encode
 from radrv.runtime.processor import RawSample
 
@@ -155,3 +156,13 @@ class RosCodec:
         except (msgspec.ValidationError, msgspec.DecodeError, TypeError, ValueError) as err:
             raise ValueError(f"{route.ros_type} is no valid {type(msg).__name__}: {err}") from None
         return Received(route, checked, source, self.flavour.foreign_hash(key, route.ros_type))
+
+
+def codec_for(ros: RosSection, node: str, loaded: tuple[TopicMap, RosTypes] | None = None) -> RosCodec:
+    """The codec [ros] describes, for one ROS node (``loaded``: its topic map, already read).
+    rmw_zenoh puts the namespace in the topic names; zenoh-bridge-ros2dds in front of its keys."""
+    topic_map, types = loaded or load_topic_map(ros.topic_map or None, ros.distro)
+    namespace = check_namespace(ros.namespace)
+    if ros.flavour == "rmw_zenoh":
+        return RosCodec(topic_map, types, RmwZenoh(types, ros.domain), namespace, node)
+    return RosCodec(topic_map, types, Ros2Dds(types, namespace), "/", node)
