@@ -168,11 +168,13 @@ def access_control(ros: RosCodec | None = None) -> dict[str, Any]:
 
 def issue_credentials(directory: Path, hosts: Sequence[str] | None = None,
                       days: int = identity.DEFAULT_DAYS, rotate: Sequence[str] = (),
-                      replace: bool = False, listen: Sequence[str] = ROUTER_LISTEN) -> dict[str, Path]:
+                      replace: bool = False, listen: Sequence[str] = ROUTER_LISTEN,
+                      ros: RosCodec | None = None) -> dict[str, Path]:
     """Every user's identity (``radrv.runtime.identity.issue``) and ``router.json5``, the secured
-    router's configuration with these rules. Returns each user's credentials file."""
+    router's configuration with these rules (``ros``: for a robot speaking ROS 2 through this
+    codec). Returns each user's credentials file."""
     files = identity.issue(directory, USERS, hosts or identity.DEFAULT_HOSTS, days, rotate, replace)
-    identity.write_router_config(directory, access_control(), listen)
+    identity.write_router_config(directory, access_control(ros), listen)
     return files
 
 

@@ -26,6 +26,14 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         "stop working)")
     parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                         help=f"where router.json5 listens (repeatable; default {', '.join(ROUTER_LISTEN)})")
+    parser.add_argument("--ros", nargs="?", const="", choices=("", "rmw_zenoh", "ros2dds"), metavar="FLAVOUR",
+                        help="router.json5's rules for a robot speaking ROS 2 through a bridge ([ros] of "
+                        "--config, flavour unless given)")
+    parser.add_argument("--config", metavar="FILE", help="the configuration whose [ros] the rules follow")
+    from radrv.cli.services import ros_arguments
+
+    ros_arguments(parser)
+    parser.set_defaults(node=None, rasa=None)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -35,8 +43,15 @@ def run(args: argparse.Namespace) -> int:
     if args.rotate and args.replace:
         raise RadrvError("--rotate renews some users in place, --replace all: not both")
     directory = Path(args.directory)
+    ros = None
+    if args.ros is not None:
+        from radrv.cli.services import ros_section
+        from radrv.runtime.config import load_config
+        from radrv.services.pipeline import Pipeline
+
+        ros = Pipeline(ros_section(load_config(args.config), args)).codec("rules")
     files = issue_credentials(directory, tuple(args.host) or None, args.days, args.rotate, args.replace,
-                              tuple(args.listen) or ROUTER_LISTEN)
+                              tuple(args.listen) or ROUTER_LISTEN, ros)
     renewed = args.rotate or list(files)
     print(f"radrv credentials: {directory}: {'renewed' if args.rotate else 'made'} "
           f"{', '.join(renewed)}; the router's configuration is {directory / 'router.json5'}. "

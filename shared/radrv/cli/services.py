@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from radrv.ros2.codec import RosCodec
     from radrv.runtime.config import Config
 
 FLAVOURS = ("rmw_zenoh", "ros2dds")
@@ -29,6 +30,11 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
         parser.add_argument("--secure", metavar="DIR",
                             help="admit only the users of this credentials directory (radrv credentials), "
                             "over TLS, each under its own access rules")
+        parser.add_argument("--ros", nargs="?", const="", choices=("", *FLAVOURS), metavar="FLAVOUR",
+                            help="with --secure: the robot speaks ROS 2 through a bridge (the rules of the "
+                            "topic map's keys; [ros] flavour unless given)")
+        ros_arguments(parser)
+        parser.set_defaults(node=None, rasa=None)
         return
     parser.add_argument("--credentials", metavar="FILE",
                         help="this service's credentials file, to authenticate to a secured router over "
@@ -122,7 +128,14 @@ def run(args: argparse.Namespace) -> int:
             from radrv.runtime.identity import tls_endpoint
 
             listen = [tls_endpoint(e) for e in cfg.zenoh.router_listen]
-        return _run_router(listen or cfg.zenoh.router_listen, connect, args.secure)
+        ros = None
+        if args.ros is not None:
+            if not args.secure:
+                raise RadrvError("--ros is for a --secure router's rules (a plain one has none)")
+            from radrv.services.pipeline import Pipeline
+
+            ros = Pipeline(ros_section(cfg, args)).codec("rules")
+        return _run_router(listen or cfg.zenoh.router_listen, connect, args.secure, ros)
     from radrv.runtime import keys
     from radrv.runtime.identity import read_identity
     from radrv.runtime.service import Log, ScaledClock, ServiceRunner
@@ -151,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
         raise RadrvError(str(err)) from err
 
 
-def _run_router(listen: list[str], connect: list[str], secure: str | None) -> int:
+def _run_router(listen: list[str], connect: list[str], secure: str | None, ros: RosCodec | None) -> int:
     from radrv.errors import RadrvError
     from radrv.runtime.router import Router
     from radrv.runtime.service import Log
@@ -165,7 +178,7 @@ def _run_router(listen: list[str], connect: list[str], secure: str | None) -> in
 
         if connect:
             raise RadrvError("a secured router connects to no other (its rules would not cover theirs)")
-        router = secured_router(Path(secure), listen)
+        router = secured_router(Path(secure), listen, ros)
 
     def start() -> None:
         router.open()
