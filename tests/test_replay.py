@@ -236,3 +236,26 @@ def test_no_router_is_one_line_without_rust_places(capsys: pytest.CaptureFixture
     [line] = capsys.readouterr().err.strip().splitlines()
     assert line.startswith("radrv replay: error: cannot open a Zenoh session") and endpoint in line
     assert ".cargo" not in line and ".rs:" not in line
+
+
+def test_a_topic_map_loads_custom_message_packages(tmp_path: Path) -> None:
+    """``msg_dirs``: a robot's own .msg package, relative to the map, is registered (its RIHS01 hash
+    computed); a route needs a conversion to radrv all the same, and says so."""
+    from radrv.ros2.topics import load_topic_map
+
+    package = tmp_path / "robot_msgs" / "msg"
+    package.mkdir(parents=True)
+    (package / "Status.msg").write_text("string state\nfloat64 load\n")
+    wrench = 'wrench = {key = "sensor/wrench", type = "geometry_msgs/msg/WrenchStamped"}\n'
+    (tmp_path / "map.toml").write_text(f'msg_dirs = ["robot_msgs"]\n[in]\n{wrench}')
+    topic_map, types = load_topic_map(tmp_path / "map.toml")
+    assert types.known("robot_msgs/msg/Status")
+    assert types.type_hash("robot_msgs/msg/Status").startswith("RIHS01_")
+    assert topic_map.msg_dirs == (tmp_path / "robot_msgs",)
+    status = 'status = {key = "sensor/controller", type = "robot_msgs/msg/Status"}\n'
+    (tmp_path / "map.toml").write_text(f'msg_dirs = ["robot_msgs"]\n[in]\n{status}')
+    with pytest.raises(RadrvError, match="no conversion between robot_msgs/msg/Status and ControllerState"):
+        load_topic_map(tmp_path / "map.toml")
+    (package / "Broken.msg").write_text("int32[ x\n")
+    with pytest.raises(RadrvError, match=r"Broken\.msg: not a ROS 2 message definition"):
+        load_topic_map(tmp_path / "map.toml")
