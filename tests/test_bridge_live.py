@@ -180,6 +180,7 @@ def test_ros2dds_robot_and_bridge(bridge: tuple[Any, subprocess.Popen[bytes], Pa
                for tok in routes), routes
     wrenches = collect(session, keys.key("r1", keys.WRENCH))
     commands = collect(session, "bot1/dressing/command")
+    speeds, prompts = collect(session, "bot1/dressing/speed_scale"), collect(session, "bot1/chat/prompt")
     time.sleep(0.5)
     now = time.time_ns()
     sec, nanosec = divmod(now, 10**9)
@@ -189,16 +190,19 @@ def test_ros2dds_robot_and_bridge(bridge: tuple[Any, subprocess.Popen[bytes], Pa
                                         frame_id=""),
         wrench=t["geometry_msgs/msg/Wrench"](force=vec(x=0.0, y=0.0, z=3.0), torque=vec(x=0.0, y=0.0, z=0.0)))
     session.put("bot1/wrench", bytes(store.serialize_cdr(wrench, "geometry_msgs/msg/WrenchStamped")))
-    go = Command(robot="r1", stamp_ns=time.time_ns(), seq=1, action="continue", speed_scale=1.0,
-                 force_limit_n=30.0, valid_for_s=1.0, reason="fine")
+    go = Command(robot="r1", stamp_ns=time.time_ns(), seq=1, action="hri", speed_scale=0.5,
+                 force_limit_n=20.0, valid_for_s=1.0, reason="snag: ask")
     session.put(keys.key("r1", keys.COMMAND), encode(go))
     deadline = time.monotonic() + 10
-    while (not wrenches or not commands) and time.monotonic() < deadline:
+    while (not wrenches or not commands or not prompts) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert decode(wrenches[0].payload.to_bytes(), Wrench).force.z == 3.0
     assert commands[0].attachment is None
     ros = store.deserialize_cdr(commands[0].payload.to_bytes(), "radrv_msgs/msg/Command")
-    assert ros.action == "continue"
+    assert (ros.action, ros.speed_scale) == ("hri", 0.5)
+    assert store.deserialize_cdr(speeds[0].payload.to_bytes(), "std_msgs/msg/Float64").data == 0.5
+    assert "caught" in store.deserialize_cdr(prompts[0].payload.to_bytes(), "std_msgs/msg/String").data
+    assert all(s.attachment is None for s in (*speeds, *prompts))
 
 
 def test_a_ros2_bag_replayed_on_the_robots_keys_feeds_the_bridge(tmp_path: Path) -> None:
