@@ -43,6 +43,8 @@ ROUTER_LISTEN = ("tls/0.0.0.0:7447",)  # the compose router's
 
 
 def _rule(rule_id: str, flow: str, messages: list[str], key_exprs: list[str]) -> dict[str, Any]:
+    if not key_exprs:
+        raise ValueError(f"rule {rule_id}: no key expressions (Zenoh refuses an empty list)")
     return {"id": rule_id, "permission": "allow", "flows": [flow], "messages": messages,
             "key_exprs": sorted(set(key_exprs))}
 
@@ -132,10 +134,11 @@ def viewer_rules(name: str = VIEWER) -> list[dict[str, Any]]:
 def recorder_rules(ros: Sequence[str] = ()) -> list[dict[str, Any]]:
     """The recorder views everything (and the robot's ``ros`` keys), asks every service's state,
     holds its ready token."""
+    robot = [_rule("recorder-ros", "ingress", ["declare_subscriber"], list(ros)),
+             _rule("recorder-ros-receive", "egress", ["put"], list(ros))] if ros else []
     return [
         *viewer_rules(RECORDER),
-        _rule("recorder-ros", "ingress", ["declare_subscriber"], list(ros)),
-        _rule("recorder-ros-receive", "egress", ["put"], list(ros)),
+        *robot,
         _rule("recorder-ask", "ingress", ["query"], [keys.state("*", "*")]),
         _rule("recorder-learn", "egress", ["declare_queryable"], [keys.state("*", "*")]),
         _rule("recorder-token", "ingress", ["liveliness_token"], [keys.alive("_session", "*")]),
@@ -159,7 +162,8 @@ def access_control(ros: RosCodec | None = None) -> dict[str, Any]:
         else:
             mine = service_rules(parts[user]) if user in parts else []
         rules += mine
-        policies.append({"rules": [r["id"] for r in mine], "subjects": [user]})
+        if mine:  # a user without rules (the bridge, with no ROS robot) may do nothing
+            policies.append({"rules": [r["id"] for r in mine], "subjects": [user]})
     return {"enabled": True, "default_permission": "deny", "rules": rules,
             # both the certificate and the password must name the user
             "subjects": [{"id": user, "usernames": [user], "cert_common_names": [user]} for user in USERS],
