@@ -49,6 +49,20 @@ def rmw_key(store: Any, topic: str, ros_type: str, domain: int = 0) -> str:
     return f"{domain}/{topic}/{package}::msg::dds_::{name}_/{store.hash_rihs01(ros_type)}"
 
 
+def wrench_cdr(store: Any, stamp_ns: int, force: tuple[float, float, float],
+               torque: tuple[float, float, float], frame_id: str = "") -> bytes:
+    """A ``geometry_msgs/WrenchStamped`` as the robot's driver publishes it (CDR by rosbags)."""
+    t = store.types
+    sec, nanosec = divmod(stamp_ns, 10**9)
+    vec = t["geometry_msgs/msg/Vector3"]
+    msg = t["geometry_msgs/msg/WrenchStamped"](
+        header=t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec),
+                                        frame_id=frame_id),
+        wrench=t["geometry_msgs/msg/Wrench"](force=vec(x=force[0], y=force[1], z=force[2]),
+                                             torque=vec(x=torque[0], y=torque[1], z=torque[2])))
+    return bytes(store.serialize_cdr(msg, "geometry_msgs/msg/WrenchStamped"))
+
+
 def attachment(seq: int, stamp_ns: int) -> bytes:
     return struct.pack("<qq", seq, stamp_ns) + bytes([16]) + GID
 
@@ -113,14 +127,8 @@ def test_rmw_zenoh_robot_and_bridge(bridge: tuple[Any, subprocess.Popen[bytes], 
     speeds, prompts = collect(session, "0/dressing/speed_scale/**"), collect(session, "0/chat/prompt/**")
     time.sleep(0.5)
     now = time.time_ns()
-    sec, nanosec = divmod(now, 10**9)
-    header = t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec),
-                                      frame_id="ft_link")
-    vec = t["geometry_msgs/msg/Vector3"]
-    wrench = t["geometry_msgs/msg/WrenchStamped"](header=header, wrench=t["geometry_msgs/msg/Wrench"](
-        force=vec(x=1.5, y=-2.0, z=9.25), torque=vec(x=0.0, y=0.125, z=0.0)))
     wrench_key = rmw_key(store, "wrench", "geometry_msgs/msg/WrenchStamped")
-    data = bytes(store.serialize_cdr(wrench, "geometry_msgs/msg/WrenchStamped"))
+    data = wrench_cdr(store, now, (1.5, -2.0, 9.25), (0.0, 0.125, 0.0), "ft_link")
     # bad samples first: each refused with its reason, and the bridge goes on
     session.put(wrench_key, data[:10], attachment=attachment(1, now))  # cut CDR
     session.put(wrench_key, data, attachment=attachment(2, now)[:20])  # truncated attachment
@@ -174,7 +182,6 @@ def test_ros2dds_robot_and_bridge(bridge: tuple[Any, subprocess.Popen[bytes], Pa
     """zenoh-bridge-ros2dds with namespace /bot1: keys bot1/<topic>, plain CDR, no attachment."""
     session, _proc, _log = bridge
     store = robot_types()
-    t = store.types
     routes = live_tokens(session, "@/*/@ros2_lv/**")
     assert any(tok.endswith("/@ros2_lv/MP/bot1§dressing§command/radrv_msgs§msg§Command/:1::0,10")
                for tok in routes), routes
@@ -183,13 +190,7 @@ def test_ros2dds_robot_and_bridge(bridge: tuple[Any, subprocess.Popen[bytes], Pa
     speeds, prompts = collect(session, "bot1/dressing/speed_scale"), collect(session, "bot1/chat/prompt")
     time.sleep(0.5)
     now = time.time_ns()
-    sec, nanosec = divmod(now, 10**9)
-    vec = t["geometry_msgs/msg/Vector3"]
-    wrench = t["geometry_msgs/msg/WrenchStamped"](
-        header=t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec),
-                                        frame_id=""),
-        wrench=t["geometry_msgs/msg/Wrench"](force=vec(x=0.0, y=0.0, z=3.0), torque=vec(x=0.0, y=0.0, z=0.0)))
-    session.put("bot1/wrench", bytes(store.serialize_cdr(wrench, "geometry_msgs/msg/WrenchStamped")))
+    session.put("bot1/wrench", wrench_cdr(store, now, (0.0, 0.0, 3.0), (0.0, 0.0, 0.0)))
     go = Command(robot="r1", stamp_ns=time.time_ns(), seq=1, action="hri", speed_scale=0.5,
                  force_limit_n=20.0, valid_for_s=1.0, reason="snag: ask")
     session.put(keys.key("r1", keys.COMMAND), encode(go))
