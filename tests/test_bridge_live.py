@@ -121,6 +121,13 @@ def test_rmw_zenoh_robot_and_bridge(bridge: tuple[Any, subprocess.Popen[bytes], 
                for tok in tokens), tokens
     assert any("/MP/%/%/radrv_bridge/%chat%prompt/std_msgs::msg::dds_::String_/" in tok for tok in tokens)
 
+    # the robot's own graph, as an rmw_zenoh node declares it: its F/T driver and its publisher
+    robot_zid = str(session.info.zid())
+    wrench_hash = store.hash_rihs01("geometry_msgs/msg/WrenchStamped")
+    graph = [session.liveliness().declare_token(tok) for tok in (
+        f"@ros2_lv/0/{robot_zid}/0/0/NN/%/%/ft_driver",
+        f"@ros2_lv/0/{robot_zid}/0/1/MP/%/%/ft_driver/%wrench/geometry_msgs::msg::dds_::WrenchStamped_/"
+        f"{wrench_hash}/2::,5:,:,:,,")]
     wrenches = collect(session, keys.key("r1", keys.WRENCH))
     said = collect(session, keys.key("r1", keys.UTTERANCE))
     commands = collect(session, "0/dressing/command/**")
@@ -165,6 +172,8 @@ def test_rmw_zenoh_robot_and_bridge(bridge: tuple[Any, subprocess.Popen[bytes], 
     state = query_state(session, "r1", "bridge")
     assert state is not None and state["counters"]["rejected"] == {wrench_key: 3}
     assert state["snapshot"]["foreign_type_hashes"] == {other_hash: "RIHS01_" + "ab" * 32}
+    for token in graph:
+        token.undeclare()
     proc.terminate()
     proc.wait(20)
     records = [json.loads(line) for line in log.read_text().splitlines() if line.startswith("{")]
