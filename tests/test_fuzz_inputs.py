@@ -91,7 +91,7 @@ def run(name: str, fuzz: random.Random | None) -> tuple[list[bytes], ServiceRunn
     proc = processor(name)
     clock = FollowingClock()
     runner = ServiceRunner(proc, "r1", clock=clock, log=Log(name, "r1", io.StringIO()), skew_s=(0.5, 10.0))
-    runner.publish = lambda outputs: None  # type: ignore[method-assign]  # no network: handle_payload returns them
+    runner.publish = lambda lane, outputs: None  # type: ignore[method-assign]  # no network: handle_payload returns
     outputs: list[bytes] = []
     sent = 0
     inputs = recorded_inputs(proc)
@@ -173,7 +173,7 @@ def test_extreme_values_the_schema_accepts_neither_crash_nor_stop_a_service(name
     proc = processor(name)
     clock = FollowingClock()
     runner = ServiceRunner(proc, "r1", clock=clock, log=Log(name, "r1", io.StringIO()), skew_s=(0.5, 10.0))
-    runner.publish = lambda outputs: None  # type: ignore[method-assign]
+    runner.publish = lambda lane, outputs: None  # type: ignore[method-assign]
     rng = random.Random(f"extreme-{name}")
     sim = load_config(None).simulation
     inputs = recorded_inputs(proc)

@@ -204,40 +204,92 @@ class Counters:
 _STOP = object()
 
 
-class ServiceRunner:
-    """Runs one processor for one robot on a Zenoh session until ``stop()``.
+@dataclass
+class Lane:
+    """One robot's processor inside a runner, and what the runner keeps of it: the state file it
+    survives a restart by, the last samples it took and published (the state answer is after
+    them), the watched services it heard of, its offloaded work in flight and the state queries
+    waiting for it."""
 
-    The worker calls ``processor.tick(clock())`` every ``processor.tick_period_s`` of clock time (a
-    sped-up clock ticks more often in wall time); ``None`` means never. ``state_file``: the
-    processor's state survives a restart there (its ``restore`` must accept its ``snapshot``).
+    processor: Processor
+    robot: str
+    log: Log
+    state_file: Path | None = None
+    restored: bool = False
+    last_in: dict[str, bytes] = field(default_factory=dict)  # per key, the last sample taken
+    last_out: dict[str, bytes] = field(default_factory=dict)  # per key, the last sample published
+    in_flight: int = 0  # offloaded jobs handed over and not yet back
+    deferred: list[tuple[float, Any]] = field(default_factory=list)  # (answer by, query) waiting for them
+    beats: dict[str, tuple[int, float]] = field(default_factory=dict)  # watched -> (heard at, lag_ms)
+    down: dict[str, dict[str, str]] = field(default_factory=dict)  # watched -> why lost, by cause
+
+    def restore(self) -> None:
+        """Continue from the state file, if there is one."""
+        if self.state_file is None or not self.state_file.exists():
+            return
+        name = self.processor.name
+        try:
+            self.processor.restore(json.loads(self.state_file.read_text()))
+            self.restored = True
+        except KeyError as err:
+            raise RadrvError(f"state file {self.state_file}: cannot restore the {name}'s state: "
+                             f"no {err}") from err
+        except (OSError, ValueError, TypeError) as err:
+            raise RadrvError(f"state file {self.state_file}: cannot restore the {name}'s state: "
+                             f"{err}") from err
+
+
+class ServiceRunner:
+    """Runs a service's processors, one per robot (a ``Lane`` each), on one Zenoh session until
+    ``stop()``: one worker thread, one helper thread for offloaded work, for all of them.
+
+    The worker calls each ``processor.tick(clock())`` every ``tick_period_s`` of clock time (a
+    sped-up clock ticks more often in wall time); ``None`` means never. ``state_files``: by robot,
+    where each processor's state survives a restart (its ``restore`` must accept its ``snapshot``).
     ``skew_s``: (ahead, behind) in wall seconds; a message stamped further from ``clock()`` is
     refused (``None``: stamps are not compared, as when a test drives the clock).
     """
 
     def __init__(
         self,
-        processor: Processor,
-        robot: str,
+        processors: Processor | Mapping[str, Processor],
+        robot: str | None = None,
         *,
         connect: Sequence[str] = (),
         listen: Sequence[str] = (),
         clock: ScaledClock | None = None,
         log: Log | None = None,
         state_file: Path | None = None,
+        state_files: Mapping[str, Path] | None = None,
         skew_s: tuple[float, float] | None = None,
         identity: Identity | None = None,
     ) -> None:
-        self.processor = processor
-        self.robot = keys.check_robot_id(robot)
+        """One robot: ``ServiceRunner(processor, robot, state_file=...)``; several: a mapping of
+        robot to processor (all of one service), with ``state_files`` by robot."""
+        if isinstance(processors, Processor):
+            if robot is None:
+                raise ValueError("a single processor needs its robot")
+            processors, state_files = {robot: processors}, {robot: state_file} if state_file else {}
+        if not processors:
+            raise ValueError("a runner needs at least one robot's processor")
+        names = {p.name for p in processors.values()}
+        if len(names) != 1:
+            raise ValueError(f"one service per runner, not {sorted(names)}")
+        self.name = names.pop()
         self.mode, self.connect = session_mode(connect, listen)
         self.listen = list(listen)
         self.clock = clock or ScaledClock()
-        period = processor.tick_period_s
+        self.log = log or Log(self.name, robot or "*")
+        self.lanes: dict[str, Lane] = {}
+        for r, proc in processors.items():
+            lane = Lane(proc, keys.check_robot_id(r), self.log if len(processors) == 1 else Log(self.name, r),
+                        (state_files or {}).get(r))
+            lane.restore()
+            self.lanes[r] = lane
+        period = next(iter(self.lanes.values())).processor.tick_period_s
         # a processor's period is in its own (possibly sped-up) time; the worker waits in wall time
         self.tick_period_s = period / self.clock.speedup if period else None
-        self.log = log or Log(processor.name, robot)
         self.counters = Counters()
-        self.state_file = state_file
         self._skew_s = skew_s
         self.identity = identity  # to authenticate to a secured router (radrv up --secure)
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
@@ -246,31 +298,20 @@ class ServiceRunner:
         self._session: Any = None
         self._worker: threading.Thread | None = None
         self._stopping = threading.Event()
-        self._jobs: queue.SimpleQueue[Any] = queue.SimpleQueue()  # offloaded work
+        self._jobs: queue.SimpleQueue[Any] = queue.SimpleQueue()  # (lane, offloaded work)
         self._helper: threading.Thread | None = None
         self._received_lock = threading.Lock()  # each subscription's callback has a thread of its own
         self._waiting: Counter[str] = Counter()  # per key, samples in the queue
         self._failed: Counter[str] = Counter()  # per topic, inputs the logic raised on
         self._dropped_logged = 0
         self._connected = True  # a client's router, as last seen by the health check
-        self._restored = False
-        self._last_in: dict[str, bytes] = {}  # per key, the last sample taken from the queue
-        self._last_out: dict[str, bytes] = {}  # per key, the last sample published
-        self._in_flight = 0  # offloaded jobs handed over and not yet back
-        self._deferred: list[tuple[float, Any]] = []  # (answer by, query) waiting for them
         self._lag_ms = 0.0  # how long the sample in hand waited in the queue
-        self._beats: dict[str, tuple[int, float]] = {}  # watched service -> (heard at, its lag_ms)
-        self._down: dict[str, dict[str, str]] = {}  # watched service -> why it is lost, by cause
-        if state_file is not None and state_file.exists():
-            try:
-                processor.restore(json.loads(state_file.read_text()))
-                self._restored = True
-            except KeyError as err:
-                raise RadrvError(f"state file {state_file}: cannot restore the {processor.name}'s state: "
-                                 f"no {err}") from err
-            except (OSError, ValueError, TypeError) as err:
-                raise RadrvError(f"state file {state_file}: cannot restore the {processor.name}'s state: "
-                                 f"{err}") from err
+
+    @property
+    def processor(self) -> Processor:
+        """The processor of a one-robot runner."""
+        [lane] = self.lanes.values()
+        return lane.processor
 
     # -- lifecycle -------------------------------------------------------------------------------
 
@@ -281,43 +322,58 @@ class ServiceRunner:
         # lives as long as the service: out of the collector's sight, a full collection walks only
         # what the running service allocates (measured 13 ms -> 0 ms in the verifier)
         gc.freeze()
-        name = self.processor.name
-        for topic in self.processor.inputs:
-            if topic not in TOPIC_TYPES:
-                raise ValueError(f"{name}: input {topic} is not a topic of the wire contract")
+        name = self.name
+        for lane in self.lanes.values():
+            for topic in lane.processor.inputs:
+                if topic not in TOPIC_TYPES:
+                    raise ValueError(f"{name}: input {topic} is not a topic of the wire contract")
         self._session = open_session(self.mode, self.connect, self.listen, self.identity)
-        token = keys.alive(self.robot, name)
-        if live_tokens(self._session, token, timeout_s=0.5):
+        tokens = {keys.alive(r, name): r for r in self.lanes}
+        running = live_tokens(self._session, keys.alive("*", name), timeout_s=0.5) & set(tokens)
+        if running:
             self._session.close()
             self._session = None
-            self.processor.close()
-            raise RadrvError(f"the {name} of robot {self.robot} is already running (its liveliness token "
-                             f"{token} is alive): not starting a second one")
-        # Zenoh runs each subscription's callback on a Python thread of its own: one subscription's
-        # samples keep their order, two subscriptions' reach the queue in any order; inputs whose
-        # order matters share a stage, and the whole stage is one subscription.
-        for key_expr in keys.subscriptions(self.robot, self.processor.inputs):
-            self._declared.append(self._session.declare_subscriber(key_expr, self._on_sample))
-        for key_expr in self.processor.raw_inputs:
-            self._declared.append(self._session.declare_subscriber(key_expr, self._on_raw))
-        self._declared.append(self._session.declare_queryable(keys.state(self.robot, name),
-                                                              self._on_query))
-        liveliness = self._session.liveliness()
-        for service in self.processor.watches:  # with history: the tokens alive now come at once
-            self._declared.append(liveliness.declare_subscriber(
-                keys.alive(self.robot, service), self._on_liveliness(service), history=True))
-            if self.processor.stale_after_s is not None:
-                self._declared.append(self._session.declare_subscriber(
-                    keys.heartbeat(self.robot, service), self._on_heartbeat(service)))
-        self._declared.append(liveliness.declare_token(token))
-        for foreign in self.processor.tokens(str(self._session.info.zid())):
-            self._declared.append(liveliness.declare_token(foreign))
+            for lane in self.lanes.values():
+                lane.processor.close()
+            robots = ", ".join(sorted(tokens[t] for t in running))
+            raise RadrvError(f"the {name} of robot {robots} is already running (its liveliness token "
+                             f"{', '.join(sorted(running))} is alive): not starting a second one")
+        zid = str(self._session.info.zid())
+        for lane in self.lanes.values():
+            self._declare(lane, zid)
         self._helper = threading.Thread(target=self._run_jobs, name=f"{name}-offload", daemon=True)
         self._helper.start()
         self._worker = threading.Thread(target=self._work, name=f"{name}-worker", daemon=True)
         self._worker.start()
+        inputs = sorted({"/".join(t) for lane in self.lanes.values() for t in lane.processor.inputs})
         self.log("info", "started", mode=self.mode, connect=self.connect, listen=self.listen,
-                 inputs=["/".join(t) for t in self.processor.inputs], tick_period_s=self.tick_period_s)
+                 robots=sorted(self.lanes), inputs=inputs, tick_period_s=self.tick_period_s)
+
+    def _declare(self, lane: Lane, zid: str) -> None:
+        """A lane's subscriptions (exactly its inputs), queryable, watches and tokens.
+
+        Zenoh runs each subscription's callback on a Python thread of its own: one subscription's
+        samples keep their order, two subscriptions' reach the queue in any order; inputs whose
+        order matters share a stage, and the whole stage is one subscription."""
+        session, proc, robot = self._session, lane.processor, lane.robot
+        for key_expr in keys.subscriptions(robot, proc.inputs):
+            self._declared.append(session.declare_subscriber(key_expr, self._on_sample(lane, "sample")))
+        for key_expr in proc.raw_inputs:
+            self._declared.append(session.declare_subscriber(key_expr, self._on_sample(lane, "raw")))
+        def on_query(query: Any) -> None:
+            self._queue.put(("query", lane, query))
+
+        self._declared.append(session.declare_queryable(keys.state(robot, proc.name), on_query))
+        liveliness = session.liveliness()
+        for service in proc.watches:  # with history: the tokens alive now come at once
+            self._declared.append(liveliness.declare_subscriber(
+                keys.alive(robot, service), self._on_liveliness(lane, service), history=True))
+            if proc.stale_after_s is not None:
+                self._declared.append(session.declare_subscriber(
+                    keys.heartbeat(robot, service), self._on_heartbeat(lane, service)))
+        self._declared.append(liveliness.declare_token(keys.alive(robot, proc.name)))
+        for foreign in proc.tokens(zid):
+            self._declared.append(liveliness.declare_token(foreign))
 
     def stop(self, timeout_s: float = 5.0) -> None:
         """Finish the message in hand, undeclare, close the session."""
@@ -330,12 +386,13 @@ class ServiceRunner:
         if self._helper is not None:
             self._jobs.put(_STOP)  # the job in hand finishes; later ones are dropped with the worker
             self._helper.join(timeout_s)
-        if self.state_file is not None:
-            self._save()
-        try:
-            self.processor.close()
-        except Exception as err:
-            self.log("error", "close_failed", error=f"{type(err).__name__}: {err}")
+        for lane in self.lanes.values():
+            if lane.state_file is not None:
+                self._save(lane)
+            try:
+                lane.processor.close()
+            except Exception as err:
+                lane.log("error", "close_failed", error=f"{type(err).__name__}: {err}")
         for entity in reversed(self._declared):
             entity.undeclare()
         for pub in self._publishers.values():
@@ -366,39 +423,33 @@ class ServiceRunner:
 
     # -- Zenoh threads: enqueue only -------------------------------------------------------------
 
-    def _on_sample(self, sample: Any) -> None:
-        self._enqueue("sample", sample, None)
-
-    def _on_raw(self, sample: Any) -> None:
-        attachment = sample.attachment
-        self._enqueue("raw", sample, None if attachment is None else attachment.to_bytes())
-
-    def _enqueue(self, kind: str, sample: Any, attachment: bytes | None) -> None:
-        key_expr = str(sample.key_expr)
-        with self._received_lock:
-            self.counters.received[key_expr] += 1
-            if self._waiting[key_expr] >= MAX_QUEUED:
-                self.counters.dropped[key_expr] += 1
-                return
-            self._waiting[key_expr] += 1
-        self._queue.put((kind, key_expr, sample.payload.to_bytes(), time.monotonic_ns(), attachment))
-
-    def _on_query(self, query: Any) -> None:
-        self._queue.put(("query", query))
-
-    def _on_heartbeat(self, service: str) -> Any:
+    def _on_sample(self, lane: Lane, kind: str) -> Callable[[Any], None]:
         def callback(sample: Any) -> None:
-            self._queue.put(("beat", service, str(sample.key_expr), sample.payload.to_bytes(),
+            key_expr = str(sample.key_expr)
+            attachment = sample.attachment if kind == "raw" else None
+            with self._received_lock:
+                self.counters.received[key_expr] += 1
+                if self._waiting[key_expr] >= MAX_QUEUED:
+                    self.counters.dropped[key_expr] += 1
+                    return
+                self._waiting[key_expr] += 1
+            self._queue.put((kind, lane, key_expr, sample.payload.to_bytes(), time.monotonic_ns(),
+                             None if attachment is None else attachment.to_bytes()))
+        return callback
+
+    def _on_heartbeat(self, lane: Lane, service: str) -> Callable[[Any], None]:
+        def callback(sample: Any) -> None:
+            self._queue.put(("beat", lane, service, str(sample.key_expr), sample.payload.to_bytes(),
                              time.monotonic_ns()))
         return callback
 
-    def _on_liveliness(self, service: str) -> Any:
+    def _on_liveliness(self, lane: Lane, service: str) -> Callable[[Any], None]:
         import zenoh
 
         put = zenoh.SampleKind.PUT
 
         def callback(sample: Any) -> None:
-            self._queue.put(("alive", service, sample.kind == put))
+            self._queue.put(("alive", lane, service, sample.kind == put))
         return callback
 
     # -- the worker ------------------------------------------------------------------------------
@@ -406,7 +457,8 @@ class ServiceRunner:
     def _work(self) -> None:
         period_ns = int(self.tick_period_s * 1e9) if self.tick_period_s else None
         # restored from a state file, the processor ticks at once (the estimator says where it is)
-        first = 0 if self._restored else period_ns or 0
+        restored = any(lane.restored for lane in self.lanes.values())
+        first = 0 if restored else period_ns or 0
         next_tick = time.monotonic_ns() + first if period_ns else None
         next_beat = time.monotonic_ns()
         anchored = False
@@ -422,17 +474,19 @@ class ServiceRunner:
                 return
             if item is not None:
                 self._dispatch(item)
-            elif self._deferred:
-                self._answer_deferred()
+            else:
+                for lane in self.lanes.values():
+                    self._answer_deferred(lane)
             if time.monotonic_ns() >= next_beat:
-                self._beat()
+                for lane in self.lanes.values():
+                    self._beat(lane)
                 next_beat = time.monotonic_ns() + int(HEARTBEAT_S * 1e9)
             if next_tick is None or period_ns is None:
                 continue
             now = time.monotonic_ns()
             # inputs first, but a tick is never more than one period late
             if now >= next_tick and (self._queue.empty() or now >= next_tick + period_ns):
-                ticked_at = self._tick()
+                ticked_at = min(self._tick(lane) for lane in self.lanes.values())
                 if not anchored:
                     # the grid starts where the first tick read the clock: a processor stepping on
                     # its own period from that first "now" (the simulated controller) finds its
@@ -443,91 +497,109 @@ class ServiceRunner:
                 next_tick += period_ns * max(1, behind // period_ns + 1)
 
     def _dispatch(self, item: tuple[Any, ...]) -> None:
-        kind = item[0]
+        kind, lane = item[0], item[1]
         if kind in ("sample", "raw"):
             with self._received_lock:
-                self._waiting[item[1]] -= 1
-            self._lag_ms = (time.monotonic_ns() - item[3]) / 1e6
+                self._waiting[item[2]] -= 1
+            self._lag_ms = (time.monotonic_ns() - item[4]) / 1e6
             if kind == "sample":
-                self.handle_payload(item[1], item[2])
+                self._handle(lane, item[2], item[3])
             else:
-                self.handle_raw_payload(item[1], item[2], item[4])
+                self._handle_raw(lane, item[2], item[3], item[5])
         elif kind == "beat":
-            self._heard(*item[1:])
+            self._heard(lane, *item[2:])
         elif kind == "done":
-            self._in_flight -= 1
-            self.publish(item[1])
+            lane.in_flight -= 1
+            self.publish(lane, item[2])
         elif kind == "failed":
-            self._in_flight -= 1
+            lane.in_flight -= 1
             self.counters.errors += 1
-            self.log("error", "offload_failed", error=item[1])
+            lane.log("error", "offload_failed", error=item[2])
         elif kind == "alive":
-            self._watched(item[1], "liveliness", not item[2], "liveliness")
+            self._watched(lane, item[2], "liveliness", not item[3], "liveliness")
         else:
-            self._deferred.append((time.monotonic() + QUERY_WAIT_S, item[1]))
-        self._answer_deferred()
+            lane.deferred.append((time.monotonic() + QUERY_WAIT_S, item[2]))
+        self._answer_deferred(lane)
 
-    def _answer_deferred(self) -> None:
+    def _answer_deferred(self, lane: Lane) -> None:
         """Answer the state queries once no offloaded work is in flight (or they waited long enough)."""
-        while self._deferred and (self._in_flight == 0 or time.monotonic() >= self._deferred[0][0]):
-            self._answer(self._deferred.pop(0)[1])
+        while lane.deferred and (lane.in_flight == 0 or time.monotonic() >= lane.deferred[0][0]):
+            self._answer(lane, lane.deferred.pop(0)[1])
 
     # -- offloaded work --------------------------------------------------------------------------
 
-    def _offload(self) -> None:
+    def _offload(self, lane: Lane) -> None:
         """Hand the processor's offloadable work (e.g. the verifier's Monte Carlo) to the helper
         thread, so the worker stays free for inputs; results come back through the worker's queue
         and are published in the order the work was handed over."""
-        for job in self.processor.offload():
-            self._in_flight += 1
-            self._jobs.put(job)
+        for job in lane.processor.offload():
+            lane.in_flight += 1
+            self._jobs.put((lane, job))
 
     def _run_jobs(self) -> None:
-        while (job := self._jobs.get()) is not _STOP:
+        while (item := self._jobs.get()) is not _STOP:
+            lane, job = item
             try:
-                self._queue.put(("done", job()))
+                self._queue.put(("done", lane, job()))
             except Exception as err:  # counted and logged by the worker, like a handler's failure
-                self._queue.put(("failed", f"{type(err).__name__}: {err}"))
+                self._queue.put(("failed", lane, f"{type(err).__name__}: {err}"))
 
     def handle_payload(self, key_expr: str, payload: bytes) -> list[Output]:
-        """Decode, validate and handle one sample; returns what was published (for tests)."""
-        self._last_in[key_expr] = payload
+        """Decode, validate and handle one sample of the robot its key names; returns what was
+        published (for tests)."""
+        try:
+            robot = keys.parse(key_expr)[0]
+        except ValueError:
+            robot = ""
+        lane = self.lanes.get(robot) or next(iter(self.lanes.values()))
+        return self._handle(lane, key_expr, payload)
+
+    def _handle(self, lane: Lane, key_expr: str, payload: bytes) -> list[Output]:
+        lane.last_in[key_expr] = payload
         try:
             robot, topic = keys.parse(key_expr)
             cls = TOPIC_TYPES[topic]
         except (ValueError, KeyError):
-            self._reject(key_expr, "/".join(key_expr.split("/")[2:]), "", "not a radrv data key")
+            self._reject(lane, key_expr, "/".join(key_expr.split("/")[2:]), "", "not a radrv data key")
             return []
         label = "/".join(topic)
         if len(payload) > MAX_PAYLOAD:  # refused before any decoding
-            self._reject(key_expr, label, "", f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
+            self._reject(lane, key_expr, label, "", f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
             return []
         try:
             msg = decode(payload, cls)
         except (msgspec.ValidationError, msgspec.DecodeError) as err:
             fld, reason = describe_rejection(err)
-            self._reject(key_expr, label, fld, reason)
+            self._reject(lane, key_expr, label, fld, reason)
             return []
-        if msg.robot != robot:
-            self._reject(key_expr, label, "robot", f"message for robot {msg.robot!r} on {robot!r}'s key")
+        if msg.robot != robot or robot != lane.robot:
+            self._reject(lane, key_expr, label, "robot",
+                         f"message for robot {msg.robot!r} on {robot!r}'s key")
             return []
         if self._skew_s is not None and (skew := self._skewed(msg.stamp_ns)):
-            self._reject(key_expr, label, "stamp_ns", skew)
+            self._reject(lane, key_expr, label, "stamp_ns", skew)
             return []
-        return self._logic(key_expr, label, lambda: self.processor.handle(topic, msg))
+        return self._logic(lane, key_expr, label, lambda: lane.processor.handle(topic, msg))
 
     def handle_raw_payload(self, key_expr: str, payload: bytes, attachment: bytes | None) -> list[Output]:
-        """Hand one sample of a raw input (a foreign format) to the processor, which may refuse it
-        (``ValueError``: counted and logged as a rejection, with its reason); returns what was
-        published (for tests)."""
-        self._last_in[key_expr] = payload
+        """Hand one sample of a raw input (a foreign format) to the processor (of a one-robot
+        runner), which may refuse it; returns what was published (for tests)."""
+        [lane] = self.lanes.values()
+        return self._handle_raw(lane, key_expr, payload, attachment)
+
+    def _handle_raw(self, lane: Lane, key_expr: str, payload: bytes,
+                    attachment: bytes | None) -> list[Output]:
+        """A ``ValueError`` of the processor refuses the sample: counted and logged as a rejection,
+        with its reason."""
+        lane.last_in[key_expr] = payload
         if len(payload) > MAX_PAYLOAD:
-            self._reject(key_expr, key_expr, "", f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
+            self._reject(lane, key_expr, key_expr, "",
+                         f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
             return []
-        return self._logic(key_expr, key_expr, lambda: self.processor.handle_raw(
+        return self._logic(lane, key_expr, key_expr, lambda: lane.processor.handle_raw(
             key_expr, payload, attachment, self.clock()), refusals=True)
 
-    def _logic(self, key_expr: str, label: str, call: Callable[[], list[Output]],
+    def _logic(self, lane: Lane, key_expr: str, label: str, call: Callable[[], list[Output]],
                refusals: bool = False) -> list[Output]:
         """Run the processor on one input and publish what it makes; it never kills the service.
         ``refusals``: its ``ValueError`` refuses the input (rejected, with the reason)."""
@@ -535,17 +607,17 @@ class ServiceRunner:
             outputs = call()
         except Exception as err:  # a logic bug (or input it refuses) must not kill the service
             if refusals and isinstance(err, ValueError):
-                self._reject(key_expr, label, "", str(err))
+                self._reject(lane, key_expr, label, "", str(err))
                 return []
             self.counters.errors += 1
             self._failed[label] += 1
             if _sparse(self._failed[label]):
-                self.log("error", "handler_failed", key=key_expr,
+                lane.log("error", "handler_failed", key=key_expr,
                          error=excerpt(f"{type(err).__name__}: {err}"), count=self._failed[label])
             return []
         self.counters.handled[label] += 1
-        self.publish(outputs)
-        self._offload()
+        self.publish(lane, outputs)
+        self._offload(lane)
         return outputs
 
     def _skewed(self, stamp_ns: int) -> str:
@@ -558,129 +630,131 @@ class ServiceRunner:
             return ""
         return f"{offset_s:+.3f} s from this service's clock (accepted: {ahead:g} s ahead, {behind:g} behind)"
 
-    def _reject(self, key_expr: str, label: str, fld: str, reason: str) -> None:
+    def _reject(self, lane: Lane, key_expr: str, label: str, fld: str, reason: str) -> None:
         """Count every rejection; log it sparingly (``_sparse``), with the count so far."""
         self.counters.rejected[label] += 1
         count = self.counters.rejected[label]
         if _sparse(count):
-            self.log("warning", "rejected", key=excerpt(key_expr), field=excerpt(fld), reason=excerpt(reason),
+            lane.log("warning", "rejected", key=excerpt(key_expr), field=excerpt(fld), reason=excerpt(reason),
                      count=count)
 
-    def _beat(self) -> None:
-        """Say this worker is working (and what it dropped since the last time); find the watched
-        services that are not."""
+    def _beat(self, lane: Lane) -> None:
+        """Say this lane's worker is working (and what the runner dropped since the last time);
+        find the watched services that are not."""
         with self._received_lock:  # the callbacks count under it
             dropped = dict(self.counters.dropped)
         if sum(dropped.values()) != self._dropped_logged:
             self._dropped_logged = sum(dropped.values())
             self.log("warning", "dropped", dropped=dropped, max_queued=MAX_QUEUED)
         lag = self._lag_ms if not self._queue.empty() else 0.0
-        beat = Heartbeat(robot=self.robot, stamp_ns=self.clock(), service=self.processor.name,
+        proc = lane.processor
+        beat = Heartbeat(robot=lane.robot, stamp_ns=self.clock(), service=proc.name,
                          handled=sum(self.counters.handled.values()), lag_ms=lag)
-        self._publisher(keys.heartbeat(self.robot, self.processor.name)).put(encode(beat))
-        bound = self.processor.stale_after_s
+        self._publisher(keys.heartbeat(lane.robot, proc.name)).put(encode(beat))
+        bound = proc.stale_after_s
         if bound is None:
             return
         now = time.monotonic_ns()
-        for service, (heard_at, lag_ms) in self._beats.items():
+        for service, (heard_at, lag_ms) in lane.beats.items():
             silent_s, behind_s = (now - heard_at) / 1e9, lag_ms / 1e3
             stale = silent_s > bound or behind_s > bound
-            if stale != ("stale" in self._down.get(service, {})):
+            if stale != ("stale" in lane.down.get(service, {})):
                 why = f"stale: no heartbeat for {silent_s:.2f} s" if silent_s > bound else \
                     f"stale: {behind_s:.2f} s behind its inputs"
-                self._watched(service, "stale", stale, why)
+                self._watched(lane, service, "stale", stale, why)
 
-    def _heard(self, service: str, key_expr: str, payload: bytes, arrived_ns: int) -> None:
+    def _heard(self, lane: Lane, service: str, key_expr: str, payload: bytes, arrived_ns: int) -> None:
         try:
             beat = decode(payload, Heartbeat)
         except (msgspec.ValidationError, msgspec.DecodeError) as err:
-            self._reject(key_expr, f"{keys.HEARTBEAT}/{service}", *describe_rejection(err))
+            self._reject(lane, key_expr, f"{keys.HEARTBEAT}/{service}", *describe_rejection(err))
             return
-        if beat.robot != self.robot or beat.service != service:
-            self._reject(key_expr, f"{keys.HEARTBEAT}/{service}", "service",
+        if beat.robot != lane.robot or beat.service != service:
+            self._reject(lane, key_expr, f"{keys.HEARTBEAT}/{service}", "service",
                          f"a heartbeat of {beat.service!r} of robot {beat.robot!r}")
             return
-        self._beats[service] = (arrived_ns, beat.lag_ms)
+        lane.beats[service] = (arrived_ns, beat.lag_ms)
 
-    def _watched(self, service: str, cause: str, down: bool, why: str) -> None:
+    def _watched(self, lane: Lane, service: str, cause: str, down: bool, why: str) -> None:
         """A watched service is lost for ``cause`` (its liveliness, its heartbeat), or no longer: the
         processor hears of a loss, and of a return once no cause is left (and of every token
         that appears while nothing else is wrong: a service seen at start)."""
-        causes = self._down.setdefault(service, {})
+        causes = lane.down.setdefault(service, {})
         was_down = bool(causes)
         if down:
             causes.setdefault(cause, why)
             if not was_down:
-                self._dependency(service, False, why)
+                self._dependency(lane, service, False, why)
         else:
             causes.pop(cause, None)
             if not causes and (was_down or cause == "liveliness"):
-                self._dependency(service, True, why)
+                self._dependency(lane, service, True, why)
 
-    def _dependency(self, service: str, alive: bool, why: str) -> None:
+    def _dependency(self, lane: Lane, service: str, alive: bool, why: str) -> None:
         """A watched service came or went: say so (in the log and on the wire, so a recording holds
         it), and publish what the processor makes of it."""
-        self.log("info" if alive else "warning", "dependency_alive" if alive else "dependency_lost",
+        lane.log("info" if alive else "warning", "dependency_alive" if alive else "dependency_lost",
                  dependency=service, **({} if alive else {"why": why}))
         now = self.clock()
-        change = DependencyChange(robot=self.robot, stamp_ns=now, service=service, alive=alive,
+        change = DependencyChange(robot=lane.robot, stamp_ns=now, service=service, alive=alive,
                                   why="" if alive else why)
-        self._send(keys.dependency(self.robot, self.processor.name), change)
+        self._send(lane, keys.dependency(lane.robot, lane.processor.name), change)
         try:
-            outputs = self.processor.dependency(service, alive, now, change.why)
+            outputs = lane.processor.dependency(service, alive, now, change.why)
         except Exception as err:
             self.counters.errors += 1
-            self.log("error", "dependency_failed", dependency=service, error=f"{type(err).__name__}: {err}")
+            lane.log("error", "dependency_failed", dependency=service, error=f"{type(err).__name__}: {err}")
             return
-        self.publish(outputs)
+        self.publish(lane, outputs)
 
-    def _tick(self) -> int:
+    def _tick(self, lane: Lane) -> int:
         """Tick the processor; returns the monotonic time at which its "now" was read."""
         ticked_at = time.monotonic_ns()
         try:
-            outputs = self.processor.tick(self.clock())
+            outputs = lane.processor.tick(self.clock())
         except Exception as err:
             self.counters.errors += 1
-            self.log("error", "tick_failed", error=f"{type(err).__name__}: {err}")
+            lane.log("error", "tick_failed", error=f"{type(err).__name__}: {err}")
             return ticked_at
         self.counters.ticks += 1
-        self.publish(outputs)
-        self._offload()
+        self.publish(lane, outputs)
+        self._offload(lane)
         return ticked_at
 
-    def _save(self) -> None:
+    def _save(self, lane: Lane) -> None:
         """Write the processor's snapshot atomically (a crash mid-write leaves the previous one); a
         failure is logged and counted, the service goes on."""
-        assert self.state_file is not None
-        tmp = self.state_file.with_suffix(f".{os.getpid()}.tmp")
+        assert lane.state_file is not None
+        tmp = lane.state_file.with_suffix(f".{os.getpid()}.tmp")
         try:
-            tmp.write_bytes(msgspec.json.encode(self.processor.snapshot()))
-            tmp.replace(self.state_file)
+            tmp.write_bytes(msgspec.json.encode(lane.processor.snapshot()))
+            tmp.replace(lane.state_file)
         except (OSError, TypeError, ValueError) as err:
             self.counters.errors += 1
-            self.log("error", "save_failed", path=str(self.state_file), error=f"{type(err).__name__}: {err}")
+            lane.log("error", "save_failed", path=str(lane.state_file), error=f"{type(err).__name__}: {err}")
             return
 
-    def publish(self, outputs: list[Output]) -> None:
+    def publish(self, lane: Lane, outputs: list[Output]) -> None:
         """Put the processor's outputs, then the foreign samples it made (``raw_outputs``); log its
         notices."""
-        raw = self.processor.raw_outputs()
-        if (outputs or raw) and self.state_file is not None:
-            self._save()  # before the outputs leave: a restart never repeats what was published
+        proc = lane.processor
+        raw = proc.raw_outputs()
+        if (outputs or raw) and lane.state_file is not None:
+            self._save(lane)  # before the outputs leave: a restart never repeats what was published
         for topic, msg in outputs:
-            self._send(keys.key(self.robot, topic), msg)
+            self._send(lane, keys.key(lane.robot, topic), msg)
             self.counters.published["/".join(topic)] += 1
         for sample in raw:
-            self._last_out[sample.key] = sample.payload
+            lane.last_out[sample.key] = sample.payload
             self._publisher(sample.key, sample.reliable, raw=True).put(sample.payload,
                                                                         attachment=sample.attachment)
             self.counters.published[sample.key] += 1
-        for notice in self.processor.notices():
-            self.log("warning", "notice", text=excerpt(notice))
+        for notice in proc.notices():
+            lane.log("warning", "notice", text=excerpt(notice))
 
-    def _send(self, key_expr: str, msg: Message) -> None:
+    def _send(self, lane: Lane, key_expr: str, msg: Message) -> None:
         """Put one message, remembered as the key's last (which the state answer is after)."""
-        payload = self._last_out[key_expr] = encode(msg)
+        payload = lane.last_out[key_expr] = encode(msg)
         self._publisher(key_expr).put(payload)
 
     def _publisher(self, key_expr: str, reliable: bool = True, raw: bool = False) -> Any:
@@ -699,26 +773,27 @@ class ServiceRunner:
             self._publishers[key_expr] = pub
         return pub
 
-    def state(self) -> ServiceState:
-        """What the queryable answers: who, counters, the processor's own snapshot, and which
-        samples it is the state after."""
+    def state(self, robot: str | None = None) -> ServiceState:
+        """What the queryable answers for a robot (the only one by default): who, counters, the
+        processor's own snapshot, and which samples it is the state after."""
+        lane = self.lanes[robot] if robot is not None else next(iter(self.lanes.values()))
         with self._received_lock:  # the callbacks count under it
             counters = self.counters.as_dict()
-        return ServiceState(service=self.processor.name, robot=self.robot, counters=counters,
-                            snapshot=self.processor.snapshot(),
-                            last_input={k: digest(p) for k, p in self._last_in.items()},
-                            last_output={k: digest(p) for k, p in self._last_out.items()},
-                            in_flight=self._in_flight)
+        return ServiceState(service=lane.processor.name, robot=lane.robot, counters=counters,
+                            snapshot=lane.processor.snapshot(),
+                            last_input={k: digest(p) for k, p in lane.last_in.items()},
+                            last_output={k: digest(p) for k, p in lane.last_out.items()},
+                            in_flight=lane.in_flight)
 
-    def _answer(self, query: Any) -> None:
+    def _answer(self, lane: Lane, query: Any) -> None:
         import zenoh
 
         try:
-            body = msgspec.json.encode(self.state())
+            body = msgspec.json.encode(self.state(lane.robot))
             query.reply(query.key_expr, body, encoding=zenoh.Encoding(ENCODING))
         except Exception as err:
             self.counters.errors += 1
-            self.log("error", "query_failed", error=f"{type(err).__name__}: {err}")
+            lane.log("error", "query_failed", error=f"{type(err).__name__}: {err}")
             query.reply_err(f"{type(err).__name__}: {err}")
         finally:
             query.drop()
