@@ -38,6 +38,7 @@ if TYPE_CHECKING:
     from radrv.services.estimator.bayes import EstimatorLogic
     from radrv.services.observer.tracker import ObserverLogic
     from radrv.services.verifier.logic import VerifierLogic
+    from radrv.services.verifier.offload import ConfidenceProcess
 
 WORLD = "controller"  # the simulated low-level controller and dressing world (a robot bridge on hardware)
 PIPELINE = ("observer", "estimator", "verifier", "adapter")  # each publishes under its own stage name
@@ -83,6 +84,7 @@ class Pipeline:
         self.cfg = cfg
         self.options = options
         self.log = log
+        self._confidence: ConfidenceProcess | None = None  # the verifiers' shared child, when live
 
     @classmethod
     def for_recording(cls, cfg: Config, pinned: Mapping[str, Path], topics: frozenset[Topic]) -> Pipeline:
@@ -91,10 +93,14 @@ class Pipeline:
         there was a monitor has none, and its transitions all say they conform)."""
         return cls(cfg, Options(pinned=pinned or None, conformance=keys.CONFORMANCE in topics))
 
-    def processor(self, name: str, robot: str) -> Processor:
-        world = self.ros_robot if self.options.ros else self.controller
-        build = {WORLD: world, "observer": self.observer, "estimator": self.estimator,
-                 "verifier": self.verifier, "adapter": self.adapter, BRIDGE: self.bridge}.get(name)
+    def processor(self, name: str, robot: str, index: int = 0) -> Processor:
+        """Service ``name``'s processor for ``robot``; ``index``: the robot's place in its process
+        (the world's seed is the configured one plus it)."""
+        if name == WORLD:
+            seed = None if self.options.seed is None else self.options.seed + index
+            return self.ros_robot(robot, seed) if self.options.ros else self.controller(robot, seed)
+        build = {"observer": self.observer, "estimator": self.estimator, "verifier": self.verifier,
+                 "adapter": self.adapter, BRIDGE: self.bridge}.get(name)
         if build is None:
             raise ValueError(f"no service {name!r} (known: {', '.join((*SERVICES, BRIDGE))})")
         return build(robot)
@@ -113,12 +119,12 @@ class Pipeline:
         return SimulatedController(robot, self.cfg.simulation, self.cfg.model, scenario=self.scenario,
                                    seed=seed if seed is not None else self.options.seed)
 
-    def ros_robot(self, robot: str) -> Processor:
+    def ros_robot(self, robot: str, seed: int | None = None) -> Processor:
         """The simulated robot speaking ROS 2 only, as [ros] says a robot does."""
         from radrv.services.controller.ros_robot import RosRobot
 
         try:
-            return RosRobot(self.controller(robot), self.codec("radrv_sim_robot"))
+            return RosRobot(self.controller(robot, seed), self.codec("radrv_sim_robot"))
         except ValueError as err:
             raise RadrvError(str(err)) from err
 
@@ -196,8 +202,11 @@ class Pipeline:
         if live and logic.settings.defer_confidence:
             from radrv.services.verifier.offload import ConfidenceProcess
 
-            # forked now, warmed up and before the runner opens its Zenoh session
-            logic.statistics_backend = ConfidenceProcess(logic)
+            # forked once, warmed up and before the runner opens its Zenoh session; its statistics
+            # depend on the estimate only, so every robot of the process shares it
+            if self._confidence is None:
+                self._confidence = ConfidenceProcess(logic)
+            logic.statistics_backend = self._confidence
         return logic
 
     @functools.cached_property

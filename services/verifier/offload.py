@@ -53,6 +53,9 @@ class ConfidenceProcess:
         return statistics
 
     def close(self) -> None:
+        """End the child (once: the verifiers of a process share it and each closes it)."""
+        if self._conn.closed:
+            return
         self._conn.close()
         self._proc.join(2.0)
         if self._proc.is_alive():

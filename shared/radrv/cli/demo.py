@@ -208,7 +208,16 @@ def run_session(opts: DemoOptions, out: IO[str] | None = None, live: bool = Fals
     """Router, services and watcher; returns when every robot started ``episodes + 1`` attempts
     (so ``episodes`` are over), on timeout, or when a child dies."""
 
-    from radrv.cli.up import Launch, open_router, recorder, robot_ids, start_session, stop_session, wait_alive
+    from radrv.cli.up import (
+        Launch,
+        of_service,
+        open_router,
+        recorder,
+        robot_ids,
+        start_session,
+        stop_session,
+        wait_alive,
+    )
     from radrv.runtime import keys
     from radrv.runtime.identity import read_identity, tls_endpoint
     from radrv.runtime.router import free_tcp_endpoint
@@ -258,12 +267,12 @@ def run_session(opts: DemoOptions, out: IO[str] | None = None, live: bool = Fals
                     shown = _draw(out, live_lines(watcher, opts.episodes, time.monotonic() - start), shown)
                     next_draw = time.monotonic() + LIVE_PERIOD_S
             # the world stops first; what it caused still flows through the pipeline and is shown
-            supervisor.stop(only=[f"{WORLD}[{r}]" for r in robots])
+            supervisor.stop(only=of_service(list(supervisor.children), WORLD))
             drain_until = time.monotonic() + DRAIN_S
             while time.monotonic() < drain_until:
                 _fold(inbox, watcher, 0.05)
         finally:
-            stop_session(supervisor, robots)
+            stop_session(supervisor)
             sub.undeclare()
             session.close()
             log_file.close()

@@ -39,20 +39,29 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     parser.add_argument("--credentials", metavar="FILE",
                         help="this service's credentials file, to authenticate to a secured router over "
                         "TLS (radrv credentials makes them; radrv up --secure passes one)")
-    parser.add_argument("--robot", default="r1", metavar="ID", help="robot id, a key chunk (default r1)")
+    robots = parser.add_mutually_exclusive_group()
+    robots.add_argument("--robot", metavar="ID", help="robot id, a key chunk (default r1)")
+    if name != "bridge":  # a bridge speaks for one robot: the robot's own keys do not name it
+        robots.add_argument("--robots", metavar="ID,ID,...",
+                            help="serve these robots in one process, each with a processor of its own")
     parser.add_argument("--speedup", type=float, default=1.0,
                         help="run simulated time this many times faster than wall time (default 1)")
     parser.add_argument("--epoch-ns", type=int, default=None, metavar="NS",
                         help="common origin of sped-up clocks (radrv up passes one to every service)")
     # every service's namespace has every option; each service adds the flags that set its own
-    parser.set_defaults(policy=None, scenario=None, seed=None, rate=None, state=None, artifact=None, ros=None,
-                        domain=None, ros_distro=None, namespace=None, topic_map=None, node=None, rasa=None)
+    parser.set_defaults(policy=None, scenario=None, seed=None, rate=None, state=None, state_dir=None,
+                        artifact=None, ros=None, robots=None, domain=None, ros_distro=None, namespace=None,
+                        topic_map=None, node=None, rasa=None)
     from radrv.cli.up import STATEFUL
 
     if name in STATEFUL:
-        parser.add_argument("--state", metavar="FILE.json",
-                            help="keep the service's state in this file across restarts (restored when it "
-                            "exists; radrv up passes one)")
+        state = parser.add_mutually_exclusive_group()
+        state.add_argument("--state", metavar="FILE.json",
+                           help="keep the service's state in this file across restarts (restored when it "
+                           "exists; one robot)")
+        state.add_argument("--state-dir", metavar="DIR",
+                           help="keep each robot's state in DIR/<service>-<robot>.json across restarts "
+                           "(radrv up passes one)")
     if name == "adapter":
         parser.add_argument("--policy", choices=("adaptive", "fixed", "none"),
                             help="adaptation policy (default: [adapter] policy)")
@@ -141,22 +150,30 @@ def run(args: argparse.Namespace) -> int:
     from radrv.runtime.service import Log, ScaledClock, ServiceRunner
     from radrv.services.pipeline import Options, Pipeline
 
+    robots = args.robots.split(",") if args.robots else [args.robot or "r1"]
     try:
-        keys.check_robot_id(args.robot)
+        for robot in robots:
+            keys.check_robot_id(robot)
         clock = ScaledClock(args.speedup, args.epoch_ns)
     except ValueError as err:
         raise RadrvError(str(err)) from err
+    if len(set(robots)) != len(robots):
+        raise RadrvError(f"--robots names a robot twice: {args.robots}")
     if args.rate is not None and args.rate <= 0:
         raise RadrvError("--rate must be positive")
-    log = Log(args.command, args.robot)
+    if args.state and len(robots) > 1:
+        raise RadrvError("--state keeps one robot's state: with --robots, give --state-dir")
+    log = Log(args.command, robots[0] if len(robots) == 1 else "*")
     cfg = ros_section(cfg, args)
     speaks_ros = args.command == "controller" and args.ros is not None
     options = Options(live=True, policy=args.policy, artifact=args.artifact, scenario=args.scenario,
                       seed=args.seed, rate_hz=args.rate, ros=speaks_ros, speedup=args.speedup)
-    processor = Pipeline(cfg, options, log).processor(args.command, args.robot)
-    runner = ServiceRunner(processor, args.robot, connect=connect, listen=listen, clock=clock, log=log,
-                           state_file=Path(args.state) if args.state else None,
-                           skew_s=(cfg.zenoh.max_ahead_s, cfg.zenoh.max_behind_s),
+    pipeline = Pipeline(cfg, options, log)
+    processors = {robot: pipeline.processor(args.command, robot, index=i) for i, robot in enumerate(robots)}
+    state_files = {robot: Path(args.state_dir) / f"{args.command}-{robot}.json" for robot in robots} \
+        if args.state_dir else {robots[0]: Path(args.state)} if args.state else {}
+    runner = ServiceRunner(processors, connect=connect, listen=listen, clock=clock, log=log,
+                           state_files=state_files, skew_s=(cfg.zenoh.max_ahead_s, cfg.zenoh.max_behind_s),
                            identity=read_identity(args.credentials))
     try:
         return runner.run_until_signal()

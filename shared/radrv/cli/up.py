@@ -52,16 +52,20 @@ def robot_ids(n: int) -> list[str]:
     return [f"r{i + 1}" for i in range(n)]
 
 
-def service_command(service: str, robot: str | None, launch: Launch, extra: Sequence[str] = (),
-                    index: int = 0) -> list[str]:
-    """The command line of one service process (also what docker-compose runs, minus the prefix)."""
+def service_command(service: str, robots: Sequence[str] | None, launch: Launch,
+                    extra: Sequence[str] = ()) -> list[str]:
+    """The command line of one service process for ``robots`` (``None``: a session service, which
+    serves no robot in particular); docker-compose runs the same, minus the prefix."""
     cmd = [sys.executable, "-m", "radrv.cli", service, "--connect", launch.connect]
-    if robot is not None:
-        cmd += ["--robot", robot, "--speedup", repr(launch.speedup), "--epoch-ns", str(launch.epoch_ns)]
+    if robots:
+        one = len(robots) == 1
+        cmd += ["--robot" if one else "--robots", ",".join(robots), "--speedup", repr(launch.speedup),
+                "--epoch-ns", str(launch.epoch_ns)]
+        if service in STATEFUL and launch.state_dir is not None:
+            cmd += ["--state", str(Path(launch.state_dir) / f"{service}-{robots[0]}.json")] if one else \
+                ["--state-dir", launch.state_dir]
     if launch.config:
         cmd += ["--config", launch.config]
-    if service in STATEFUL and launch.state_dir is not None and robot is not None:
-        cmd += ["--state", str(Path(launch.state_dir) / f"{service}-{robot}.json")]
     if launch.credentials_dir is not None:
         user = "recorder" if service == "record" else service
         cmd += ["--credentials", str(Path(launch.credentials_dir) / f"{user}.credentials")]
@@ -71,19 +75,30 @@ def service_command(service: str, robot: str | None, launch: Launch, extra: Sequ
         if launch.scenario:
             cmd += ["--scenario", launch.scenario]
         if launch.seed is not None:
-            cmd += ["--seed", str(launch.seed + index)]
+            cmd += ["--seed", str(launch.seed)]  # robot i gets seed + i
     return [*cmd, *extra]
+
+
+def label(service: str, robots: Sequence[str]) -> str:
+    """A child's name: its service and the robots it serves: ``verifier[r1]``, ``verifier[r1,r2]``,
+    ``verifier[r1..r10]`` (log files are named after it)."""
+    return f"{service}[{','.join(robots) if len(robots) <= 2 else f'{robots[0]}..{robots[-1]}'}]"
 
 
 def service_commands(robots: Sequence[str], launch: Launch,
                      session_services: Sequence[SessionService] = ()) -> list[tuple[str, list[str]]]:
     """(label, command) of every process of a session, in start order: session services (the
-    recorder) first, so they see everything the robots' services say."""
+    recorder) first, so they see everything the robots' services say; then one process per
+    service for all the robots (a bridge speaks for one robot: one each)."""
     out = [(name, service_command(name, None, launch, extra)) for name, extra in session_services]
-    for i, robot in enumerate(robots):
-        out += [(f"{svc}[{robot}]", service_command(svc, robot, launch, index=i))
-                for svc in launch.services()]
+    for svc in launch.services():
+        groups = [[r] for r in robots] if svc == BRIDGE else [list(robots)]
+        out += [(label(svc, group), service_command(svc, group, launch)) for group in groups]
     return out
+
+
+def of_service(labels: Sequence[str], service: str) -> list[str]:
+    return [name for name in labels if name.startswith(f"{service}[")]
 
 
 def recorder(output: str, launch: Launch) -> SessionService:
@@ -91,13 +106,13 @@ def recorder(output: str, launch: Launch) -> SessionService:
     return ("record", ("-o", output, *(("--ros",) if launch.ros else ())))
 
 
-def stop_session(supervisor: Supervisor, robots: Sequence[str]) -> None:
+def stop_session(supervisor: Supervisor) -> None:
     """Stop a session in the reverse of its start: the worlds, then the adapters, then the other
     services, then the session services: a service always stops before what it watches, so nobody
     reports (or records) a dependency lost at a clean shutdown."""
     for wave in (WORLD, "adapter"):
-        supervisor.stop(only=[f"{wave}[{r}]" for r in robots if f"{wave}[{r}]" in supervisor.children])
-    supervisor.stop(only=[label for label in supervisor.children if "[" in label])
+        supervisor.stop(only=of_service(list(supervisor.children), wave))
+    supervisor.stop(only=[name for name in supervisor.children if "[" in name])
     supervisor.stop()
 
 
@@ -122,9 +137,9 @@ def start_session(supervisor: Supervisor, session: Any, robots: Sequence[str], l
     before_world = [s for s in launch.services() if s != WORLD]
     stages = [
         ([name for name, _ in session_services], {ready_token(name) for name, _ in session_services}),
-        ([f"{s}[{r}]" for r in robots for s in before_world],
+        ([name for s in before_world for name in of_service(list(commands), s)],
          {keys.alive(r, s) for r in robots for s in before_world}),
-        ([f"{WORLD}[{r}]" for r in robots], set()),
+        (of_service(list(commands), WORLD), set()),
     ]
     for labels, tokens in stages:
         for label in labels:
@@ -228,7 +243,7 @@ def run(args: argparse.Namespace) -> int:
         return True
 
     def stop() -> None:
-        stop_session(supervisor, robots)
+        stop_session(supervisor)
         router.close()
         if not args.state_dir:  # ours, for restarts within this session only
             shutil.rmtree(state_dir, ignore_errors=True)
