@@ -222,6 +222,7 @@ class Lane:
     deferred: list[tuple[float, Any]] = field(default_factory=list)  # (answer by, query) waiting for them
     beats: dict[str, tuple[int, float]] = field(default_factory=dict)  # watched -> (heard at, lag_ms)
     down: dict[str, dict[str, str]] = field(default_factory=dict)  # watched -> why lost, by cause
+    counters: Counters = field(default_factory=Counters)
 
     def restore(self) -> None:
         """Continue from the state file, if there is one."""
@@ -289,7 +290,6 @@ class ServiceRunner:
         period = next(iter(self.lanes.values())).processor.tick_period_s
         # a processor's period is in its own (possibly sped-up) time; the worker waits in wall time
         self.tick_period_s = period / self.clock.speedup if period else None
-        self.counters = Counters()
         self._skew_s = skew_s
         self.identity = identity  # to authenticate to a secured router (radrv up --secure)
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
@@ -306,6 +306,19 @@ class ServiceRunner:
         self._dropped_logged = 0
         self._connected = True  # a client's router, as last seen by the health check
         self._lag_ms = 0.0  # how long the sample in hand waited in the queue
+
+    @property
+    def counters(self) -> Counters:
+        """Every lane's counters added up (a copy: each lane counts its own)."""
+        total = Counters()
+        with self._received_lock:
+            for lane in self.lanes.values():
+                c = lane.counters
+                for name in ("received", "handled", "rejected", "dropped", "published"):
+                    getattr(total, name).update(getattr(c, name))
+                total.errors += c.errors
+                total.ticks += c.ticks
+        return total
 
     @property
     def processor(self) -> Processor:
@@ -428,9 +441,9 @@ class ServiceRunner:
             key_expr = str(sample.key_expr)
             attachment = sample.attachment if kind == "raw" else None
             with self._received_lock:
-                self.counters.received[key_expr] += 1
+                lane.counters.received[key_expr] += 1
                 if self._waiting[key_expr] >= MAX_QUEUED:
-                    self.counters.dropped[key_expr] += 1
+                    lane.counters.dropped[key_expr] += 1
                     return
                 self._waiting[key_expr] += 1
             self._queue.put((kind, lane, key_expr, sample.payload.to_bytes(), time.monotonic_ns(),
@@ -478,6 +491,7 @@ class ServiceRunner:
                 for lane in self.lanes.values():
                     self._answer_deferred(lane)
             if time.monotonic_ns() >= next_beat:
+                self._log_dropped()
                 for lane in self.lanes.values():
                     self._beat(lane)
                 next_beat = time.monotonic_ns() + int(HEARTBEAT_S * 1e9)
@@ -513,7 +527,7 @@ class ServiceRunner:
             self.publish(lane, item[2])
         elif kind == "failed":
             lane.in_flight -= 1
-            self.counters.errors += 1
+            lane.counters.errors += 1
             lane.log("error", "offload_failed", error=item[2])
         elif kind == "alive":
             self._watched(lane, item[2], "liveliness", not item[3], "liveliness")
@@ -609,13 +623,13 @@ class ServiceRunner:
             if refusals and isinstance(err, ValueError):
                 self._reject(lane, key_expr, label, "", str(err))
                 return []
-            self.counters.errors += 1
+            lane.counters.errors += 1
             self._failed[label] += 1
             if _sparse(self._failed[label]):
                 lane.log("error", "handler_failed", key=key_expr,
                          error=excerpt(f"{type(err).__name__}: {err}"), count=self._failed[label])
             return []
-        self.counters.handled[label] += 1
+        lane.counters.handled[label] += 1
         self.publish(lane, outputs)
         self._offload(lane)
         return outputs
@@ -632,24 +646,25 @@ class ServiceRunner:
 
     def _reject(self, lane: Lane, key_expr: str, label: str, fld: str, reason: str) -> None:
         """Count every rejection; log it sparingly (``_sparse``), with the count so far."""
-        self.counters.rejected[label] += 1
-        count = self.counters.rejected[label]
+        lane.counters.rejected[label] += 1
+        count = lane.counters.rejected[label]
         if _sparse(count):
             lane.log("warning", "rejected", key=excerpt(key_expr), field=excerpt(fld), reason=excerpt(reason),
                      count=count)
 
-    def _beat(self, lane: Lane) -> None:
-        """Say this lane's worker is working (and what the runner dropped since the last time);
-        find the watched services that are not."""
-        with self._received_lock:  # the callbacks count under it
-            dropped = dict(self.counters.dropped)
+    def _log_dropped(self) -> None:
+        """Say what the callbacks dropped since the last time (a flood on a key)."""
+        dropped = dict(self.counters.dropped)
         if sum(dropped.values()) != self._dropped_logged:
             self._dropped_logged = sum(dropped.values())
             self.log("warning", "dropped", dropped=dropped, max_queued=MAX_QUEUED)
+
+    def _beat(self, lane: Lane) -> None:
+        """Say this lane's worker is working; find the watched services that are not."""
         lag = self._lag_ms if not self._queue.empty() else 0.0
         proc = lane.processor
         beat = Heartbeat(robot=lane.robot, stamp_ns=self.clock(), service=proc.name,
-                         handled=sum(self.counters.handled.values()), lag_ms=lag)
+                         handled=sum(lane.counters.handled.values()), lag_ms=lag)
         self._publisher(keys.heartbeat(lane.robot, proc.name)).put(encode(beat))
         bound = proc.stale_after_s
         if bound is None:
@@ -702,7 +717,7 @@ class ServiceRunner:
         try:
             outputs = lane.processor.dependency(service, alive, now, change.why)
         except Exception as err:
-            self.counters.errors += 1
+            lane.counters.errors += 1
             lane.log("error", "dependency_failed", dependency=service, error=f"{type(err).__name__}: {err}")
             return
         self.publish(lane, outputs)
@@ -713,10 +728,10 @@ class ServiceRunner:
         try:
             outputs = lane.processor.tick(self.clock())
         except Exception as err:
-            self.counters.errors += 1
+            lane.counters.errors += 1
             lane.log("error", "tick_failed", error=f"{type(err).__name__}: {err}")
             return ticked_at
-        self.counters.ticks += 1
+        lane.counters.ticks += 1
         self.publish(lane, outputs)
         self._offload(lane)
         return ticked_at
@@ -730,7 +745,7 @@ class ServiceRunner:
             tmp.write_bytes(msgspec.json.encode(lane.processor.snapshot()))
             tmp.replace(lane.state_file)
         except (OSError, TypeError, ValueError) as err:
-            self.counters.errors += 1
+            lane.counters.errors += 1
             lane.log("error", "save_failed", path=str(lane.state_file), error=f"{type(err).__name__}: {err}")
             return
 
@@ -743,12 +758,12 @@ class ServiceRunner:
             self._save(lane)  # before the outputs leave: a restart never repeats what was published
         for topic, msg in outputs:
             self._send(lane, keys.key(lane.robot, topic), msg)
-            self.counters.published["/".join(topic)] += 1
+            lane.counters.published["/".join(topic)] += 1
         for sample in raw:
             lane.last_out[sample.key] = sample.payload
             self._publisher(sample.key, sample.reliable, raw=True).put(sample.payload,
                                                                         attachment=sample.attachment)
-            self.counters.published[sample.key] += 1
+            lane.counters.published[sample.key] += 1
         for notice in proc.notices():
             lane.log("warning", "notice", text=excerpt(notice))
 
@@ -778,7 +793,7 @@ class ServiceRunner:
         processor's own snapshot, and which samples it is the state after."""
         lane = self.lanes[robot] if robot is not None else next(iter(self.lanes.values()))
         with self._received_lock:  # the callbacks count under it
-            counters = self.counters.as_dict()
+            counters = lane.counters.as_dict()
         return ServiceState(service=lane.processor.name, robot=lane.robot, counters=counters,
                             snapshot=lane.processor.snapshot(),
                             last_input={k: digest(p) for k, p in lane.last_in.items()},
@@ -792,7 +807,7 @@ class ServiceRunner:
             body = msgspec.json.encode(self.state(lane.robot))
             query.reply(query.key_expr, body, encoding=zenoh.Encoding(ENCODING))
         except Exception as err:
-            self.counters.errors += 1
+            lane.counters.errors += 1
             lane.log("error", "query_failed", error=f"{type(err).__name__}: {err}")
             query.reply_err(f"{type(err).__name__}: {err}")
         finally:
