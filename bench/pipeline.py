@@ -2,15 +2,18 @@
 
 Pipeline: the simulated controller publishes force samples (and trajectory, state, chat) at
 ``--rate`` per robot; observer -> estimator -> verifier -> adapter -> controller close the loop,
-every service its own process, all clients of one router process. A sink process subscribes to
+one process per service for all the robots (as ``radrv up`` runs them), all clients of one router
+process. With more than one robot, the same pipeline with one robot is measured first: the fleet's
+p99 is also compared with it. A sink process subscribes to
 verdicts and commands and measures, for each, ``arrival - stamp_ns``: the stamp is the time of the
 sample that triggered it (propagated by every stage), so this is sample-to-verdict latency (4 hops)
 and, for commands caused by a verdict (same stamp), sample-to-command latency (5 hops).
 
 Raw chain, same router, after the pipeline or, with ``--together``, at the same time (the machine is
-shared and its load changes from minute to minute; together, both chains see the same): a source
-process publishes Wrench-sized JSON samples on the same schedule; four relay processes re-publish
-each sample from the Zenoh callback; the sink measures after 4 hops and after 5 hops.
+shared and its load changes from minute to minute; together, both chains see the same): one source
+process publishes every robot's Wrench-sized JSON samples on the same schedule; four relay
+processes (one per hop, like the services) re-publish each sample from the Zenoh callback; the sink
+measures after 4 hops and after 5 hops.
 Only a few samples in a thousand make a transition, so past the
 observer the pipeline's hops carry a few messages per second, and an idle process answers slower
 than a busy one (wake-ups, scheduling on a shared machine). A second raw chain (robot r1's source)
@@ -87,44 +90,59 @@ def _quiet(*_args: Any, **_kw: Any) -> None:
 # -- child roles --------------------------------------------------------------------------------
 
 def role_relay(endpoint: str, key_in: str, key_out: str, every: str = "1") -> None:
-    """Raw Zenoh hop: re-publish every sample (or one in ``every``) from the callback, nothing else."""
+    """Raw Zenoh hop: re-publish every sample (or one in ``every``) from the callback, nothing else.
+    ``key_in`` may have ``*`` for the robot: each sample goes to ``key_out`` with the robot it came
+    from in place of the ``*``."""
     import itertools
 
     import zenoh
 
     session = _session(endpoint)
+    held: list[Any] = []
 
     def start() -> None:
-        pub = session.declare_publisher(key_out, congestion_control=zenoh.CongestionControl.BLOCK)
-        if every == "1":
-            session.declare_subscriber(key_in, lambda s: pub.put(s.payload.to_bytes()))
-        else:
-            counter = itertools.count()
-            k = int(every)
-            session.declare_subscriber(key_in, lambda s: next(counter) % k or pub.put(s.payload.to_bytes()))
+        pubs: dict[str, Any] = {}
+        counter, k = itertools.count(), int(every)
+
+        def relay(sample: Any) -> None:
+            if k > 1 and next(counter) % k:
+                return
+            robot = str(sample.key_expr).split("/")[1]
+            out = key_out.replace("*", robot)
+            pub = pubs.get(out)
+            if pub is None:
+                pub = pubs[out] = session.declare_publisher(
+                    out, congestion_control=zenoh.CongestionControl.BLOCK)
+            pub.put(sample.payload.to_bytes())
+
+        held.append(session.declare_subscriber(key_in, relay))
 
     serve_until_signal(start, session.close, _quiet)
 
 
-def role_source(endpoint: str, key_out: str, rate: float, duration: float, robot: str) -> None:
-    """Wrench-sized JSON samples stamped with their scheduled time, like the simulated controller's."""
+def role_source(endpoint: str, key_out: str, rate: float, duration: float, robots: str) -> None:
+    """Wrench-sized JSON samples for every robot (``key_out`` with ``*`` for the robot), stamped
+    with their scheduled time, like the simulated controller's (one process for all robots)."""
     import zenoh
     from radrv.runtime.messages import Vector3, Wrench, encode
 
     session = _session(endpoint)
-    pub = session.declare_publisher(key_out, congestion_control=zenoh.CongestionControl.BLOCK)
+    names = robots.split(",")
+    pubs = [(r, session.declare_publisher(key_out.replace("*", r),
+                                          congestion_control=zenoh.CongestionControl.BLOCK)) for r in names]
     time.sleep(1.0)  # let the chain's subscriptions propagate
-    period = 1e9 / rate
+    period = 1e9 / float(rate)
     t0 = time.time_ns()
-    n = int(duration * rate)
+    n = int(float(duration) * float(rate))
     for k in range(n):
         due = t0 + round(k * period)
         while (now := time.time_ns()) < due:
             time.sleep(min(0.0005, (due - now) / 1e9))
-        msg = Wrench(robot=robot, stamp_ns=due, force=Vector3(1.0, 2.0, 8.0), torque=Vector3(0.0, 0.1, 0.0),
-                     frame_id=str(k))
-        pub.put(encode(msg))
-    print(json.dumps({"sent": n}), flush=True)
+        for robot, pub in pubs:
+            msg = Wrench(robot=robot, stamp_ns=due, force=Vector3(1.0, 2.0, 8.0),
+                         torque=Vector3(0.0, 0.1, 0.0), frame_id=str(k))
+            pub.put(encode(msg))
+    print(json.dumps({"sent": n * len(pubs)}), flush=True)
     time.sleep(1.0)
     session.close()
 
@@ -206,40 +224,41 @@ def run_pipeline(endpoint: str, robots: list[str], args: argparse.Namespace, log
     # downstream first: every subscriber exists before its publisher starts, so counters from zero
     # compare exactly
     for stage in (("adapter", "verifier"), ("estimator", "observer"), (WORLD,)):
-        for i, r in enumerate(robots):
-            for svc in stage:
-                cmd = service_command(svc, r, launch, index=i)
-                if svc == WORLD:
-                    cmd += ["--rate", str(args.rate / args.speedup)]
-                procs.start(f"{svc}-{r}", cmd)
+        for svc in stage:
+            cmd = service_command(svc, robots, launch)
+            if svc == WORLD:
+                cmd += ["--rate", str(args.rate / args.speedup)]
+            procs.start(svc, cmd)
         wait_tokens(session, [keys.alive(r, svc) for r in robots for svc in stage], 120)
     on_start()
     start_ns = time.time_ns()
     time.sleep(args.warmup + args.duration)
     end_ns = time.time_ns()
-    procs.stop(only={f"{WORLD}-{r}" for r in robots})  # the source stops; the pipeline drains
+    cpu_s = sum(cpu_seconds(child.pid) for child in procs.children.values())  # the pipeline's, so far
+    procs.stop(only={WORLD})  # the source stops; the pipeline drains
     counters = settled_counters(session, robots)
     session.close()
-    for r in robots:
-        counters[(r, WORLD)] = _stopped_counters(log_dir / f"{WORLD}-{r}.log")
+    world = _stopped_counters(log_dir / f"{WORLD}.log")  # all its robots' together
     procs.stop()
+    processes = len(procs.children) + 1  # and the router
 
-    def delta(r: str, svc: str, kind: str, topic: str) -> int:
-        return counters[(r, svc)][kind].get(topic, 0)
+    def total(svc: str, kind: str, topic: str) -> int:
+        if svc == WORLD:
+            return int(world[kind].get(topic, 0))
+        return sum(counters[(r, svc)][kind].get(topic, 0) for r in robots)
 
     lost, checked, lossy = 0, 0, []
-    for r in robots:
-        for pub, topic, sub in LINKS:
-            sent = delta(r, pub, "published", topic)
-            got = delta(r, sub, "handled", topic) + delta(r, sub, "rejected", topic)
-            lost += sent - got
-            checked += sent
-            if sent != got:
-                lossy.append(f"{r} {pub}->{sub} {topic}: {sent} sent, {got} received")
+    for pub, topic, sub in LINKS:  # every robot's messages on the link, from both ends' counters
+        sent = total(pub, "published", topic)
+        got = total(sub, "handled", topic) + total(sub, "rejected", topic)
+        lost += sent - got
+        checked += sent
+        if sent != got:
+            lossy.append(f"{pub}->{sub} {topic}: {sent} sent, {got} received")
     series = json.loads(sink_out.read_text())
     lo = start_ns + int(args.warmup * 1e9)
     # every verdict stamp, measured or not: the pipeline's rate past the observer
-    wrenches = sum(delta(r, WORLD, "published", _label(keys.WRENCH)) for r in robots)
+    wrenches = total(WORLD, "published", _label(keys.WRENCH))
     per_verdict = wrenches / max(
         1, len({s for r in robots for s, _ in series[f"{r}:verdict"]}))
     verdicts = [x for r in robots for x in window(series[f"{r}:verdict"], lo, end_ns)]
@@ -255,7 +274,33 @@ def run_pipeline(endpoint: str, robots: list[str], args: argparse.Namespace, log
               for t in ("transition", "estimate")}
     return {"verdict": percentiles(verdicts), "command": percentiles(commands), "lost": lost,
             "samples_per_verdict": per_verdict,
-            "messages": checked, "wrench": wrenches, "dead": procs.failed(), "stages": stages, "lossy": lossy}
+            "messages": checked, "wrench": wrenches, "dead": procs.failed(), "stages": stages, "lossy": lossy,
+            "processes": processes, "cpu_s": cpu_s}
+
+
+def _stat(pid: int) -> list[str]:
+    return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+
+
+def cpu_seconds(pid: int) -> float:
+    """User and system CPU time of a live process and its live children (the verifier's
+    confidence child), threads included (Linux)."""
+    total = 0.0
+    pids = [pid]
+    for proc in Path("/proc").iterdir():
+        if proc.name.isdigit():
+            try:
+                if int(_stat(int(proc.name))[1]) == pid:
+                    pids.append(int(proc.name))
+            except (OSError, IndexError):
+                continue
+    for p in pids:
+        try:
+            fields = _stat(p)
+        except OSError:
+            continue
+        total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return total
 
 
 def settled_counters(session: Any, robots: list[str], tries: int = 10) -> dict[tuple[str, str], Any]:
@@ -302,10 +347,8 @@ class RawChain:
             keys_map[f"raw/{r}/hop4"] = f"{r}:hop4"
             keys_map[f"raw/{r}/hop5"] = f"{r}:hop5"
         self.procs.start("raw-sink", me("sink", endpoint, json.dumps(keys_map), str(self.sink_out)))
-        for r in robots:
-            for hop in range(1, RAW_HOPS):
-                hop_in, hop_out = f"raw/{r}/hop{hop}", f"raw/{r}/hop{hop + 1}"
-                self.procs.start(f"relay{hop}-{r}", me("relay", endpoint, hop_in, hop_out))
+        for hop in range(1, RAW_HOPS):  # one process per hop for all robots, like the services
+            self.procs.start(f"relay{hop}", me("relay", endpoint, f"raw/*/hop{hop}", f"raw/*/hop{hop + 1}"))
         self.procs.start("sparse-relay1", me("relay", endpoint, f"raw/{robots[0]}/hop1", "raw/sparse/hop2",
                                              str(args.sparse_every)))
         for hop in (2, 3):
@@ -316,10 +359,9 @@ class RawChain:
         """The sources' clock starts with the pipeline's controllers (each waits 1 s first)."""
         a = self.args
         self.start_ns = time.time_ns()
-        self.sources = [self.procs.start(f"source-{r}", me("source", self.endpoint, f"raw/{r}/hop1",
-                                                           str(a.rate), str(a.warmup + a.duration), r),
-                                         stdout=subprocess.PIPE)
-                        for r in self.robots]
+        self.sources = [self.procs.start("source", me("source", self.endpoint, "raw/*/hop1", str(a.rate),
+                                                      str(a.warmup + a.duration), ",".join(self.robots)),
+                                         stdout=subprocess.PIPE)]
 
     def finish(self) -> dict[str, Any]:
         a = self.args
@@ -369,6 +411,11 @@ def main() -> int:
     try:
         print(f"bench: {args.robots} robot(s), {args.rate:g} Hz force samples (wall clock), world at "
               f"{args.speedup:g}x, {args.duration:g} s per phase, logs in {log_dir}", flush=True)
+        one = None
+        if len(robots) > 1:  # the same pipeline for one robot: what the fleet is compared with too
+            (log_dir / "one").mkdir()
+            one = run_pipeline(endpoint, robots[:1], args, log_dir / "one", lambda: None)
+            print(f"bench: one robot first: sample -> verdict p99 {one['verdict'][1]:.3f} ms", flush=True)
         if args.together:
             raw_chain = RawChain(endpoint, robots, args, log_dir)  # idle until the pipeline runs
             pipe = run_pipeline(endpoint, robots, args, log_dir, raw_chain.start_sources)
@@ -398,6 +445,9 @@ def main() -> int:
     print(f"pipeline: {pipe['samples_per_verdict']:.0f} force samples per verdict stamp")
     print(f"pipeline loss: {pipe['lost']} of {pipe['messages']} messages on its links "
           f"({pipe['wrench']} force samples); raw loss: {raw['lost']} of {raw['sent']}")
+    seconds = args.warmup + args.duration
+    print(f"pipeline: {pipe['processes']} processes for {args.robots} robot(s); CPU {pipe['cpu_s']:.1f} s in "
+          f"{seconds:g} s: {100 * pipe['cpu_s'] / seconds / args.robots:.1f} % of a core per robot")
     for line in pipe["lossy"]:
         print(f"  lost: {line}")
     for phase in (pipe, raw):
@@ -410,11 +460,13 @@ def main() -> int:
               "see the rows above")
         return 1
     ratio, like = p99v / r99_4, p99v / s99
-    verdict = "met" if ratio <= 2.0 and pipe["lost"] == 0 else "NOT met"
+    fleet = p99v / one["verdict"][1] if one is not None else 1.0
+    verdict = "met" if ratio <= 2.0 and fleet <= 2.0 and pipe["lost"] == 0 else "NOT met"
     print(f"p99 pipeline / raw = {ratio:.2f} (sample->verdict against every sample over 4 raw hops); "
           f"against raw with the pipeline's traffic {like:.2f}")
-    print(f"goal p99 ratio <= 2.0 (against every sample) with no loss at {args.rate:g} Hz x "
-          f"{args.robots} robot(s): {verdict}")
+    against_one = f", {fleet:.2f} against one robot's ({one['verdict'][1]:.3f} ms)" if one else ""
+    print(f"goal p99 ratio <= 2.0 (against every sample{', and against one robot' if one else ''}) with "
+          f"no loss at {args.rate:g} Hz x {args.robots} robot(s): {ratio:.2f}{against_one}: {verdict}")
     return 0
 
 
