@@ -37,6 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = ROOT / "docker-compose.yml"
 SECURE = ROOT / "docker-compose.secure.yml"
 ROS = ROOT / "docker-compose.ros.yml"
+HOSTS = ROOT / "docker-compose.hosts.yml"
 ROUTER_ENDPOINT = "tcp/router:7447"
 SECURE_ENDPOINT = "tls/router:7447"
 CREDENTIALS = "./deploy/credentials"  # made by radrv credentials, never in the repository
@@ -146,6 +147,20 @@ def compose_router(tmp_path: Path, secure: bool,
         router.close()
 
 
+def test_the_hosts_overlay_splits_robots_and_services_over_two_connected_routers() -> None:
+    """As tests/test_routers.py runs them: the controller a client of the robots' router, every
+    other service of the services' router, which connects to the robots'."""
+    overlay = compose(HOSTS)["services"]
+    robots_router = overlay["router-robots"]["command"]
+    port = robots_router[robots_router.index("--listen") + 1].rsplit(":", 1)[1]
+    robots_endpoint = f"tcp/router-robots:{port}"
+    router = overlay["router"]["command"]
+    assert router[router.index("--connect") + 1] == robots_endpoint
+    for name, svc in radrv_services(HOSTS).items():
+        connect = svc["command"][svc["command"].index("--connect") + 1]
+        assert connect == (robots_endpoint if name.startswith("controller") else ROUTER_ENDPOINT), name
+
+
 def test_the_ros_overlay_is_radrv_up_ros() -> None:
     """The simulated robot speaks ROS 2 and a bridge translates, as ``radrv up --ros`` runs them."""
     from radrv.cli.up import Launch, service_commands
@@ -211,7 +226,7 @@ def test_compose_commands_run_a_session_locally(tmp_path: Path, monkeypatch: pyt
 @pytest.mark.skipif(shutil.which("docker-compose") is None,
                     reason="docker-compose is not installed (Debian package docker-compose)")
 def test_docker_compose_accepts_the_files() -> None:
-    for files in ([COMPOSE], [COMPOSE, SECURE], [COMPOSE, ROS]):
+    for files in ([COMPOSE], [COMPOSE, SECURE], [COMPOSE, ROS], [COMPOSE, HOSTS]):
         done = subprocess.run(["docker-compose", *(a for f in files for a in ("-f", str(f))), "config", "-q"],
                               capture_output=True, text=True, timeout=60)
         assert done.returncode == 0, done.stderr
