@@ -167,7 +167,8 @@ def test_queryable_and_liveliness(endpoint: str, client: Any) -> None:
                      "snapshot": {"seen": 1, "last": 7.0},
                      # which samples the state is after: what was sent and what was received
                      "last_input": {keys.key(ROBOT, keys.WRENCH): digest(wrench(7.0))},
-                     "last_output": {keys.key(ROBOT, keys.EVENT): digest(events[0])}, "in_flight": 0}
+                     "last_output": {keys.key(ROBOT, keys.EVENT): digest(events[0])}, "in_flight": 0,
+                     "replica": "", "released": False}
     sub.undeclare()
     alive = [str(r.ok.key_expr) for r in client.liveliness().get(keys.alive(ROBOT, "*"), timeout=2)]
     assert alive == [keys.alive(ROBOT, "tagger")]

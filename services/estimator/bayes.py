@@ -155,5 +155,6 @@ class EstimatorLogic(Processor):
             belief.count = int(saved["count"])
             belief.last_t = None if saved["last_t"] is None else float(saved["last_t"])
         self.seq = int(snap["seq"])
+        self.published = False  # resumed (a restart, a replica taking over): it says where it is
         self.ignored = int(snap.get("ignored", 0))
         self.nonconforming = int(snap.get("nonconforming", 0))

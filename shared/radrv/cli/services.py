@@ -44,6 +44,10 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     if name != "bridge":  # a bridge speaks for one robot: the robot's own keys do not name it
         robots.add_argument("--robots", metavar="ID,ID,...",
                             help="serve these robots in one process, each with a processor of its own")
+    if name in ("observer", "estimator", "verifier", "adapter"):
+        parser.add_argument("--replica", metavar="NAME",
+                            help="one of several replicas sharing --robots: each robot is served by one live "
+                            "replica, taken over from the state its previous one handed on")
     parser.add_argument("--speedup", type=float, default=1.0,
                         help="run simulated time this many times faster than wall time (default 1)")
     parser.add_argument("--epoch-ns", type=int, default=None, metavar="NS",
@@ -51,7 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     # every service's namespace has every option; each service adds the flags that set its own
     parser.set_defaults(policy=None, scenario=None, seed=None, rate=None, state=None, state_dir=None,
                         artifact=None, ros=None, robots=None, domain=None, ros_distro=None, namespace=None,
-                        topic_map=None, node=None, rasa=None)
+                        topic_map=None, node=None, rasa=None, replica=None)
     from radrv.cli.up import STATEFUL
 
     if name in STATEFUL:
@@ -174,7 +178,7 @@ def run(args: argparse.Namespace) -> int:
         if args.state_dir else {robots[0]: Path(args.state)} if args.state else {}
     runner = ServiceRunner(processors, connect=connect, listen=listen, clock=clock, log=log,
                            state_files=state_files, skew_s=(cfg.zenoh.max_ahead_s, cfg.zenoh.max_behind_s),
-                           identity=read_identity(args.credentials))
+                           identity=read_identity(args.credentials), replica=args.replica)
     try:
         return runner.run_until_signal()
     except ConnectionError as err:

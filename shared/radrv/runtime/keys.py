@@ -41,6 +41,8 @@ ALIVE = "alive"  # the stage chunk of liveliness tokens
 STATE = "state"  # the stage chunk of state queryables
 HEARTBEAT = "heartbeat"  # the stage chunk of heartbeats
 DEPENDENCY = "dependency"  # the stage chunk of what a watching service heard of those it watches
+HANDOFF = "handoff"  # the stage chunk of a robot's state, as its owning replica hands it on
+FLEET = "_fleet"  # the robot chunk of keys about a service's replicas, not about one robot
 
 
 def check_robot_id(robot: str) -> str:
@@ -75,6 +77,16 @@ def heartbeat(robot: str, service: str) -> str:
 def dependency(robot: str, watcher: str) -> str:
     """Where a watching service says a service it watches was lost or is back."""
     return f"{ROOT}/{robot}/{DEPENDENCY}/{watcher}"
+
+
+def handoff(robot: str, service: str) -> str:
+    """Where the replica owning a robot puts its state, for the one that takes the robot over."""
+    return f"{ROOT}/{robot}/{HANDOFF}/{service}"
+
+
+def replica(service: str, name: str) -> str:
+    """Liveliness token of one replica of a service (``name`` may be ``*``)."""
+    return f"{ROOT}/{FLEET}/replica/{service}/{name}"
 
 
 def all_keys(robot: str = "*") -> str:

@@ -233,7 +233,11 @@ class ServiceState(msgspec.Struct, kw_only=True, frozen=True):
     ``last_input``/``last_output``: per key, the ``digest`` of the last sample the service took
     from its queue and of the last it published, which tell a replay which recorded messages the
     snapshot already holds. ``in_flight``: offloaded work not yet published (answered at 0 unless
-    it would wait too long; a snapshot with work in flight cannot be replayed from)."""
+    it would wait too long; a snapshot with work in flight cannot be replayed from).
+
+    Replicas of a service hand robots over with the same record, put on
+    ``rad/<robot>/handoff/<service>`` by the robot's owner after each batch of outputs:
+    ``replica`` says which, ``released`` that it gave the robot up (its last word on it)."""
 
     service: str
     robot: str
@@ -242,6 +246,8 @@ class ServiceState(msgspec.Struct, kw_only=True, frozen=True):
     last_input: dict[str, str] = msgspec.field(default_factory=dict)
     last_output: dict[str, str] = msgspec.field(default_factory=dict)
     in_flight: int = 0
+    replica: str = ""  # the replica that owns the robot ("" when the service has no replicas)
+    released: bool = False
 
 
 def digest(payload: bytes) -> str:

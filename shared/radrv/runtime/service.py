@@ -17,6 +17,7 @@ or behind is noticed as well as a dead one."""
 from __future__ import annotations
 
 import gc
+import hashlib
 import json
 import os
 import queue
@@ -65,6 +66,8 @@ _QUEUE_POLL_S = 0.2  # worker wake-up when idle: bounds the delay of a stop requ
 # A state query waits for offloaded work in flight (so the snapshot is a point a replay can start
 # from), but no longer than this: then it is answered with the work counted as in flight.
 QUERY_WAIT_S = 1.0
+# A replica that now owns a robot waits this long for its previous, live owner to release it
+RELEASE_WAIT_S = 2.0
 
 
 class Log:
@@ -223,6 +226,9 @@ class Lane:
     beats: dict[str, tuple[int, float]] = field(default_factory=dict)  # watched -> (heard at, lag_ms)
     down: dict[str, dict[str, str]] = field(default_factory=dict)  # watched -> why lost, by cause
     counters: Counters = field(default_factory=Counters)
+    declared: list[Any] = field(default_factory=list)  # its subscriptions, queryable, tokens
+    active: bool = False  # served by this process (a replica serves the robots it owns)
+    waiting_since: float | None = None  # owned, waiting for the previous owner to release it
 
     def restore(self) -> None:
         """Continue from the state file, if there is one."""
@@ -264,9 +270,12 @@ class ServiceRunner:
         state_files: Mapping[str, Path] | None = None,
         skew_s: tuple[float, float] | None = None,
         identity: Identity | None = None,
+        replica: str | None = None,
     ) -> None:
         """One robot: ``ServiceRunner(processor, robot, state_file=...)``; several: a mapping of
-        robot to processor (all of one service), with ``state_files`` by robot."""
+        robot to processor (all of one service), with ``state_files`` by robot. ``replica``: this
+        process is one replica of the service, named so; it serves the robots it owns among the live
+        replicas (``owner``), taking each over from the state its previous owner handed on."""
         if isinstance(processors, Processor):
             if robot is None:
                 raise ValueError("a single processor needs its robot")
@@ -306,6 +315,10 @@ class ServiceRunner:
         self._dropped_logged = 0
         self._connected = True  # a client's router, as last seen by the health check
         self._lag_ms = 0.0  # how long the sample in hand waited in the queue
+        self.replica = replica
+        self._members: set[str] = set()  # the live replicas, this one included
+        self._handoffs: dict[str, ServiceState] = {}  # per robot, the last state its owner handed on
+        self._zid = ""
 
     @property
     def counters(self) -> Counters:
@@ -341,6 +354,22 @@ class ServiceRunner:
                 if topic not in TOPIC_TYPES:
                     raise ValueError(f"{name}: input {topic} is not a topic of the wire contract")
         self._session = open_session(self.mode, self.connect, self.listen, self.identity)
+        if self.replica is not None:
+            self._join()
+        else:
+            self._refuse_doubles()
+        self._helper = threading.Thread(target=self._run_jobs, name=f"{name}-offload", daemon=True)
+        self._helper.start()
+        self._worker = threading.Thread(target=self._work, name=f"{name}-worker", daemon=True)
+        self._worker.start()
+        inputs = sorted({"/".join(t) for lane in self.lanes.values() for t in lane.processor.inputs})
+        self.log("info", "started", mode=self.mode, connect=self.connect, listen=self.listen,
+                 robots=sorted(self.lanes), replica=self.replica, inputs=inputs,
+                 tick_period_s=self.tick_period_s)
+
+    def _refuse_doubles(self) -> None:
+        """Serve every robot, unless one is served already (its token is alive)."""
+        name = self.name
         tokens = {keys.alive(r, name): r for r in self.lanes}
         running = live_tokens(self._session, keys.alive("*", name), timeout_s=0.5) & set(tokens)
         if running:
@@ -351,16 +380,120 @@ class ServiceRunner:
             robots = ", ".join(sorted(tokens[t] for t in running))
             raise RadrvError(f"the {name} of robot {robots} is already running (its liveliness token "
                              f"{', '.join(sorted(running))} is alive): not starting a second one")
-        zid = str(self._session.info.zid())
+        self._zid = str(self._session.info.zid())
         for lane in self.lanes.values():
-            self._declare(lane, zid)
-        self._helper = threading.Thread(target=self._run_jobs, name=f"{name}-offload", daemon=True)
-        self._helper.start()
-        self._worker = threading.Thread(target=self._work, name=f"{name}-worker", daemon=True)
-        self._worker.start()
-        inputs = sorted({"/".join(t) for lane in self.lanes.values() for t in lane.processor.inputs})
-        self.log("info", "started", mode=self.mode, connect=self.connect, listen=self.listen,
-                 robots=sorted(self.lanes), inputs=inputs, tick_period_s=self.tick_period_s)
+            self._activate(lane)
+
+    # -- replicas ----------------------------------------------------------------------------------
+
+    def _join(self) -> None:
+        """Hold this replica's token, learn the others (before serving any robot, so no robot is
+        served twice at start), follow them and the state their robots are handed on with."""
+        assert self.replica is not None
+        name, session = self.name, self._session
+        me = keys.replica(name, self.replica)
+        if me in live_tokens(session, keys.replica(name, "*"), timeout_s=0.5):
+            session.close()
+            self._session = None
+            raise RadrvError(f"replica {self.replica} of the {name} is already running: not starting it "
+                             "twice")
+        self._zid = str(session.info.zid())
+        liveliness = session.liveliness()
+        def on_handoff(sample: Any) -> None:
+            self._queue.put(("handoff", None, sample.payload.to_bytes()))
+
+        self._declared.append(session.declare_subscriber(keys.handoff("*", name), on_handoff))
+        self._declared.append(liveliness.declare_token(me))
+        self._members = {t.rsplit("/", 1)[1] for t in live_tokens(session, keys.replica(name, "*"))}
+        self._members.add(self.replica)
+
+        def on_member(sample: Any) -> None:
+            import zenoh
+
+            self._queue.put(("member", None, str(sample.key_expr).rsplit("/", 1)[1],
+                             sample.kind == zenoh.SampleKind.PUT))
+
+        self._declared.append(liveliness.declare_subscriber(keys.replica(name, "*"), on_member))
+        self._rebalance()
+
+    def owner(self, robot: str) -> str:
+        """The live replica that serves ``robot``: rendezvous hashing, so every replica reaches the
+        same answer from the same members, and a change of members moves only the robots it must."""
+        return rendezvous(robot, self._members)
+
+    def _rebalance(self) -> None:
+        """Give up the robots this replica no longer owns (handing their state on), take up those it
+        now owns: at once when their previous owner is gone, else once it has released them."""
+        for lane in self.lanes.values():
+            mine = self.owner(lane.robot) == self.replica
+            if lane.active and not mine:
+                self._hand_on(lane, released=True)
+                self._retire(lane)
+            elif mine and not lane.active:
+                if self._holder(lane.robot) in self._members - {self.replica}:
+                    lane.waiting_since = lane.waiting_since or time.monotonic()
+                else:
+                    self._activate(lane)
+            elif not mine:
+                lane.waiting_since = None
+
+    def _holder(self, robot: str) -> str:
+        """Who serves ``robot`` now, as far as this replica knows: the replica that last handed its
+        state on (unless it released it), else the one that owned it among the others (this
+        replica only now joining or counting itself)."""
+        last = self._handoffs.get(robot)
+        if last is not None:
+            return "" if last.released else last.replica
+        others = self._members - {self.replica}
+        return rendezvous(robot, others) if others else ""
+
+    def _handoff_heard(self, payload: bytes) -> None:
+        try:
+            state = msgspec.json.decode(payload, type=ServiceState)
+        except (msgspec.ValidationError, msgspec.DecodeError):
+            return
+        lane = self.lanes.get(state.robot)
+        if lane is None or state.replica == self.replica:
+            return
+        self._handoffs[state.robot] = state
+        if state.released and lane.waiting_since is not None:
+            self._activate(lane)
+
+    def _activate(self, lane: Lane) -> None:
+        """Serve a robot: from the state its previous owner handed on, if any."""
+        lane.waiting_since = None
+        last = self._handoffs.pop(lane.robot, None)
+        if last is not None:
+            try:
+                lane.processor.restore(last.snapshot)
+            except (KeyError, ValueError, TypeError) as err:
+                lane.log("warning", "handoff_not_restored", replica=last.replica, error=excerpt(str(err)))
+            else:
+                lane.log("info", "taken_over", previous=last.replica, released=last.released)
+        self._declare(lane, self._zid)
+        lane.active = True
+
+    def _retire(self, lane: Lane) -> None:
+        for entity in reversed(lane.declared):
+            entity.undeclare()
+        lane.declared.clear()
+        lane.active = False
+        lane.log("info", "given_up", owner=self.owner(lane.robot))
+
+    def _hand_on(self, lane: Lane, released: bool = False) -> None:
+        """Put the robot's state where the replica that takes it over finds it."""
+        state = msgspec.structs.replace(self.state(lane.robot), released=released)
+        self._publisher(keys.handoff(lane.robot, self.name)).put(msgspec.json.encode(state))
+
+    def _check_waiting(self) -> None:
+        """A previous owner that does not release a robot in time (stuck) loses it anyway."""
+        for lane in self.lanes.values():
+            if lane.waiting_since is not None and time.monotonic() - lane.waiting_since > RELEASE_WAIT_S:
+                lane.log("warning", "not_released", waited_s=RELEASE_WAIT_S)
+                self._activate(lane)
+
+    def active_lanes(self) -> list[Lane]:
+        return [lane for lane in self.lanes.values() if lane.active]
 
     def _declare(self, lane: Lane, zid: str) -> None:
         """A lane's subscriptions (exactly its inputs), queryable, watches and tokens.
@@ -370,23 +503,23 @@ class ServiceRunner:
         order matters share a stage, and the whole stage is one subscription."""
         session, proc, robot = self._session, lane.processor, lane.robot
         for key_expr in keys.subscriptions(robot, proc.inputs):
-            self._declared.append(session.declare_subscriber(key_expr, self._on_sample(lane, "sample")))
+            lane.declared.append(session.declare_subscriber(key_expr, self._on_sample(lane, "sample")))
         for key_expr in proc.raw_inputs:
-            self._declared.append(session.declare_subscriber(key_expr, self._on_sample(lane, "raw")))
+            lane.declared.append(session.declare_subscriber(key_expr, self._on_sample(lane, "raw")))
         def on_query(query: Any) -> None:
             self._queue.put(("query", lane, query))
 
-        self._declared.append(session.declare_queryable(keys.state(robot, proc.name), on_query))
+        lane.declared.append(session.declare_queryable(keys.state(robot, proc.name), on_query))
         liveliness = session.liveliness()
         for service in proc.watches:  # with history: the tokens alive now come at once
-            self._declared.append(liveliness.declare_subscriber(
+            lane.declared.append(liveliness.declare_subscriber(
                 keys.alive(robot, service), self._on_liveliness(lane, service), history=True))
             if proc.stale_after_s is not None:
-                self._declared.append(session.declare_subscriber(
+                lane.declared.append(session.declare_subscriber(
                     keys.heartbeat(robot, service), self._on_heartbeat(lane, service)))
-        self._declared.append(liveliness.declare_token(keys.alive(robot, proc.name)))
+        lane.declared.append(liveliness.declare_token(keys.alive(robot, proc.name)))
         for foreign in proc.tokens(zid):
-            self._declared.append(liveliness.declare_token(foreign))
+            lane.declared.append(liveliness.declare_token(foreign))
 
     def stop(self, timeout_s: float = 5.0) -> None:
         """Finish the message in hand, undeclare, close the session."""
@@ -402,10 +535,15 @@ class ServiceRunner:
         for lane in self.lanes.values():
             if lane.state_file is not None:
                 self._save(lane)
+            if self.replica is not None and lane.active:
+                self._hand_on(lane, released=True)  # a stopping replica's robots go on at once
             try:
                 lane.processor.close()
             except Exception as err:
                 lane.log("error", "close_failed", error=f"{type(err).__name__}: {err}")
+        for lane in self.lanes.values():
+            for entity in reversed(lane.declared):
+                entity.undeclare()
         for entity in reversed(self._declared):
             entity.undeclare()
         for pub in self._publishers.values():
@@ -488,11 +626,13 @@ class ServiceRunner:
             if item is not None:
                 self._dispatch(item)
             else:
-                for lane in self.lanes.values():
+                for lane in self.active_lanes():
                     self._answer_deferred(lane)
             if time.monotonic_ns() >= next_beat:
                 self._log_dropped()
-                for lane in self.lanes.values():
+                if self.replica is not None:
+                    self._check_waiting()
+                for lane in self.active_lanes():
                     self._beat(lane)
                 next_beat = time.monotonic_ns() + int(HEARTBEAT_S * 1e9)
             if next_tick is None or period_ns is None:
@@ -500,7 +640,8 @@ class ServiceRunner:
             now = time.monotonic_ns()
             # inputs first, but a tick is never more than one period late
             if now >= next_tick and (self._queue.empty() or now >= next_tick + period_ns):
-                ticked_at = min(self._tick(lane) for lane in self.lanes.values())
+                ticked_at = min((self._tick(lane) for lane in self.active_lanes()),
+                                default=time.monotonic_ns())
                 if not anchored:
                     # the grid starts where the first tick read the clock: a processor stepping on
                     # its own period from that first "now" (the simulated controller) finds its
@@ -512,6 +653,16 @@ class ServiceRunner:
 
     def _dispatch(self, item: tuple[Any, ...]) -> None:
         kind, lane = item[0], item[1]
+        if kind == "member":
+            (self._members.add if item[3] else self._members.discard)(item[2])
+            self._members.add(self.replica or "")
+            self._rebalance()
+            return
+        if kind == "handoff":
+            self._handoff_heard(item[2])
+            return
+        if not lane.active:
+            return  # given up since this was queued: its new owner has it
         if kind in ("sample", "raw"):
             with self._received_lock:
                 self._waiting[item[2]] -= 1
@@ -766,6 +917,8 @@ class ServiceRunner:
             lane.counters.published[sample.key] += 1
         for notice in proc.notices():
             lane.log("warning", "notice", text=excerpt(notice))
+        if self.replica is not None and outputs:
+            self._hand_on(lane)
 
     def _send(self, lane: Lane, key_expr: str, msg: Message) -> None:
         """Put one message, remembered as the key's last (which the state answer is after)."""
@@ -798,7 +951,7 @@ class ServiceRunner:
                             snapshot=lane.processor.snapshot(),
                             last_input={k: digest(p) for k, p in lane.last_in.items()},
                             last_output={k: digest(p) for k, p in lane.last_out.items()},
-                            in_flight=lane.in_flight)
+                            in_flight=lane.in_flight, replica=self.replica or "")
 
     def _answer(self, lane: Lane, query: Any) -> None:
         import zenoh
@@ -812,6 +965,11 @@ class ServiceRunner:
             query.reply_err(f"{type(err).__name__}: {err}")
         finally:
             query.drop()
+
+
+def rendezvous(robot: str, members: set[str]) -> str:
+    """The member with the highest hash of robot and member (highest random weight)."""
+    return max(members, key=lambda m: hashlib.sha256(f"{robot}/{m}".encode()).digest())
 
 
 def query_state(session: Any, robot: str, service: str, timeout_s: float = 2.0) -> dict[str, Any] | None:
