@@ -138,3 +138,16 @@ def _exists(pid: int) -> bool:
         return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
     except (OSError, IndexError):
         return False
+
+
+def test_replicas_share_the_robots_of_each_pipeline_service() -> None:
+    """``--replicas 2``: two processes of each pipeline service for all the robots, each with its
+    replica name; the world stays one process."""
+    cmds = dict(service_commands(["r1", "r2", "r3"], Launch(connect="x", replicas=2)))
+    assert sorted(cmds) == sorted(["controller[r1..r3]", *(f"{s}#{k}[r1..r3]" for s in
+                                                          ("observer", "estimator", "verifier", "adapter")
+                                                          for k in (1, 2))])
+    for label, cmd in cmds.items():
+        assert ("--replica" in cmd) == ("#" in label)
+        if "#" in label:
+            assert cmd[cmd.index("--replica") + 1] == label.split("#")[1][0]

@@ -193,6 +193,7 @@ class DemoOptions:
     record: str | None = None  # also run the recorder, writing every message to this MCAP file
     secure: bool = False  # as radrv up --secure; the watcher is the read-only viewer
     ros: bool = False  # as radrv up --ros: the robot speaks ROS 2, through the bridge
+    replicas: int = 1  # as radrv up --replicas
 
 
 @dataclass
@@ -235,7 +236,8 @@ def run_session(opts: DemoOptions, out: IO[str] | None = None, live: bool = Fals
     if secrets is not None:
         endpoint = tls_endpoint(endpoint)
     launch = Launch(connect=endpoint, config=opts.config, scenario=opts.scenario, speedup=opts.speedup,
-                    seed=opts.seed, credentials_dir=None if secrets is None else str(secrets), ros=opts.ros)
+                    seed=opts.seed, credentials_dir=None if secrets is None else str(secrets), ros=opts.ros,
+                    replicas=opts.replicas)
     watcher = Watcher(opts.keep_messages)
     inbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
     start = time.monotonic()
@@ -331,19 +333,21 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         "rules; the demo watches as the read-only viewer")
     parser.add_argument("--ros", action="store_true",
                         help="as radrv up --ros: the simulated robot speaks ROS 2 and a bridge translates")
+    parser.add_argument("--replicas", type=int, default=1, metavar="K",
+                        help="as radrv up --replicas: K processes of each pipeline service share the robots")
 
 
 def run(args: argparse.Namespace) -> int:
     from radrv.errors import RadrvError
     from radrv.services.controller.scenario import load_scenario, model_params
 
-    if args.episodes < 1 or args.speedup <= 0 or args.robots < 1:
-        raise RadrvError("--episodes and --robots must be at least 1, --speedup positive")
+    if args.episodes < 1 or args.speedup <= 0 or args.robots < 1 or args.replicas < 1:
+        raise RadrvError("--episodes, --robots and --replicas must be at least 1, --speedup positive")
     scenario = load_scenario(args.scenario)
     opts = DemoOptions(episodes=args.episodes, speedup=args.speedup, scenario=args.scenario,
                        robots=args.robots, seed=args.seed, config=args.config, listen=args.listen,
                        timeout_s=args.timeout, record=args.record, secure=args.secure,
-                       ros=args.ros)
+                       ros=args.ros, replicas=args.replicas)
     out = sys.stdout
     print(f"radrv demo: scenario {scenario.name} ({scenario.description}), {opts.episodes} episodes, "
           f"speed-up {opts.speedup:g}; starting router and services ...", file=out, flush=True)

@@ -39,6 +39,7 @@ class Launch:
     state_dir: str | None = None  # where the STATEFUL services keep their state across a restart
     credentials_dir: str | None = None  # secured: each service's <user>.credentials is there
     ros: bool = False  # the simulated robot speaks ROS 2, and each robot has a bridge
+    replicas: int = 1  # processes of each pipeline service, sharing the robots
 
     def services(self) -> tuple[str, ...]:
         """Every robot's services, in data-flow order (the bridge between the world and the rest)."""
@@ -81,7 +82,7 @@ def service_command(service: str, robots: Sequence[str] | None, launch: Launch,
 
 def label(service: str, robots: Sequence[str]) -> str:
     """A child's name: its service and the robots it serves: ``verifier[r1]``, ``verifier[r1,r2]``,
-    ``verifier[r1..r10]`` (log files are named after it)."""
+    ``verifier[r1..r10]``, a replica ``verifier#2[r1..r10]`` (log files are named after it)."""
     return f"{service}[{','.join(robots) if len(robots) <= 2 else f'{robots[0]}..{robots[-1]}'}]"
 
 
@@ -93,12 +94,19 @@ def service_commands(robots: Sequence[str], launch: Launch,
     out = [(name, service_command(name, None, launch, extra)) for name, extra in session_services]
     for svc in launch.services():
         groups = [[r] for r in robots] if svc == BRIDGE else [list(robots)]
-        out += [(label(svc, group), service_command(svc, group, launch)) for group in groups]
+        for group in groups:
+            if svc in PIPELINE and launch.replicas > 1:  # the replicas share the group's robots
+                out += [(label(f"{svc}#{k}", group),
+                         service_command(svc, group, launch, ("--replica", str(k))))
+                        for k in range(1, launch.replicas + 1)]
+            else:
+                out.append((label(svc, group), service_command(svc, group, launch)))
     return out
 
 
 def of_service(labels: Sequence[str], service: str) -> list[str]:
-    return [name for name in labels if name.startswith(f"{service}[")]
+    """The children of a service (its replicas, ``estimator#2[...]``, included)."""
+    return [name for name in labels if name.startswith((f"{service}[", f"{service}#"))]
 
 
 def recorder(output: str, launch: Launch) -> SessionService:
@@ -172,6 +180,9 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     parser.add_argument("--ros", action="store_true",
                         help="the simulated robot speaks ROS 2 ([ros] flavour), each robot's bridge "
                         "translates (docs/ros2.md)")
+    parser.add_argument("--replicas", type=int, default=1, metavar="K",
+                        help="K processes of each of observer, estimator, verifier and adapter, sharing the "
+                        "robots (each robot served by one; a dead one's robots go on on the others)")
 
 
 def open_router(listen: Sequence[str], credentials: Path | None, launch: Launch, config: Any) -> Any:
@@ -204,8 +215,8 @@ def run(args: argparse.Namespace) -> int:
     from radrv.runtime.service import Log
     from radrv.runtime.supervise import serve_until_signal
 
-    if args.robots < 1:
-        raise RadrvError("--robots must be at least 1")
+    if args.robots < 1 or args.replicas < 1:
+        raise RadrvError("--robots and --replicas must be at least 1")
     cfg = load_config(args.config)
     listen = args.listen or cfg.zenoh.router_listen
     log = Log("up", "-")
@@ -218,7 +229,8 @@ def run(args: argparse.Namespace) -> int:
         listen = [tls_endpoint(e) for e in listen]
     launch = Launch(connect=client_endpoint(listen[0]), config=args.config, scenario=args.scenario,
                     speedup=args.speedup, seed=args.seed, state_dir=state_dir,
-                    credentials_dir=None if credentials is None else str(credentials), ros=args.ros)
+                    credentials_dir=None if credentials is None else str(credentials), ros=args.ros,
+                    replicas=args.replicas)
     robots = robot_ids(args.robots)
     log_dir = Path(args.log_dir) if args.log_dir else None
     if log_dir:
