@@ -33,7 +33,6 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     from radrv.cli.services import ros_arguments
 
     ros_arguments(parser)
-    parser.set_defaults(node=None, rasa=None)
 
 
 def run(args: argparse.Namespace) -> int:

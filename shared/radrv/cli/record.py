@@ -27,7 +27,6 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     from radrv.cli.services import ros_arguments
 
     ros_arguments(parser)
-    parser.set_defaults(node=None, rasa=None)
     parser.add_argument("--credentials", metavar="FILE",
                         help="the recorder's credentials file, to authenticate to a secured router (radrv "
                         "credentials makes them)")

@@ -48,7 +48,6 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
 
     ros_arguments(parser, topic_map=False)
     parser.add_argument("--ros", choices=("rmw_zenoh", "ros2dds"), help="with --to-ros: the flavour")
-    parser.set_defaults(node=None, rasa=None)
     parser.add_argument("--delay", type=float, default=0.5, metavar="S",
                         help="wait S seconds after connecting, so the router learns the subscribers first")
     parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",

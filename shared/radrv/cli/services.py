@@ -34,7 +34,6 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                             help="with --secure: the robot speaks ROS 2 through a bridge (the rules of the "
                             "topic map's keys; [ros] flavour unless given)")
         ros_arguments(parser)
-        parser.set_defaults(node=None, rasa=None)
         return
     parser.add_argument("--credentials", metavar="FILE",
                         help="this service's credentials file, to authenticate to a secured router over "
@@ -116,7 +115,9 @@ def ros_section(cfg: Config, args: argparse.Namespace) -> Config:
     from radrv.errors import RadrvError
 
     given = {"flavour": args.ros or None, "distro": args.ros_distro, "namespace": args.namespace,
-             "topic_map": args.topic_map, "node": args.node, "domain": args.domain, "rasa_url": args.rasa}
+             "topic_map": args.topic_map, "domain": args.domain,
+             # the bridge's own options
+             "node": getattr(args, "node", None), "rasa_url": getattr(args, "rasa", None)}
     if given["domain"] is None and os.environ.get("ROS_DOMAIN_ID", "").strip():
         try:
             given["domain"] = int(os.environ["ROS_DOMAIN_ID"])

@@ -38,7 +38,6 @@ from radrv.runtime.messages import TOPIC_TYPES
 
 QOS = {"sensor": SENSOR_QOS, "reliable": RELIABLE_QOS}
 DIRECTIONS = ("in", "out")
-PROMPT_TYPE = "std_msgs/msg/String"
 
 
 @dataclass(frozen=True)

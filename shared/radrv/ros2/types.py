@@ -64,11 +64,6 @@ class RosTypes:
     def known(self, ros_type: str) -> bool:
         return ros_type in self.store.fielddefs
 
-    def check(self, ros_type: str) -> None:
-        if not self.known(ros_type):
-            raise RadrvError(f"unknown ROS 2 message type {ros_type!r} for {self.distro} (a custom one needs "
-                             "its .msg directory in the topic map)")
-
     def type_hash(self, ros_type: str) -> str:
         """``RIHS01_<sha256>`` of the type's definition; Humble has none."""
         return NO_HASH if self.distro == "humble" else self.store.hash_rihs01(ros_type)

@@ -746,12 +746,6 @@ class ServiceRunner:
             return []
         return self._logic(lane, key_expr, label, lambda: lane.processor.handle(topic, msg))
 
-    def handle_raw_payload(self, key_expr: str, payload: bytes, attachment: bytes | None) -> list[Output]:
-        """Hand one sample of a raw input (a foreign format) to the processor (of a one-robot
-        runner), which may refuse it; returns what was published (for tests)."""
-        [lane] = self.lanes.values()
-        return self._handle_raw(lane, key_expr, payload, attachment)
-
     def _handle_raw(self, lane: Lane, key_expr: str, payload: bytes,
                     attachment: bytes | None) -> list[Output]:
         """A ``ValueError`` of the processor refuses the sample: counted and logged as a rejection,
