@@ -71,13 +71,12 @@ def step(key: str, name: str, durations: dict[str, float]) -> Iterator[None]:
 
 def run(cmd: Sequence[str], *, timeout: float, check: bool = True, quiet: bool = False,
         **kwargs: Any) -> subprocess.CompletedProcess[str]:
-    """Run ``cmd``; its output is shown only on failure (or always unless ``quiet``)."""
+    """Run ``cmd``; the end of its output is shown if it failed, or unless ``quiet``."""
     done = subprocess.run(list(cmd), text=True, capture_output=True, timeout=timeout,
                           stdin=subprocess.DEVNULL, **kwargs)
-    if (done.returncode != 0 and check) or not quiet:
-        out = (done.stdout + done.stderr).strip()
-        if out and (done.returncode != 0 or not quiet):
-            print("\n".join("    " + line for line in out.splitlines()[-40:]), flush=True)
+    out = (done.stdout + done.stderr).strip()
+    if out and (done.returncode != 0 or not quiet):
+        print("\n".join("    " + line for line in out.splitlines()[-40:]), flush=True)
     if check and done.returncode != 0:
         raise SystemExit(f"failed ({done.returncode}): {' '.join(cmd)}")
     return done
@@ -153,8 +152,9 @@ def write_override(services: dict[str, dict[str, Any]], port: int, work: Path) -
     for name in routers:
         command = router_command(services[name]["command"])
         lines += [f"  {name}:", f"    image: {IMAGE}", f"    command: {flow(command)}"]
-        if name == "router":
-            lines.append(f"    ports: !override {flow([f'127.0.0.1:{port}:7447'])}")
+        if name == "router":  # the one the services are clients of
+            inside = command[command.index("--listen") + 1].rsplit(":", 1)[1]
+            lines.append(f"    ports: !override {flow([f'127.0.0.1:{port}:{inside}'])}")
     if "recorder" in services:
         recordings = work / "recordings"
         recordings.mkdir()
@@ -180,6 +180,20 @@ def project_containers() -> list[str]:
     done = run(["podman", "ps", "-a", "--filter", f"label=io.podman.compose.project={PROJECT}",
                 "--format", "{{.Names}} {{.State}} {{.ExitCode}}"], timeout=60, quiet=True)
     return [line for line in done.stdout.splitlines() if line.strip()]
+
+
+def still_running(containers: list[str]) -> bool:
+    """Every container still running; how often each was restarted (a service that started before
+    its router was listening exits and is restarted by compose's policy)."""
+    fields = "{{.Name}} {{.State.Status}} {{.RestartCount}}"
+    done = run(["podman", "inspect", "--format", fields, *containers], timeout=60, quiet=True, check=False)
+    states = [line.split() for line in done.stdout.splitlines() if line.strip()]
+    restarted = [f"{name} x{n}" for name, _, n in states if n != "0"]
+    say(f"  restarted: {', '.join(restarted)}" if restarted else "  no container restarted")
+    stopped = [name for name, status, _ in states if status != "running"]
+    if stopped or len(states) != len(containers):
+        say(f"  not running: {', '.join(stopped) or done.stderr.strip()}")
+    return not stopped and len(states) == len(containers)
 
 
 def watch(endpoint: str, services: list[str], t_up: float, up_s: float, loop_s: float,
@@ -316,8 +330,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         say(f"  {len(containers)} containers: {', '.join(containers)}")
         ok = watch(endpoint, robot_services(services), t_up, args.up_timeout, args.loop_timeout,
                    durations, counts)
+        ok &= still_running(containers)
         if not ok:
-            run([*compose, "logs", "--tail", "20"], timeout=120, cwd=ROOT, check=False)
+            subprocess.run([*compose, "logs", "--tail", "20"], timeout=120, cwd=ROOT, check=False)
     finally:
         if args.keep and containers:
             clean = True
