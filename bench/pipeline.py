@@ -234,7 +234,7 @@ def run_pipeline(endpoint: str, robots: list[str], args: argparse.Namespace, log
     start_ns = time.time_ns()
     time.sleep(args.warmup + args.duration)
     end_ns = time.time_ns()
-    cpu_s = sum(cpu_seconds(child.pid) for child in procs.children.values())  # the pipeline's, so far
+    cpu_by = {name: cpu_seconds(child.pid) for name, child in procs.children.items()}  # so far
     procs.stop(only={WORLD})  # the source stops; the pipeline drains
     counters = settled_counters(session, robots)
     session.close()
@@ -275,7 +275,7 @@ def run_pipeline(endpoint: str, robots: list[str], args: argparse.Namespace, log
     return {"verdict": percentiles(verdicts), "command": percentiles(commands), "lost": lost,
             "samples_per_verdict": per_verdict,
             "messages": checked, "wrench": wrenches, "dead": procs.failed(), "stages": stages, "lossy": lossy,
-            "processes": processes, "cpu_s": cpu_s}
+            "processes": processes, "cpu_s": sum(cpu_by.values()), "cpu_by": cpu_by}
 
 
 def _stat(pid: int) -> list[str]:
@@ -448,6 +448,8 @@ def main() -> int:
     seconds = args.warmup + args.duration
     print(f"pipeline: {pipe['processes']} processes for {args.robots} robot(s); CPU {pipe['cpu_s']:.1f} s in "
           f"{seconds:g} s: {100 * pipe['cpu_s'] / seconds / args.robots:.1f} % of a core per robot")
+    print("  % of a core: " + ", ".join(f"{name} {100 * cpu / seconds:.0f}"
+                                         for name, cpu in pipe["cpu_by"].items()))
     for line in pipe["lossy"]:
         print(f"  lost: {line}")
     for phase in (pipe, raw):

@@ -206,6 +206,8 @@ class Pipeline:
             # depend on the estimate only, so every robot of the process shares it
             if self._confidence is None:
                 self._confidence = ConfidenceProcess(logic)
+            else:
+                self._confidence.share()
             logic.statistics_backend = self._confidence
         return logic
 

@@ -217,6 +217,7 @@ class VerifierLogic(Processor):
         """Release the confidence backend when it is a child process."""
         if self.statistics_backend is not None:
             self.statistics_backend.close()
+            self.statistics_backend = None
 
     def snapshot(self) -> dict[str, Any]:
         return {"artifact": self.artifact_info, "last": self.last, "skipped": self.skipped,

@@ -39,6 +39,12 @@ class ConfidenceProcess:
         self._proc.start()
         child_end.close()
         self._lock = threading.Lock()  # one request in flight: answers pair with their questions
+        self._users = 1  # the verifiers sharing it (``share``); it ends when the last one closes
+
+    def share(self) -> ConfidenceProcess:
+        """One more verifier uses it (each closes it once)."""
+        self._users += 1
+        return self
 
     def __call__(self, msg: Estimate, point: dict[str, float]) -> Statistics:
         with self._lock:
@@ -53,8 +59,10 @@ class ConfidenceProcess:
         return statistics
 
     def close(self) -> None:
-        """End the child (once: the verifiers of a process share it and each closes it)."""
-        if self._conn.closed:
+        """One verifier is done with it: the last one ends the child (a robot retired from a process
+        leaves it to the others)."""
+        self._users -= 1
+        if self._users > 0 or self._conn.closed:
             return
         self._conn.close()
         self._proc.join(2.0)

@@ -13,8 +13,10 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from radrv.ros2.codec import RosCodec
     from radrv.runtime.config import Config
+    from radrv.runtime.processor import Processor
 
 FLAVOURS = ("rmw_zenoh", "ros2dds")
+DISCOVERING = ("observer", "estimator", "verifier", "adapter")  # may serve --robots '*'
 
 
 def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
@@ -42,8 +44,11 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     robots.add_argument("--robot", metavar="ID", help="robot id, a key chunk (default r1)")
     if name != "bridge":  # a bridge speaks for one robot: the robot's own keys do not name it
         robots.add_argument("--robots", metavar="ID,ID,...",
-                            help="serve these robots in one process, each with a processor of its own")
-    if name in ("observer", "estimator", "verifier", "adapter"):
+                            help="serve these robots in one process, each with a processor of its own; '*': "
+                            "every robot whose controller (or bridge) appears, retired once it is gone"
+                            if name in DISCOVERING else
+                            "serve these robots in one process, each with a processor of its own")
+    if name in DISCOVERING:
         parser.add_argument("--replica", metavar="NAME",
                             help="one of several replicas sharing --robots: each robot is served by one live "
                             "replica, taken over from the state its previous one handed on")
@@ -152,10 +157,14 @@ def run(args: argparse.Namespace) -> int:
         return _run_router(listen or cfg.zenoh.router_listen, connect, args.secure, ros)
     from radrv.runtime import keys
     from radrv.runtime.identity import read_identity
-    from radrv.runtime.service import Log, ScaledClock, ServiceRunner
-    from radrv.services.pipeline import Options, Pipeline
+    from radrv.runtime.service import Discovery, Log, ScaledClock, ServiceRunner
+    from radrv.services.pipeline import BRIDGE, WORLD, Options, Pipeline
 
-    robots = args.robots.split(",") if args.robots else [args.robot or "r1"]
+    discover = args.robots == "*"
+    if discover and args.command not in DISCOVERING:
+        raise RadrvError(f"the {args.command} speaks for its robots: --robots '*' is for the "
+                         f"{', '.join(DISCOVERING)}")
+    robots = [] if discover else args.robots.split(",") if args.robots else [args.robot or "r1"]
     try:
         for robot in robots:
             keys.check_robot_id(robot)
@@ -166,7 +175,7 @@ def run(args: argparse.Namespace) -> int:
         raise RadrvError(f"--robots names a robot twice: {args.robots}")
     if args.rate is not None and args.rate <= 0:
         raise RadrvError("--rate must be positive")
-    if args.state and len(robots) > 1:
+    if args.state and len(robots) != 1:
         raise RadrvError("--state keeps one robot's state: with --robots, give --state-dir")
     log = Log(args.command, robots[0] if len(robots) == 1 else "*")
     cfg = ros_section(cfg, args)
@@ -174,10 +183,15 @@ def run(args: argparse.Namespace) -> int:
     options = Options(live=True, policy=args.policy, artifact=args.artifact, scenario=args.scenario,
                       seed=args.seed, rate_hz=args.rate, ros=speaks_ros, speedup=args.speedup)
     pipeline = Pipeline(cfg, options, log)
-    processors = {robot: pipeline.processor(args.command, robot, index=i) for i, robot in enumerate(robots)}
-    state_files = {robot: Path(args.state_dir) / f"{args.command}-{robot}.json" for robot in robots} \
-        if args.state_dir else {robots[0]: Path(args.state)} if args.state else {}
-    runner = ServiceRunner(processors, connect=connect, listen=listen, clock=clock, log=log,
+    state_dir = Path(args.state_dir) if args.state_dir else None
+    if discover:
+        served: Discovery | dict[str, Processor] = Discovery(
+            lambda robot: pipeline.processor(args.command, robot), (WORLD, BRIDGE), state_dir)
+    else:
+        served = {robot: pipeline.processor(args.command, robot, index=i) for i, robot in enumerate(robots)}
+    state_files = {robot: state_dir / f"{args.command}-{robot}.json" for robot in robots} \
+        if state_dir else {robots[0]: Path(args.state)} if args.state else {}
+    runner = ServiceRunner(served, connect=connect, listen=listen, clock=clock, log=log,
                            state_files=state_files, skew_s=(cfg.zenoh.max_ahead_s, cfg.zenoh.max_behind_s),
                            identity=read_identity(args.credentials), replica=args.replica)
     try:

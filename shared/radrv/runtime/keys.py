@@ -64,6 +64,14 @@ def alive(robot: str, service: str) -> str:
     return f"{ROOT}/{robot}/{ALIVE}/{service}"
 
 
+def parse_token(key_expr: str) -> tuple[str, str]:
+    """(robot, service) of a service's liveliness token; raises ValueError for any other key."""
+    parts = key_expr.split("/")
+    if len(parts) != 4 or parts[0] != ROOT or parts[2] != ALIVE:
+        raise ValueError(f"not a radrv liveliness token: {key_expr!r}")
+    return parts[1], parts[3]
+
+
 def state(robot: str, service: str) -> str:
     """Queryable that answers a service's current state."""
     return f"{ROOT}/{robot}/{STATE}/{service}"

@@ -68,6 +68,11 @@ _QUEUE_POLL_S = 0.2  # worker wake-up when idle: bounds the delay of a stop requ
 QUERY_WAIT_S = 1.0
 # A replica that now owns a robot waits this long for its previous, live owner to release it
 RELEASE_WAIT_S = 2.0
+# Discovering robots (``--robots '*'``): a robot none of whose announcers is alive and that sent
+# nothing for this long is retired (a controller restarting comes back to the same state)
+RETIRE_AFTER_S = 10.0
+MAX_ROBOTS = 1000  # robots one discovering process serves: a flood of made-up ids costs bounded memory
+TEMPLATE = "_template"  # the robot id of the processor a discovering runner reads its service from
 
 
 class Log:
@@ -78,6 +83,12 @@ class Log:
         self.robot = robot
         self._stream = stream
         self._lock = threading.Lock()
+
+    def of(self, robot: str) -> Log:
+        """The same log (its stream, its lock), about one robot."""
+        log = Log(self.service, robot, self._stream)
+        log._lock = self._lock
+        return log
 
     def __call__(self, level: str, event: str, **fields: Any) -> None:
         record = {"ts": round(time.time(), 6), "level": level, "service": self.service,
@@ -229,6 +240,7 @@ class Lane:
     declared: list[Any] = field(default_factory=list)  # its subscriptions, queryable, tokens
     active: bool = False  # served by this process (a replica serves the robots it owns)
     waiting_since: float | None = None  # owned, waiting for the previous owner to release it
+    heard_ns: int = 0  # monotonic time of its last input (a discovered robot retires once silent)
 
     def restore(self) -> None:
         """Continue from the state file, if there is one."""
@@ -246,6 +258,22 @@ class Lane:
                              f"{err}") from err
 
 
+@dataclass(frozen=True)
+class Discovery:
+    """Serve every robot that appears (``--robots '*'``), not a list given at start.
+
+    A robot appears when one of its ``announcers``' liveliness tokens does (its controller, or the
+    bridge of a ROS 2 robot), or when data for it arrives; ``build`` makes its processor then (its
+    state from ``state_dir``, if it has one there). It is retired (state saved, processor closed)
+    once no announcer of it is alive and it sent nothing for ``retire_after_s``. Without replicas,
+    each input is one subscription for every robot (``rad/*/...``), dispatched by robot id."""
+
+    build: Callable[[str], Processor]
+    announcers: tuple[str, ...]
+    state_dir: Path | None = None
+    retire_after_s: float = RETIRE_AFTER_S
+
+
 class ServiceRunner:
     """Runs a service's processors, one per robot (a ``Lane`` each), on one Zenoh session until
     ``stop()``: one worker thread, one helper thread for offloaded work, for all of them.
@@ -259,7 +287,7 @@ class ServiceRunner:
 
     def __init__(
         self,
-        processors: Processor | Mapping[str, Processor],
+        processors: Processor | Mapping[str, Processor] | Discovery,
         robot: str | None = None,
         *,
         connect: Sequence[str] = (),
@@ -273,16 +301,24 @@ class ServiceRunner:
         replica: str | None = None,
     ) -> None:
         """One robot: ``ServiceRunner(processor, robot, state_file=...)``; several: a mapping of
-        robot to processor (all of one service), with ``state_files`` by robot. ``replica``: this
-        process is one replica of the service, named so; it serves the robots it owns among the live
-        replicas (``owner``), taking each over from the state its previous owner handed on."""
-        if isinstance(processors, Processor):
+        robot to processor (all of one service), with ``state_files`` by robot; every robot that
+        appears: a ``Discovery``. ``replica``: this process is one replica of the service, named so;
+        it serves the robots it owns among the live replicas (``owner``), taking each over from the
+        state its previous owner handed on."""
+        self.discovery = processors if isinstance(processors, Discovery) else None
+        # built before any session (the verifier forks its statistics child here), never served
+        self._template = self.discovery.build(TEMPLATE) if self.discovery else None
+        if isinstance(processors, Discovery):
+            if self._template is not None and self._template.raw_inputs:
+                raise ValueError(f"the {self._template.name} speaks for given robots: it discovers none")
+            processors = {}
+        elif isinstance(processors, Processor):
             if robot is None:
                 raise ValueError("a single processor needs its robot")
             processors, state_files = {robot: processors}, {robot: state_file} if state_file else {}
-        if not processors:
+        elif not processors:
             raise ValueError("a runner needs at least one robot's processor")
-        names = {p.name for p in processors.values()}
+        names = {p.name for p in (self._template, *processors.values()) if p is not None}
         if len(names) != 1:
             raise ValueError(f"one service per runner, not {sorted(names)}")
         self.name = names.pop()
@@ -292,11 +328,11 @@ class ServiceRunner:
         self.log = log or Log(self.name, robot or "*")
         self.lanes: dict[str, Lane] = {}
         for r, proc in processors.items():
-            lane = Lane(proc, keys.check_robot_id(r), self.log if len(processors) == 1 else Log(self.name, r),
+            lane = Lane(proc, keys.check_robot_id(r), self.log if len(processors) == 1 else self.log.of(r),
                         (state_files or {}).get(r))
             lane.restore()
             self.lanes[r] = lane
-        period = next(iter(self.lanes.values())).processor.tick_period_s
+        period = (self._template or next(iter(self.lanes.values())).processor).tick_period_s
         # a processor's period is in its own (possibly sped-up) time; the worker waits in wall time
         self.tick_period_s = period / self.clock.speedup if period else None
         self._skew_s = skew_s
@@ -319,18 +355,19 @@ class ServiceRunner:
         self._members: set[str] = set()  # the live replicas, this one included
         self._handoffs: dict[str, ServiceState] = {}  # per robot, the last state its owner handed on
         self._zid = ""
+        self._present: dict[str, set[str]] = {}  # discovered robots: their announcers alive
+        self._refused: set[str] = set()  # discovered robots not served (a bad id or state file)
+        self._retired = Counters()  # what the retired robots' lanes counted
+        # one subscription per input for every robot, dispatched by robot id (else one per robot)
+        self._wildcard = self.discovery is not None and replica is None
 
     @property
     def counters(self) -> Counters:
         """Every lane's counters added up (a copy: each lane counts its own)."""
         total = Counters()
         with self._received_lock:
-            for lane in self.lanes.values():
-                c = lane.counters
-                for name in ("received", "handled", "rejected", "dropped", "published"):
-                    getattr(total, name).update(getattr(c, name))
-                total.errors += c.errors
-                total.ticks += c.ticks
+            for c in (self._retired, *(lane.counters for lane in self.lanes.values())):
+                _add(total, c)
         return total
 
     @property
@@ -349,8 +386,9 @@ class ServiceRunner:
         # what the running service allocates (measured 13 ms -> 0 ms in the verifier)
         gc.freeze()
         name = self.name
-        for lane in self.lanes.values():
-            for topic in lane.processor.inputs:
+        procs = [lane.processor for lane in self.lanes.values()]
+        for proc in procs + ([self._template] if self._template else []):
+            for topic in proc.inputs:
                 if topic not in TOPIC_TYPES:
                     raise ValueError(f"{name}: input {topic} is not a topic of the wire contract")
         self._session = open_session(self.mode, self.connect, self.listen, self.identity)
@@ -358,20 +396,27 @@ class ServiceRunner:
             self._join()
         else:
             self._refuse_doubles()
+        if self.discovery is not None:
+            self._discover()
         self._helper = threading.Thread(target=self._run_jobs, name=f"{name}-offload", daemon=True)
         self._helper.start()
         self._worker = threading.Thread(target=self._work, name=f"{name}-worker", daemon=True)
         self._worker.start()
-        inputs = sorted({"/".join(t) for lane in self.lanes.values() for t in lane.processor.inputs})
+        inputs = sorted({"/".join(t) for proc in procs + ([self._template] if self._template else [])
+                         for t in proc.inputs})
         self.log("info", "started", mode=self.mode, connect=self.connect, listen=self.listen,
-                 robots=sorted(self.lanes), replica=self.replica, inputs=inputs,
+                 robots="*" if self.discovery else sorted(self.lanes), replica=self.replica, inputs=inputs,
                  tick_period_s=self.tick_period_s)
 
     def _refuse_doubles(self) -> None:
         """Serve every robot, unless one is served already (its token is alive)."""
         name = self.name
         tokens = {keys.alive(r, name): r for r in self.lanes}
-        running = live_tokens(self._session, keys.alive("*", name), timeout_s=0.5) & set(tokens)
+        running = live_tokens(self._session, keys.alive("*", name), timeout_s=0.5)
+        if self.discovery is None:
+            running &= set(tokens)
+        else:  # serving every robot, it would serve those too
+            tokens = {t: keys.parse_token(t)[0] for t in running}
         if running:
             self._session.close()
             self._session = None
@@ -383,6 +428,85 @@ class ServiceRunner:
         self._zid = str(self._session.info.zid())
         for lane in self.lanes.values():
             self._activate(lane)
+
+    # -- discovery --------------------------------------------------------------------------------
+
+    def _discover(self) -> None:
+        """One subscription per input for every robot (unless a replica: it subscribes to the robots
+        it owns), and the announcers' tokens (with history: the robots there now come at once)."""
+        assert self.discovery is not None and self._template is not None
+        session = self._session
+        if self._wildcard:
+            for key_expr in keys.subscriptions("*", self._template.inputs):
+                self._declared.append(session.declare_subscriber(key_expr, self._on_sample(None, "sample")))
+        liveliness = session.liveliness()
+        for announcer in self.discovery.announcers:
+            def on_token(sample: Any, announcer: str = announcer) -> None:
+                import zenoh
+
+                try:
+                    robot = keys.parse_token(str(sample.key_expr))[0]
+                except ValueError:
+                    return
+                self._queue.put(("robot", None, robot, announcer, sample.kind == zenoh.SampleKind.PUT))
+
+            self._declared.append(liveliness.declare_subscriber(keys.alive("*", announcer), on_token,
+                                                                history=True))
+
+    def _announced(self, robot: str, announcer: str, alive: bool) -> None:
+        present = self._present.setdefault(robot, set())
+        (present.add if alive else present.discard)(announcer)
+        if alive and robot not in self.lanes:
+            self._adopt(robot)
+
+    def _adopt(self, robot: str) -> Lane | None:
+        """Start serving a robot that appeared (``None``: it is refused, and stays so)."""
+        assert self.discovery is not None
+        if robot in self._refused:
+            return None
+        try:
+            if len(self.lanes) >= MAX_ROBOTS:
+                raise RadrvError(f"this process serves {MAX_ROBOTS} robots already")
+            keys.check_robot_id(robot)
+            state_dir = self.discovery.state_dir
+            state_file = state_dir / f"{self.name}-{robot}.json" if state_dir else None
+            lane = Lane(self.discovery.build(robot), robot, self.log.of(robot), state_file)
+            lane.restore()
+        except (RadrvError, ValueError) as err:
+            self._refused.add(robot)
+            self.log("error", "robot_refused", robot=excerpt(robot), error=excerpt(str(err)))
+            return None
+        lane.heard_ns = time.monotonic_ns()
+        self.lanes[robot] = lane
+        lane.log("info", "robot_adopted", restored=lane.restored)
+        if self.replica is None:
+            self._activate(lane)
+        else:
+            self._rebalance()
+        return lane
+
+    def _retire_silent(self) -> None:
+        """Retire the discovered robots that are gone: no announcer alive, nothing heard lately."""
+        assert self.discovery is not None
+        now, bound = time.monotonic_ns(), self.discovery.retire_after_s * 1e9
+        for robot, lane in list(self.lanes.items()):
+            if not self._present.get(robot) and now - lane.heard_ns > bound:
+                self._retire(lane)
+
+    def _retire(self, lane: Lane) -> None:
+        """Stop serving a robot for good: its state saved (or handed on), its lane closed."""
+        if lane.state_file is not None:
+            self._save(lane)
+        if self.replica is not None and lane.active:
+            self._hand_on(lane, released=True)
+        if lane.active:
+            self._release(lane, log=False)
+        self._close(lane)
+        with self._received_lock:
+            _add(self._retired, lane.counters)
+            del self.lanes[lane.robot]
+        self._present.pop(lane.robot, None)
+        lane.log("info", "robot_retired", silent_s=round((time.monotonic_ns() - lane.heard_ns) / 1e9, 1))
 
     # -- replicas ----------------------------------------------------------------------------------
 
@@ -428,7 +552,7 @@ class ServiceRunner:
             mine = self.owner(lane.robot) == self.replica
             if lane.active and not mine:
                 self._hand_on(lane, released=True)
-                self._retire(lane)
+                self._release(lane)
             elif mine and not lane.active:
                 if self._holder(lane.robot) in self._members - {self.replica}:
                     lane.waiting_since = lane.waiting_since or time.monotonic()
@@ -473,12 +597,14 @@ class ServiceRunner:
         self._declare(lane, self._zid)
         lane.active = True
 
-    def _retire(self, lane: Lane) -> None:
+    def _release(self, lane: Lane, log: bool = True) -> None:
+        """Stop serving a robot here (another replica owns it now)."""
         for entity in reversed(lane.declared):
             entity.undeclare()
         lane.declared.clear()
         lane.active = False
-        lane.log("info", "given_up", owner=self.owner(lane.robot))
+        if log:
+            lane.log("info", "given_up", owner=self.owner(lane.robot))
 
     def _hand_on(self, lane: Lane, released: bool = False) -> None:
         """Put the robot's state where the replica that takes it over finds it."""
@@ -502,7 +628,7 @@ class ServiceRunner:
         samples keep their order, two subscriptions' reach the queue in any order; inputs whose
         order matters share a stage, and the whole stage is one subscription."""
         session, proc, robot = self._session, lane.processor, lane.robot
-        for key_expr in keys.subscriptions(robot, proc.inputs):
+        for key_expr in [] if self._wildcard else keys.subscriptions(robot, proc.inputs):
             lane.declared.append(session.declare_subscriber(key_expr, self._on_sample(lane, "sample")))
         for key_expr in proc.raw_inputs:
             lane.declared.append(session.declare_subscriber(key_expr, self._on_sample(lane, "raw")))
@@ -537,10 +663,9 @@ class ServiceRunner:
                 self._save(lane)
             if self.replica is not None and lane.active:
                 self._hand_on(lane, released=True)  # a stopping replica's robots go on at once
-            try:
-                lane.processor.close()
-            except Exception as err:
-                lane.log("error", "close_failed", error=f"{type(err).__name__}: {err}")
+            self._close(lane)
+        if self._template is not None:
+            self._template.close()
         for lane in self.lanes.values():
             for entity in reversed(lane.declared):
                 entity.undeclare()
@@ -553,6 +678,12 @@ class ServiceRunner:
         if self._session is not None:
             self._session.close()
         self.log("info", "stopped", **self.counters.as_dict())
+
+    def _close(self, lane: Lane) -> None:
+        try:
+            lane.processor.close()
+        except Exception as err:
+            lane.log("error", "close_failed", error=f"{type(err).__name__}: {err}")
 
     def run_until_signal(self) -> int:
         """Start, then block until SIGINT or SIGTERM; the CLI's main loop."""
@@ -574,17 +705,23 @@ class ServiceRunner:
 
     # -- Zenoh threads: enqueue only -------------------------------------------------------------
 
-    def _on_sample(self, lane: Lane, kind: str) -> Callable[[Any], None]:
+    def _on_sample(self, lane: Lane | None, kind: str) -> Callable[[Any], None]:
+        """``lane`` ``None``: every robot's samples, each to its robot's lane (the worker makes one
+        for a robot it has none for, and counts its sample received)."""
+        lanes = self.lanes
+
         def callback(sample: Any) -> None:
             key_expr = str(sample.key_expr)
             attachment = sample.attachment if kind == "raw" else None
+            to = lane or lanes.get(key_expr.split("/", 2)[1])
             with self._received_lock:
-                lane.counters.received[key_expr] += 1
+                if to is not None:
+                    to.counters.received[key_expr] += 1
                 if self._waiting[key_expr] >= MAX_QUEUED:
-                    lane.counters.dropped[key_expr] += 1
+                    (to.counters if to is not None else self._retired).dropped[key_expr] += 1
                     return
                 self._waiting[key_expr] += 1
-            self._queue.put((kind, lane, key_expr, sample.payload.to_bytes(), time.monotonic_ns(),
+            self._queue.put((kind, to, key_expr, sample.payload.to_bytes(), time.monotonic_ns(),
                              None if attachment is None else attachment.to_bytes()))
         return callback
 
@@ -632,6 +769,8 @@ class ServiceRunner:
                 self._log_dropped()
                 if self.replica is not None:
                     self._check_waiting()
+                if self.discovery is not None:
+                    self._retire_silent()
                 for lane in self.active_lanes():
                     self._beat(lane)
                 next_beat = time.monotonic_ns() + int(HEARTBEAT_S * 1e9)
@@ -661,12 +800,25 @@ class ServiceRunner:
         if kind == "handoff":
             self._handoff_heard(item[2])
             return
-        if not lane.active:
-            return  # given up since this was queued: its new owner has it
-        if kind in ("sample", "raw"):
+        if kind == "robot":
+            self._announced(*item[2:])
+            return
+        sample = kind in ("sample", "raw")
+        if sample:
             with self._received_lock:
                 self._waiting[item[2]] -= 1
+        if lane is None:  # a sample of a robot without a lane when it arrived
+            robot = item[2].split("/", 2)[1]
+            lane = self.lanes.get(robot) or self._adopt(robot)
+            if lane is None:
+                return
+            with self._received_lock:
+                lane.counters.received[item[2]] += 1
+        if not lane.active:
+            return  # given up since this was queued: its new owner has it
+        if sample:
             self._lag_ms = (time.monotonic_ns() - item[4]) / 1e6
+            lane.heard_ns = item[4]
             if kind == "sample":
                 self._handle(lane, item[2], item[3])
             else:
@@ -959,6 +1111,13 @@ class ServiceRunner:
             query.reply_err(f"{type(err).__name__}: {err}")
         finally:
             query.drop()
+
+
+def _add(total: Counters, counters: Counters) -> None:
+    for name in ("received", "handled", "rejected", "dropped", "published"):
+        getattr(total, name).update(getattr(counters, name))
+    total.errors += counters.errors
+    total.ticks += counters.ticks
 
 
 def rendezvous(robot: str, members: set[str]) -> str:
