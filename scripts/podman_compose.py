@@ -336,7 +336,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if args.keep and containers:
             clean = True
-            say(f"left running; stop: CONTAINERS_CONF={work / 'containers.conf'} {' '.join(compose)} down")
+            say(f"left running; stop: CONTAINERS_CONF={work / 'containers.conf'} {' '.join(compose)} down"
+                f" && rm -r {work}")
         else:
             clean = stop(compose, durations, work)
             shutil.rmtree(work, ignore_errors=True)
