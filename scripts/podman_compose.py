@@ -111,10 +111,19 @@ def build_image(base: str, durations: dict[str, float]) -> None:
     cmd = ["podman", "build", "--network", "host", "--build-arg", f"BASE={base}", "-t", IMAGE]
     if HOST_CA.is_file():  # the host's trust store for pip, e.g. behind a TLS-intercepting proxy
         cmd += ["-v", f"{HOST_CA}:/etc/ssl/certs/ca-certificates.crt:ro"]
+    old = image_id(IMAGE)
     with step("build", f"image {IMAGE} (podman build on {base})", durations):
         done = run([*cmd, str(ROOT)], timeout=1800, quiet=True)
         cached = sum(line.startswith("--> Using cache") for line in done.stdout.splitlines())
         say(f"  {cached} of its steps from the layer cache")
+    if old and old != image_id(IMAGE):  # the image it replaced, untagged now: 665 MB each
+        run(["podman", "rmi", old], timeout=120, quiet=True, check=False)
+
+
+def image_id(name: str) -> str:
+    done = run(["podman", "image", "inspect", "--format", "{{.Id}}", name], timeout=60, quiet=True,
+               check=False)
+    return done.stdout.strip() if done.returncode == 0 else ""
 
 
 def load_services(files: Sequence[Path]) -> dict[str, dict[str, Any]]:
