@@ -212,7 +212,7 @@ def wait_tokens(session: Any, tokens: list[str], timeout_s: float) -> None:
 
 def run_pipeline(endpoint: str, robots: list[str], args: argparse.Namespace, log_dir: Path,
                  on_start: Callable[[], None]) -> dict[str, Any]:
-    from radrv.cli.up import Launch, service_command
+    from radrv.cli.up import EVERY_ROBOT, Launch, service_command, wait_started
 
     procs = supervisor(log_dir, "pipeline")
     sink_out = log_dir / "pipeline-sink.json"
@@ -223,13 +223,13 @@ def run_pipeline(endpoint: str, robots: list[str], args: argparse.Namespace, log
     session = _session(endpoint)
     # downstream first: every subscriber exists before its publisher starts, so counters from zero
     # compare exactly
-    for stage in (("adapter", "verifier"), ("estimator", "observer"), (WORLD,)):
-        for svc in stage:
-            cmd = service_command(svc, robots, launch)
-            if svc == WORLD:
-                cmd += ["--rate", str(args.rate / args.speedup)]
-            procs.start(svc, cmd)
-        wait_tokens(session, [keys.alive(r, svc) for r in robots for svc in stage], 120)
+    for stage in (("adapter", "verifier"), ("estimator", "observer")):
+        for svc in stage:  # each serves every robot that appears, as under radrv up
+            procs.start(svc, service_command(svc, EVERY_ROBOT, launch))
+        if not wait_started(session, stage, 120):
+            raise SystemExit(f"bench: not started after 120 s: {', '.join(stage)}")
+    procs.start(WORLD, [*service_command(WORLD, robots, launch), "--rate", str(args.rate / args.speedup)])
+    wait_tokens(session, [keys.alive(r, svc) for r in robots for svc in (WORLD, *PIPELINE)], 120)
     on_start()
     start_ns = time.time_ns()
     time.sleep(args.warmup + args.duration)

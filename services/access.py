@@ -29,6 +29,7 @@ from radrv.services.controller.lowlevel import SimulatedController
 from radrv.services.controller.ros_robot import RosRobot
 from radrv.services.estimator.bayes import EstimatorLogic
 from radrv.services.observer.tracker import ObserverLogic
+from radrv.services.pipeline import ANNOUNCERS, PIPELINE
 from radrv.services.verifier.logic import VerifierLogic
 
 LOGIC: dict[str, type[Processor]] = {"observer": ObserverLogic, "estimator": EstimatorLogic,
@@ -40,6 +41,7 @@ EVERYTHING = f"{keys.ROOT}/**"  # as the recorder subscribes (rad/*/** would not
 BRIDGE = "bridge"
 USERS = (*LOGIC, BRIDGE, RECORDER, VIEWER)
 ROUTER_LISTEN = ("tls/0.0.0.0:7447",)  # the compose router's
+
 
 
 def _rule(rule_id: str, flow: str, messages: list[str], key_exprs: list[str]) -> dict[str, Any]:
@@ -102,10 +104,13 @@ def service_rules(part: Part) -> list[dict[str, Any]]:
     beats = [keys.heartbeat("*", w) for w in part.watches]
     tokens = [keys.alive("*", w) for w in part.watches]
     inputs = list(part.subscribes)
+    fleet = _fleet_rules(name) if name in PIPELINE else [
+        _rule(f"{name}-process", "ingress", ["liveliness_token"], [keys.process(name, "*")])]
     foreign = [k for k in part.puts if not k.startswith(f"{keys.ROOT}/")]
     # a ROS subscriber may declare any type hash (the bridge does): learn of those too
     learn = [EVERYTHING, *foreign, *(k.rsplit("/", 1)[0] + "/*" for k in foreign)]
     return [
+        *fleet,
         _rule(f"{name}-put", "ingress", ["put"], sent),
         # a publisher sends only where it knows of a subscriber: it may learn of any (not their data)
         _rule(f"{name}-learn", "egress", ["declare_subscriber"], learn),
@@ -118,6 +123,21 @@ def service_rules(part: Part) -> list[dict[str, Any]]:
         _rule(f"{name}-see", "egress", ["liveliness_token", "reply"], [own["alive"], *tokens]),
         _rule(f"{name}-answer", "egress", ["query"], [own["state"]]),
         _rule(f"{name}-queryable", "ingress", ["declare_queryable", "reply"], [own["state"]]),
+    ]
+
+
+def _fleet_rules(name: str) -> list[dict[str, Any]]:
+    """A pipeline service in a fleet: its process and replica tokens, the other replicas' and the
+    robots' announcers' (it discovers robots from them), the state its replicas hand on."""
+    handoff = [keys.handoff("*", name)]
+    seen = [keys.replica(name, "*"), *(keys.alive("*", a) for a in ANNOUNCERS)]
+    return [
+        _rule(f"{name}-fleet-token", "ingress", ["liveliness_token"],
+              [keys.process(name, "*"), keys.replica(name, "*")]),
+        _rule(f"{name}-fleet-watch", "ingress", ["declare_liveliness_subscriber", "liveliness_query"], seen),
+        _rule(f"{name}-fleet-see", "egress", ["liveliness_token", "reply"], seen),
+        _rule(f"{name}-handoff", "ingress", ["put", "declare_subscriber"], handoff),
+        _rule(f"{name}-handoff-receive", "egress", ["put"], handoff),
     ]
 
 

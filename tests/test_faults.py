@@ -25,7 +25,7 @@ from radrv.runtime import keys  # noqa: E402
 from radrv.runtime.messages import ControllerState, decode  # noqa: E402
 from radrv.runtime.router import free_tcp_endpoint  # noqa: E402
 from radrv.runtime.service import LEASE_MS  # noqa: E402
-from upsession import connect, records, up_session, wait_services  # noqa: E402
+from upsession import child, connect, log_of, records, up_session, wait_services  # noqa: E402
 
 KILL_BOUND_S = 0.1  # the bound after the liveliness loss of a killed service
 HANG_BOUND_S = LEASE_MS / 1000 + 0.5  # a hung one is found dead by its lease; then as a kill
@@ -81,7 +81,7 @@ def test_a_lost_dependency_puts_the_controller_in_safe_mode(tmp_path: Path, serv
             assert watcher.nominal_now(), f"never at nominal speed; logs in {tmp_path}"
             time.sleep(1.0)  # steady at nominal speed
             assert watcher.nominal_now()
-            pid = up.pids()[f"{service}[r1]"]
+            pid = up.pids()[child(service)]
             faulted = time.monotonic()
             os.kill(pid, fault)
             end = faulted + HANG_BOUND_S + 3.0
@@ -96,7 +96,7 @@ def test_a_lost_dependency_puts_the_controller_in_safe_mode(tmp_path: Path, serv
             # safe at most KILL_BOUND_S after the loss (a hung adapter's last command may expire first)
             assert safe - lost <= KILL_BOUND_S
             assert safe - faulted <= (KILL_BOUND_S if fault == signal.SIGKILL else HANG_BOUND_S)
-            watching = tmp_path / "logs" / ("controller-r1.log" if service == "adapter" else "adapter-r1.log")
+            watching = log_of(tmp_path / "logs", "controller" if service == "adapter" else "adapter")
             time.sleep(0.3)
             lost_logged = [r for r in records(watching) if r["event"] == "dependency_lost"]
             assert [r["dependency"] for r in lost_logged] == [service]
@@ -143,10 +143,10 @@ def test_the_loop_survives_a_router_restart_safe_in_between(tmp_path: Path,
         assert watcher.first_safe_after(restarted) is not None  # compliant first, for the dwell
         assert watcher.nominal_now(), f"the loop did not come back to nominal speed; logs in {tmp_path}"
         for service in PER_ROBOT_SERVICES:
-            events = [r["event"] for r in records(tmp_path / "logs" / f"{service}-r1.log")]
+            events = [r["event"] for r in records(log_of(tmp_path / "logs", service))]
             assert "router_lost" in events and "router_back" in events, (service, events)
             assert events.index("router_lost") < events.index("router_back")
-        controller = records(tmp_path / "logs" / "controller-r1.log")
+        controller = records(log_of(tmp_path / "logs", "controller"))
         lost = [r for r in controller if r["event"] == "dependency_lost"]
         router_lost = next(r for r in controller if r["event"] == "router_lost")
         assert lost and lost[0]["dependency"] == "adapter" and lost[0]["ts"] <= router_lost["ts"]
@@ -174,7 +174,7 @@ def test_a_killed_estimator_is_restarted_and_continues_from_its_beliefs(tmp_path
         while time.monotonic() < deadline and (not estimates or estimates[-1][1].seq < 8):
             time.sleep(0.1)
         assert estimates and estimates[-1][1].seq >= 8, up.stderr.read_text()[-2000:]
-        os.kill(up.pids()["estimator[r1]"], signal.SIGKILL)
+        os.kill(up.pids()["estimator[all]"], signal.SIGKILL)
         killed = time.monotonic()
         last = [e for at, e in estimates if at < killed][-1]
         while time.monotonic() < killed + 30 and not [e for at, e in estimates if at > killed + 0.2]:
@@ -192,4 +192,4 @@ def test_a_killed_estimator_is_restarted_and_continues_from_its_beliefs(tmp_path
         assert all(first.observations[s] >= n for s, n in last.observations.items())
         assert sum(last.observations.values()) > 0
         events = [(r["event"], r.get("child")) for r in records(up.stderr)]
-        assert ("child_restarting", "estimator[r1]") in events
+        assert ("child_restarting", "estimator[all]") in events

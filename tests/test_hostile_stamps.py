@@ -19,7 +19,7 @@ zenoh = pytest.importorskip("zenoh", reason="radrv up runs the services over Zen
 from radrv.record.reader import Recording  # noqa: E402
 from radrv.runtime import keys  # noqa: E402
 from radrv.runtime.messages import TOPIC_TYPES, ControllerState, Message, decode, encode  # noqa: E402
-from upsession import records, up_session  # noqa: E402
+from upsession import log_of, records, up_session  # noqa: E402
 
 SESSION = Path(__file__).parent / "data" / "sessions" / "snag_hri.mcap"
 TEN_YEARS_NS = 10 * 365 * 86400 * 10**9
@@ -80,18 +80,18 @@ def test_one_far_future_stamp_per_key_moves_no_clock(tmp_path: Path, monkeypatch
         assert all(abs(m.stamp_ns - time.time_ns()) < 30e9 for _, m in commands)
         assert heard.since(sent + 1.0, keys.TRANSITION), "the observer stopped tracking"
         for topic, service in RECEIVER.items():
-            refused = [r for r in records(tmp_path / "logs" / f"{service}-r1.log")
+            refused = [r for r in records(log_of(tmp_path / "logs", service))
                        if r["event"] == "rejected" and r["field"] == "stamp_ns"
                        and r["key"] == keys.key("r1", topic)]
             assert len(refused) == 1 and "s ahead" in refused[0]["reason"], (topic, service)
-        observer_log = records(tmp_path / "logs" / "observer-r1.log")
+        observer_log = records(log_of(tmp_path / "logs", "observer"))
         assert not [r for r in observer_log if r["event"] == "handler_failed"]
         killed = time.monotonic()
-        os.kill(up.pids()["adapter[r1]"], signal.SIGKILL)
+        os.kill(up.pids()["adapter[all]"], signal.SIGKILL)
         time.sleep(1.0)
         # until up restarts it (after 0.5 s), the controller runs on no command
         after: list[ControllerState] = [m for at, m in heard.since(killed + 0.1, keys.CONTROLLER_STATE)
                                         if at < killed + 0.5]
         assert all(m.mode != "nominal" and m.command_seq == -1 for m in after), after
-        controller_log = records(tmp_path / "logs" / "controller-r1.log")
+        controller_log = records(log_of(tmp_path / "logs", "controller"))
         assert [r["dependency"] for r in controller_log if r["event"] == "dependency_lost"] == ["adapter"]

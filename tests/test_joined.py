@@ -144,10 +144,10 @@ def test_a_recording_across_a_killed_estimator_reproduces_exactly(tmp_path: Path
     out = tmp_path / "killed.mcap"
     with up_session(tmp_path, "--record", str(out), "--config", "paper-guard") as up:  # at nominal speed
         time.sleep(6.0)
-        os.kill(up.pids()["estimator[r1]"], signal.SIGKILL)
+        os.kill(up.pids()["estimator[all]"], signal.SIGKILL)
         deadline = time.monotonic() + 30
         while sum(1 for r in records(up.stderr)
-                  if r["event"] == "child_started" and r["child"] == "estimator[r1]") < 2:
+                  if r["event"] == "child_started" and r["child"] == "estimator[all]") < 2:
             assert time.monotonic() < deadline, "the estimator was not restarted"
             time.sleep(0.2)
         time.sleep(6.0)

@@ -22,23 +22,25 @@ from radrv.services.adapter.policy import AdapterLogic  # noqa: E402
 from radrv.services.controller.lowlevel import SimulatedController  # noqa: E402
 from radrv.services.estimator.bayes import EstimatorLogic  # noqa: E402
 from radrv.services.observer.tracker import ObserverLogic  # noqa: E402
+from radrv.services.pipeline import PIPELINE  # noqa: E402
 from radrv.services.verifier.logic import VerifierLogic  # noqa: E402
 from upsession import records, up_session  # noqa: E402
 
 
 def test_one_process_per_service_for_all_robots_with_shared_clock_and_seeds() -> None:
-    """Five processes for any number of robots (a bridge each with --ros); robot i's world is seeded
-    with the seed plus i, as when each robot had a process of its own."""
+    """Five processes for any number of robots (a bridge each with --ros): the controller for the
+    robots, each pipeline service for every robot that appears; robot i's world is seeded with the
+    seed plus i, as when each robot had a process of its own."""
     from radrv.runtime.config import load_config
     from radrv.services.pipeline import Options, Pipeline
 
     launch = Launch(connect="tcp/127.0.0.1:1", scenario="drifting", speedup=3.0, epoch_ns=123, seed=10)
     robots = [f"r{i}" for i in range(1, 11)]
     cmds = service_commands(robots, launch)
-    assert [label for label, _ in cmds] == [f"{s}[r1..r10]" for s in PER_ROBOT_SERVICES]
+    assert [label for label, _ in cmds] == ["controller[r1..r10]", *(f"{s}[all]" for s in PIPELINE)]
     for label, cmd in cmds:
         assert cmd[:3] == [sys.executable, "-m", "radrv.cli"]
-        assert cmd[cmd.index("--robots") + 1] == ",".join(robots)
+        assert cmd[cmd.index("--robots") + 1] == (",".join(robots) if label.startswith("controller") else "*")
         assert cmd[cmd.index("--connect") + 1] == "tcp/127.0.0.1:1"
         assert cmd[cmd.index("--epoch-ns") + 1] == "123" and cmd[cmd.index("--speedup") + 1] == "3.0"
         assert ("--scenario" in cmd) == label.startswith("controller")
@@ -49,8 +51,8 @@ def test_one_process_per_service_for_all_robots_with_shared_clock_and_seeds() ->
     alone = Pipeline(cfg, Options(scenario="drifting", seed=11)).processor("controller", "r2")
     assert second.tick(0) == alone.tick(0) and second.tick(10**9) == alone.tick(10**9)
     ros = service_commands(["r1", "r2"], Launch(connect="x", ros=True))
-    assert [label for label, _ in ros] == ["controller[r1,r2]", "bridge[r1]", "bridge[r2]", "observer[r1,r2]",
-                                           "estimator[r1,r2]", "verifier[r1,r2]", "adapter[r1,r2]"]
+    assert [label for label, _ in ros] == ["controller[r1,r2]", "bridge[r1]", "bridge[r2]", "observer[all]",
+                                           "estimator[all]", "verifier[all]", "adapter[all]"]
     [(label, first), *rest] = service_commands(["r1"], launch, [("record", ("-o", "s.mcap"))])
     assert label == "record" and first[3:] == ["record", "--connect", "tcp/127.0.0.1:1", "-o", "s.mcap"]
     assert len(rest) == len(PER_ROBOT_SERVICES)
@@ -67,13 +69,13 @@ def test_up_runs_all_reports_a_dead_child_and_stops(tmp_path: Path, monkeypatch:
         state = query_state(session, "r2", "estimator")
         assert state is not None and state["service"] == "estimator" and state["robot"] == "r2"
 
-        os.kill(ups.pids()["verifier[r1,r2]"], signal.SIGKILL)
+        os.kill(ups.pids()["verifier[all]"], signal.SIGKILL)
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline and not any(
                 r["event"] == "child_exited" for r in records(stderr)):
             time.sleep(0.1)
         [dead] = [r for r in records(stderr) if r["event"] == "child_exited"]
-        assert dead["child"] == "verifier[r1,r2]" and dead["returncode"] == -signal.SIGKILL
+        assert dead["child"] == "verifier[all]" and dead["returncode"] == -signal.SIGKILL
         # ... and restarted, after its backoff: its token is back
         deadline = time.monotonic() + 30
         both = {keys.alive("r1", "verifier"), keys.alive("r2", "verifier")}
@@ -81,17 +83,17 @@ def test_up_runs_all_reports_a_dead_child_and_stops(tmp_path: Path, monkeypatch:
             time.sleep(0.2)
         assert both <= alive(session)
         events = [(r["event"], r.get("child")) for r in records(stderr)]
-        assert ("child_restarting", "verifier[r1,r2]") in events
-        assert [c for e, c in events if e == "child_started"].count("verifier[r1,r2]") == 2
+        assert ("child_restarting", "verifier[all]") in events
+        assert [c for e, c in events if e == "child_started"].count("verifier[all]") == 2
 
         up.send_signal(signal.SIGTERM)
         assert up.wait(timeout=20) == 0
         # stopped in waves, the watchers first (the worlds, the adapters, the rest)
         waves = [r["returncodes"] for r in records(stderr) if r["event"] == "children_stopped"]
-        assert [sorted(w) for w in waves[:2]] == [["controller[r1,r2]"], ["adapter[r1,r2]"]]
+        assert [sorted(w) for w in waves[:2]] == [["controller[r1,r2]"], ["adapter[all]"]]
         codes = {label: code for wave in waves for label, code in wave.items()}
         assert len(codes) == 5 and set(codes.values()) == {0}, codes  # all clean, the restarted one too
-        log = records(tmp_path / "logs" / "observer-r1,r2.log")
+        log = records(tmp_path / "logs" / "observer-all.log")
         assert log[-1]["event"] == "stopped" and log[-1]["handled"]["sensor/wrench"] > 0
         assert {keys.key(r, keys.WRENCH) for r in ("r1", "r2")} <= set(log[-1]["received"])
         inputs = {"observer": ObserverLogic.inputs, "estimator": EstimatorLogic.inputs,
@@ -104,7 +106,8 @@ def test_up_runs_all_reports_a_dead_child_and_stops(tmp_path: Path, monkeypatch:
                 assert final["rejected"] == {} and final["errors"] == 0, (log_file.name, final)
                 # ... and each receives only what it consumes: no force sample reaches the adapter
                 service, robots = log_file.stem.split("-")
-                consumed = {keys.key(r, t) for r in robots.split(",") for t in inputs[service]}
+                served = ("r1", "r2") if robots == "all" else robots.split(",")
+                consumed = {keys.key(r, t) for r in served for t in inputs[service]}
                 assert set(final["received"]) <= consumed, (log_file.name, final["received"])
                 assert (final["received"].get(wrench, 0) > 0) == (service == "observer"), final
 
@@ -142,11 +145,10 @@ def _exists(pid: int) -> bool:
 
 def test_replicas_share_the_robots_of_each_pipeline_service() -> None:
     """``--replicas 2``: two processes of each pipeline service for all the robots, each with its
-    replica name; the world stays one process."""
+    replica name, each discovering the robots; the world stays one process."""
     cmds = dict(service_commands(["r1", "r2", "r3"], Launch(connect="x", replicas=2)))
-    assert sorted(cmds) == sorted(["controller[r1..r3]", *(f"{s}#{k}[r1..r3]" for s in
-                                                          ("observer", "estimator", "verifier", "adapter")
-                                                          for k in (1, 2))])
+    replicas = [f"{s}#{k}[all]" for s in PIPELINE for k in (1, 2)]
+    assert sorted(cmds) == sorted(["controller[r1..r3]", *replicas])
     for label, cmd in cmds.items():
         assert ("--replica" in cmd) == ("#" in label)
         if "#" in label:

@@ -14,11 +14,23 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
-from radrv.cli.up import PER_ROBOT_SERVICES
+from radrv.cli.up import EVERY_ROBOT, PER_ROBOT_SERVICES, label
 from radrv.runtime import keys
 from radrv.runtime.router import free_tcp_endpoint
 from radrv.runtime.service import zenoh_config
 from radrv.runtime.supervise import live_tokens
+from radrv.services.pipeline import BRIDGE, WORLD
+
+
+def child(service: str) -> str:
+    """The child that serves robot r1's ``service`` in a one-robot session: a pipeline service
+    serves every robot (``observer[all]``), the controller ``controller[r1]``."""
+    return label(service, ["r1"] if service in (WORLD, BRIDGE) else EVERY_ROBOT)
+
+
+def log_of(log_dir: Path, service: str) -> Path:
+    """That child's log in the session's log directory (``observer-all.log``)."""
+    return log_dir / f"{child(service).replace('[', '-').rstrip(']')}.log"
 
 
 def records(path: Path) -> list[dict[str, Any]]:

@@ -16,7 +16,6 @@ if TYPE_CHECKING:
     from radrv.runtime.processor import Processor
 
 FLAVOURS = ("rmw_zenoh", "ros2dds")
-DISCOVERING = ("observer", "estimator", "verifier", "adapter")  # may serve --robots '*'
 
 
 def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
@@ -40,15 +39,17 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     parser.add_argument("--credentials", metavar="FILE",
                         help="this service's credentials file, to authenticate to a secured router over "
                         "TLS (radrv credentials makes them; radrv up --secure passes one)")
+    from radrv.services.pipeline import PIPELINE
+
     robots = parser.add_mutually_exclusive_group()
     robots.add_argument("--robot", metavar="ID", help="robot id, a key chunk (default r1)")
     if name != "bridge":  # a bridge speaks for one robot: the robot's own keys do not name it
         robots.add_argument("--robots", metavar="ID,ID,...",
                             help="serve these robots in one process, each with a processor of its own; '*': "
                             "every robot whose controller (or bridge) appears, retired once it is gone"
-                            if name in DISCOVERING else
+                            if name in PIPELINE else
                             "serve these robots in one process, each with a processor of its own")
-    if name in DISCOVERING:
+    if name in PIPELINE:
         parser.add_argument("--replica", metavar="NAME",
                             help="one of several replicas sharing --robots: each robot is served by one live "
                             "replica, taken over from the state its previous one handed on")
@@ -158,12 +159,12 @@ def run(args: argparse.Namespace) -> int:
     from radrv.runtime import keys
     from radrv.runtime.identity import read_identity
     from radrv.runtime.service import Discovery, Log, ScaledClock, ServiceRunner
-    from radrv.services.pipeline import BRIDGE, WORLD, Options, Pipeline
+    from radrv.services.pipeline import ANNOUNCERS, PIPELINE, Options, Pipeline
 
     discover = args.robots == "*"
-    if discover and args.command not in DISCOVERING:
+    if discover and args.command not in PIPELINE:
         raise RadrvError(f"the {args.command} speaks for its robots: --robots '*' is for the "
-                         f"{', '.join(DISCOVERING)}")
+                         f"{', '.join(PIPELINE)}")
     robots = [] if discover else args.robots.split(",") if args.robots else [args.robot or "r1"]
     try:
         for robot in robots:
@@ -186,7 +187,7 @@ def run(args: argparse.Namespace) -> int:
     state_dir = Path(args.state_dir) if args.state_dir else None
     if discover:
         served: Discovery | dict[str, Processor] = Discovery(
-            lambda robot: pipeline.processor(args.command, robot), (WORLD, BRIDGE), state_dir)
+            lambda robot: pipeline.processor(args.command, robot), ANNOUNCERS, state_dir)
     else:
         served = {robot: pipeline.processor(args.command, robot, index=i) for i, robot in enumerate(robots)}
     state_files = {robot: state_dir / f"{args.command}-{robot}.json" for robot in robots} \

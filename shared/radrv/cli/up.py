@@ -1,7 +1,10 @@
-"""``radrv up``: an embedded router and every service as its own OS process, one set per robot.
+"""``radrv up``: an embedded router and every service as its own OS process, for all the robots.
 
-The process list is built in one place, ``service_commands``; a service that runs once per session
-rather than per robot (the recorder, ``--record``) is passed to it as a session service. Children
+The process list is built in one place, ``service_commands``: one controller process for every
+robot's simulated world, one process of each pipeline service (or ``--replicas`` of them) serving
+every robot that appears (``--robots '*'``), a bridge per robot with ``--ros``. A service that runs
+once per session rather than per robot (the recorder, ``--record``) is passed to it as a session
+service. Children
 run in their own process group so the supervisor (``radrv.runtime.supervise``) decides the shutdown
 order: services get SIGTERM (SIGKILL after a grace period), then the router closes.
 """
@@ -47,6 +50,7 @@ class Launch:
 
 
 STATEFUL = ("observer", "estimator", "adapter")  # restarted, they continue from their state files
+EVERY_ROBOT = ("*",)  # the robots of a pipeline service: every one that appears
 
 
 def robot_ids(n: int) -> list[str]:
@@ -59,7 +63,7 @@ def service_command(service: str, robots: Sequence[str] | None, launch: Launch,
     serves no robot in particular); docker-compose runs the same, minus the prefix."""
     cmd = [sys.executable, "-m", "radrv.cli", service, "--connect", launch.connect]
     if robots:
-        one = len(robots) == 1
+        one = len(robots) == 1 and tuple(robots) != EVERY_ROBOT
         cmd += ["--robot" if one else "--robots", ",".join(robots), "--speedup", repr(launch.speedup),
                 "--epoch-ns", str(launch.epoch_ns)]
         if service in STATEFUL and launch.state_dir is not None:
@@ -81,8 +85,11 @@ def service_command(service: str, robots: Sequence[str] | None, launch: Launch,
 
 
 def label(service: str, robots: Sequence[str]) -> str:
-    """A child's name: its service and the robots it serves: ``verifier[r1]``, ``verifier[r1,r2]``,
-    ``verifier[r1..r10]``, a replica ``verifier#2[r1..r10]`` (log files are named after it)."""
+    """A child's name: its service and the robots it serves: ``controller[r1]``,
+    ``controller[r1,r2]``, ``controller[r1..r10]``, every robot ``verifier[all]``, a replica
+    ``verifier#2[all]`` (log files are named after it)."""
+    if tuple(robots) == EVERY_ROBOT:
+        return f"{service}[all]"
     return f"{service}[{','.join(robots) if len(robots) <= 2 else f'{robots[0]}..{robots[-1]}'}]"
 
 
@@ -93,7 +100,8 @@ def service_commands(robots: Sequence[str], launch: Launch,
     service for all the robots (a bridge speaks for one robot: one each)."""
     out = [(name, service_command(name, None, launch, extra)) for name, extra in session_services]
     for svc in launch.services():
-        groups = [[r] for r in robots] if svc == BRIDGE else [list(robots)]
+        groups = [[r] for r in robots] if svc == BRIDGE else [list(EVERY_ROBOT)] if svc in PIPELINE \
+            else [list(robots)]
         for group in groups:
             if svc in PIPELINE and launch.replicas > 1:  # the replicas share the group's robots
                 out += [(label(f"{svc}#{k}", group),
@@ -124,6 +132,27 @@ def stop_session(supervisor: Supervisor) -> None:
     supervisor.stop()
 
 
+def wait_started(session: Any, labels: Sequence[str], timeout_s: float = 30.0,
+                 supervisor: Supervisor | None = None) -> bool:
+    """Block until every process of ``labels`` has subscribed to its inputs (holds its process
+    token: a service serving every robot holds no robot's token before a robot appears)."""
+    from collections import Counter
+
+    from radrv.runtime import keys
+    from radrv.runtime.supervise import live_tokens
+
+    wanted = Counter(name.split("[")[0].split("#")[0] for name in labels)
+    deadline = time.monotonic() + timeout_s
+    while True:
+        short = {svc for svc, n in wanted.items()
+                 if len(live_tokens(session, keys.process(svc, "*"))) < n}
+        if not short:
+            return True
+        if time.monotonic() >= deadline or (supervisor is not None and supervisor.check()):
+            return False
+        time.sleep(0.1)
+
+
 def wait_alive(session: Any, robots: Sequence[str], timeout_s: float = 30.0,
                supervisor: Supervisor | None = None, services: Sequence[str] = PER_ROBOT_SERVICES) -> bool:
     """Block until every per-robot service holds its liveliness token (or a child died)."""
@@ -136,24 +165,22 @@ def wait_alive(session: Any, robots: Sequence[str], timeout_s: float = 30.0,
 def start_session(supervisor: Supervisor, session: Any, robots: Sequence[str], launch: Launch,
                   session_services: Sequence[SessionService] = (), timeout_s: float = 30.0) -> None:
     """Start a session in the order that loses nothing: the session services (the recorder) until
-    each holds its ready token, then every robot's pipeline services until each holds its liveliness
-    token, then the controllers, so that nobody misses what the world says first."""
+    each holds its ready token, then the pipeline services (and bridges) until each has subscribed
+    to its inputs, then the controllers, so that nobody misses what the world says first."""
     from radrv.runtime import keys
     from radrv.services.recorder.service import ready_token
 
     commands = dict(service_commands(robots, launch, session_services))
-    before_world = [s for s in launch.services() if s != WORLD]
-    stages = [
-        ([name for name, _ in session_services], {ready_token(name) for name, _ in session_services}),
-        ([name for s in before_world for name in of_service(list(commands), s)],
-         {keys.alive(r, s) for r in robots for s in before_world}),
-        (of_service(list(commands), WORLD), set()),
-    ]
-    for labels, tokens in stages:
-        for label in labels:
-            supervisor.start(label, commands[label])
-        if tokens:
-            wait_for_tokens(session, keys.alive("*", "*"), tokens, timeout_s, supervisor)
+    for name, _ in session_services:
+        supervisor.start(name, commands[name])
+    wait_for_tokens(session, keys.alive("*", "*"), {ready_token(name) for name, _ in session_services},
+                    timeout_s, supervisor)
+    before_world = [name for s in launch.services() if s != WORLD for name in of_service(list(commands), s)]
+    for name in before_world:
+        supervisor.start(name, commands[name])
+    wait_started(session, before_world, timeout_s, supervisor)
+    for name in of_service(list(commands), WORLD):
+        supervisor.start(name, commands[name])
 
 
 def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:

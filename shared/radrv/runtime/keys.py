@@ -97,6 +97,13 @@ def replica(service: str, name: str) -> str:
     return f"{ROOT}/{FLEET}/replica/{service}/{name}"
 
 
+def process(service: str, zid: str) -> str:
+    """Liveliness token of one process of a service, once it has subscribed to its inputs (``zid``,
+    its Zenoh session id, may be ``*``): a discovering service has no robot's token before a robot
+    appears, and ``radrv up`` waits for this one instead."""
+    return f"{ROOT}/{FLEET}/process/{service}/{zid}"
+
+
 def all_keys(robot: str = "*") -> str:
     return f"{ROOT}/{robot}/**"
 

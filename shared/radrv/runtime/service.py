@@ -398,6 +398,7 @@ class ServiceRunner:
             self._refuse_doubles()
         if self.discovery is not None:
             self._discover()
+        self._declared.append(self._session.liveliness().declare_token(keys.process(name, self._zid)))
         self._helper = threading.Thread(target=self._run_jobs, name=f"{name}-offload", daemon=True)
         self._helper.start()
         self._worker = threading.Thread(target=self._work, name=f"{name}-worker", daemon=True)
@@ -483,6 +484,8 @@ class ServiceRunner:
             self._activate(lane)
         else:
             self._rebalance()
+        if lane.restored and lane.active and self.tick_period_s:
+            self._tick(lane)  # as at a restart: says where it is, before any new input
         return lane
 
     def _retire_silent(self) -> None:
