@@ -225,7 +225,8 @@ def run_pipeline(endpoint: str, robots: list[str], args: argparse.Namespace, log
     # compare exactly
     for stage in (("adapter", "verifier"), ("estimator", "observer")):
         for svc in stage:  # each serves every robot that appears, as under radrv up
-            procs.start(svc, service_command(svc, EVERY_ROBOT, launch))
+            # (a robot's counters are read after its world stopped: not retired meanwhile)
+            procs.start(svc, service_command(svc, EVERY_ROBOT, launch, ("--retire-after", "600")))
         if not wait_started(session, stage, 120):
             raise SystemExit(f"bench: not started after 120 s: {', '.join(stage)}")
     procs.start(WORLD, [*service_command(WORLD, robots, launch), "--rate", str(args.rate / args.speedup)])

@@ -54,6 +54,8 @@ class ForceTagger:
         self._suspect = _Dwell(cfg.suspicion_dwell_s)
         self._detect = _Dwell(cfg.mitigation_dwell_s)
         self._clear = _Dwell(cfg.clear_dwell_s)
+        self._gains_dt_ns = -1  # the step the filters' gains were computed for
+        self._gains = (0.0, 0.0)
 
     def state(self) -> dict[str, Any]:
         """Everything a restart needs to go on filtering and timing dwells (JSON-serialisable)."""
@@ -80,31 +82,34 @@ class ForceTagger:
         return 0.0 if self.filtered is None or self.baseline is None else self.filtered - self.baseline
 
     def update(self, t_ns: int, magnitude: float) -> list[ForceEvent]:
-        if self.last_ns is None or self.filtered is None or self.baseline is None:
-            self.filtered = self.baseline = magnitude
+        """One force sample (a thousand a second per robot: the observer's hot path)."""
+        filtered, baseline, cfg = self.filtered, self.baseline, self.cfg
+        if self.last_ns is None or filtered is None or baseline is None:
+            filtered = baseline = magnitude
         else:
             if t_ns < self.last_ns:  # dropped: the filter and the dwells go on from the last good one
                 self.out_of_order += 1
                 return []
-            dt = (t_ns - self.last_ns) / 1e9
-            self.filtered += (1 - math.exp(-dt / self.tau_s)) * (magnitude - self.filtered)
-            if not self.fired and self.excess < self.cfg.suspicion_n:
-                gain = 1 - math.exp(-dt / self.cfg.baseline_tau_s)
-                self.baseline += gain * (self.filtered - self.baseline)
-        self.last_ns = t_ns
-        excess = self.excess
+            dt_ns = t_ns - self.last_ns
+            if dt_ns != self._gains_dt_ns:  # the filters' gains for this step (samples come evenly)
+                dt = dt_ns / 1e9
+                self._gains = (1 - math.exp(-dt / self.tau_s), 1 - math.exp(-dt / cfg.baseline_tau_s))
+                self._gains_dt_ns = dt_ns
+            filtered += self._gains[0] * (magnitude - filtered)
+            if not self.fired and filtered - baseline < cfg.suspicion_n:
+                baseline += self._gains[1] * (filtered - baseline)
+        self.filtered, self.baseline, self.last_ns = filtered, baseline, t_ns
+        excess = filtered - baseline
+        fired = self.fired
         events: list[ForceEvent] = []
-
-        def fire(kind: str, cond: bool) -> None:
-            if cond and kind not in self.fired:
-                self.fired.add(kind)
+        for kind, cond in (("snag_suspected", self._suspect.holds(excess >= cfg.suspicion_n, t_ns)),
+                           ("snag_detected", self._detect.holds(excess >= cfg.mitigation_n, t_ns)),
+                           ("hard_limit", excess >= cfg.hard_limit_n)):
+            if cond and kind not in fired:
+                fired.add(kind)
                 events.append(ForceEvent(kind, excess))
-
-        fire("snag_suspected", self._suspect.holds(excess >= self.cfg.suspicion_n, t_ns))
-        fire("snag_detected", self._detect.holds(excess >= self.cfg.mitigation_n, t_ns))
-        fire("hard_limit", excess >= self.cfg.hard_limit_n)
-        if self._clear.holds(bool(self.fired) and excess < self.cfg.clear_n, t_ns):
-            self.fired.clear()
+        if self._clear.holds(bool(fired) and excess < cfg.clear_n, t_ns):
+            fired.clear()
             events.append(ForceEvent("snag_cleared", excess))
         return events
 

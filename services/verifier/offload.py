@@ -21,7 +21,7 @@ from radrv.runtime.messages import Estimate, decode, encode
 from radrv.services.verifier.logic import Statistics
 
 # Below the services' priority: on a busy machine the statistics wait, not the next verdicts.
-CHILD_NICENESS = 5
+CHILD_NICENESS = 19
 
 
 class ConfidenceProcess:

@@ -39,6 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     parser.add_argument("--credentials", metavar="FILE",
                         help="this service's credentials file, to authenticate to a secured router over "
                         "TLS (radrv credentials makes them; radrv up --secure passes one)")
+    from radrv.runtime.service import RETIRE_AFTER_S
     from radrv.services.pipeline import PIPELINE
 
     robots = parser.add_mutually_exclusive_group()
@@ -50,6 +51,10 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                             if name in PIPELINE else
                             "serve these robots in one process, each with a processor of its own")
     if name in PIPELINE:
+        parser.add_argument("--retire-after", type=float, default=RETIRE_AFTER_S, metavar="S",
+                            help="with --robots '*': a robot whose controller (or bridge) is gone and that "
+                            f"sent nothing for S seconds is retired, its state saved "
+                            f"(default {RETIRE_AFTER_S:g})")
         parser.add_argument("--replica", metavar="NAME",
                             help="one of several replicas sharing --robots: each robot is served by one live "
                             "replica, taken over from the state its previous one handed on")
@@ -60,7 +65,7 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     # every service's namespace has every option; each service adds the flags that set its own
     parser.set_defaults(policy=None, scenario=None, seed=None, rate=None, state=None, state_dir=None,
                         artifact=None, ros=None, robots=None, domain=None, ros_distro=None, namespace=None,
-                        topic_map=None, node=None, rasa=None, replica=None)
+                        topic_map=None, node=None, rasa=None, replica=None, retire_after=RETIRE_AFTER_S)
     from radrv.cli.up import STATEFUL
 
     if name in STATEFUL:
@@ -176,6 +181,8 @@ def run(args: argparse.Namespace) -> int:
         raise RadrvError(f"--robots names a robot twice: {args.robots}")
     if args.rate is not None and args.rate <= 0:
         raise RadrvError("--rate must be positive")
+    if args.retire_after is not None and not args.retire_after > 0:
+        raise RadrvError("--retire-after must be positive")
     if args.state and len(robots) != 1:
         raise RadrvError("--state keeps one robot's state: with --robots, give --state-dir")
     log = Log(args.command, robots[0] if len(robots) == 1 else "*")
@@ -187,7 +194,7 @@ def run(args: argparse.Namespace) -> int:
     state_dir = Path(args.state_dir) if args.state_dir else None
     if discover:
         served: Discovery | dict[str, Processor] = Discovery(
-            lambda robot: pipeline.processor(args.command, robot), ANNOUNCERS, state_dir)
+            lambda robot: pipeline.processor(args.command, robot), ANNOUNCERS, state_dir, args.retire_after)
     else:
         served = {robot: pipeline.processor(args.command, robot, index=i) for i, robot in enumerate(robots)}
     state_files = {robot: state_dir / f"{args.command}-{robot}.json" for robot in robots} \

@@ -46,10 +46,11 @@ from radrv.runtime.messages import (
     Message,
     ServiceState,
     decode,
+    decoder,
     digest,
     encode,
 )
-from radrv.runtime.processor import Output, Processor
+from radrv.runtime.processor import Output, Processor, Topic
 from radrv.runtime.supervise import live_tokens, serve_until_signal
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -63,6 +64,7 @@ LOG_FIRST, LOG_EVERY = 20, 1000  # rejections logged per key: the first ones, th
 # long). 10 s of a 1 kHz sensor: normal traffic never comes near it.
 MAX_QUEUED = 10_000
 _QUEUE_POLL_S = 0.2  # worker wake-up when idle: bounds the delay of a stop request
+_BATCH = 32  # inputs the worker takes in a row before it looks at its heartbeat and tick times
 # A state query waits for offloaded work in flight (so the snapshot is a point a replay can start
 # from), but no longer than this: then it is answered with the work counted as in flight.
 QUERY_WAIT_S = 1.0
@@ -355,6 +357,7 @@ class ServiceRunner:
         self._members: set[str] = set()  # the live replicas, this one included
         self._handoffs: dict[str, ServiceState] = {}  # per robot, the last state its owner handed on
         self._zid = ""
+        self._routes: dict[str, tuple[str, Topic, str, Any]] = {}  # key -> robot, topic, label, decoder
         self._present: dict[str, set[str]] = {}  # discovered robots: their announcers alive
         self._refused: set[str] = set()  # discovered robots not served (a bad id or state file)
         self._retired = Counters()  # what the retired robots' lanes counted
@@ -765,6 +768,14 @@ class ServiceRunner:
                 return
             if item is not None:
                 self._dispatch(item)
+                for _ in range(_BATCH - 1):  # what else waits, before the clock is looked at again
+                    try:
+                        item = self._queue.get_nowait()
+                    except queue.Empty:
+                        break
+                    if item is _STOP:
+                        return
+                    self._dispatch(item)
             else:
                 for lane in self.active_lanes():
                     self._answer_deferred(lane)
@@ -876,18 +887,22 @@ class ServiceRunner:
 
     def _handle(self, lane: Lane, key_expr: str, payload: bytes) -> list[Output]:
         lane.last_in[key_expr] = payload
-        try:
-            robot, topic = keys.parse(key_expr)
-            cls = TOPIC_TYPES[topic]
-        except (ValueError, KeyError):
-            self._reject(lane, key_expr, "/".join(key_expr.split("/")[2:]), "", "not a radrv data key")
-            return []
-        label = "/".join(topic)
+        route = self._routes.get(key_expr)
+        if route is None:
+            try:
+                robot, topic = keys.parse(key_expr)
+                route = (robot, topic, "/".join(topic), decoder(TOPIC_TYPES[topic]))
+            except (ValueError, KeyError):
+                self._reject(lane, key_expr, "/".join(key_expr.split("/")[2:]), "", "not a radrv data key")
+                return []
+            if robot in self.lanes and len(self._routes) < MAX_ROBOTS * len(TOPIC_TYPES):
+                self._routes[key_expr] = route
+        robot, topic, label, typed = route
         if len(payload) > MAX_PAYLOAD:  # refused before any decoding
             self._reject(lane, key_expr, label, "", f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
             return []
         try:
-            msg = decode(payload, cls)
+            msg = typed.decode(payload)
         except (msgspec.ValidationError, msgspec.DecodeError) as err:
             fld, reason = describe_rejection(err)
             self._reject(lane, key_expr, label, fld, reason)
