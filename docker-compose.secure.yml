@@ -25,8 +25,8 @@ services:
       - ./deploy/credentials/controller.key:/credentials/controller.key:ro
       - ./deploy/credentials/ca.pem:/credentials/ca.pem:ro
 
-  observer-r1:
-    command: ["observer", "--robot", "r1", "--connect", "tls/router:7447", "--config", "/config/radrv.toml",
+  observer:
+    command: ["observer", "--robots", "r1,*", "--connect", "tls/router:7447", "--config", "/config/radrv.toml",
               "--credentials", "/credentials/observer.credentials"]
     volumes:
       - ./deploy/credentials/observer.credentials:/credentials/observer.credentials:ro
@@ -34,8 +34,8 @@ services:
       - ./deploy/credentials/observer.key:/credentials/observer.key:ro
       - ./deploy/credentials/ca.pem:/credentials/ca.pem:ro
 
-  estimator-r1:
-    command: ["estimator", "--robot", "r1", "--connect", "tls/router:7447", "--config", "/config/radrv.toml",
+  estimator:
+    command: ["estimator", "--robots", "r1,*", "--connect", "tls/router:7447", "--config", "/config/radrv.toml",
               "--credentials", "/credentials/estimator.credentials"]
     volumes:
       - ./deploy/credentials/estimator.credentials:/credentials/estimator.credentials:ro
@@ -43,8 +43,8 @@ services:
       - ./deploy/credentials/estimator.key:/credentials/estimator.key:ro
       - ./deploy/credentials/ca.pem:/credentials/ca.pem:ro
 
-  verifier-r1:
-    command: ["verifier", "--robot", "r1", "--connect", "tls/router:7447", "--config", "/config/radrv.toml",
+  verifier:
+    command: ["verifier", "--robots", "r1,*", "--connect", "tls/router:7447", "--config", "/config/radrv.toml",
               "--credentials", "/credentials/verifier.credentials"]
     volumes:
       - ./deploy/credentials/verifier.credentials:/credentials/verifier.credentials:ro
@@ -52,8 +52,8 @@ services:
       - ./deploy/credentials/verifier.key:/credentials/verifier.key:ro
       - ./deploy/credentials/ca.pem:/credentials/ca.pem:ro
 
-  adapter-r1:
-    command: ["adapter", "--robot", "r1", "--connect", "tls/router:7447", "--config", "/config/radrv.toml",
+  adapter:
+    command: ["adapter", "--robots", "r1,*", "--connect", "tls/router:7447", "--config", "/config/radrv.toml",
               "--credentials", "/credentials/adapter.credentials"]
     volumes:
       - ./deploy/credentials/adapter.credentials:/credentials/adapter.credentials:ro

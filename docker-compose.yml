@@ -1,6 +1,8 @@
 # radrv over Docker: the eclipse/zenoh router and one container per service, all from one image.
 # Every service is a Zenoh client of the router (no multicast: docker networks drop it).
-# `radrv up` runs exactly these commands as local processes; tests/test_compose.py checks that.
+# The robot's controller is r1's; the pipeline services serve r1 and any other robot that appears
+# (--robots r1,*): another robot is one more controller (or bridge) container, nothing else.
+# `radrv up` runs the same commands as local processes; tests/test_compose.py checks that.
 # A service that starts before the router is listening exits at once (Zenoh cannot connect) and
 # the restart policy starts it again; the controller's reactive behaviours need no other service.
 x-radrv: &radrv
@@ -24,24 +26,24 @@ services:
     command: ["controller", "--robot", "r1", "--scenario", "snag_prone",
               "--connect", "tcp/router:7447", "--config", "/config/radrv.toml"]
 
-  observer-r1:
+  observer:
     <<: *radrv
-    command: ["observer", "--robot", "r1", "--connect", "tcp/router:7447", "--config", "/config/radrv.toml"]
+    command: ["observer", "--robots", "r1,*", "--connect", "tcp/router:7447", "--config", "/config/radrv.toml"]
 
-  estimator-r1:
+  estimator:
     <<: *radrv
-    command: ["estimator", "--robot", "r1", "--connect", "tcp/router:7447", "--config", "/config/radrv.toml"]
+    command: ["estimator", "--robots", "r1,*", "--connect", "tcp/router:7447", "--config", "/config/radrv.toml"]
 
-  verifier-r1:
+  verifier:
     <<: *radrv
-    command: ["verifier", "--robot", "r1", "--connect", "tcp/router:7447", "--config", "/config/radrv.toml"]
+    command: ["verifier", "--robots", "r1,*", "--connect", "tcp/router:7447", "--config", "/config/radrv.toml"]
     volumes:
       - ./deploy:/config:ro
       - radrv-cache:/home/radrv/.cache/radrv
 
-  adapter-r1:
+  adapter:
     <<: *radrv
-    command: ["adapter", "--robot", "r1", "--connect", "tcp/router:7447", "--config", "/config/radrv.toml"]
+    command: ["adapter", "--robots", "r1,*", "--connect", "tcp/router:7447", "--config", "/config/radrv.toml"]
 
   # Every message of the session into ./recordings/session.mcap (open it in Foxglove, or
   # `radrv replay recordings/session.mcap --check`). It joins whenever it is up: unlike `radrv up

@@ -212,7 +212,7 @@ def wait_tokens(session: Any, tokens: list[str], timeout_s: float) -> None:
 
 def run_pipeline(endpoint: str, robots: list[str], args: argparse.Namespace, log_dir: Path,
                  on_start: Callable[[], None]) -> dict[str, Any]:
-    from radrv.cli.up import EVERY_ROBOT, Launch, service_command, wait_started
+    from radrv.cli.up import ANY_OTHER, Launch, service_command
 
     procs = supervisor(log_dir, "pipeline")
     sink_out = log_dir / "pipeline-sink.json"
@@ -223,14 +223,14 @@ def run_pipeline(endpoint: str, robots: list[str], args: argparse.Namespace, log
     session = _session(endpoint)
     # downstream first: every subscriber exists before its publisher starts, so counters from zero
     # compare exactly
-    for stage in (("adapter", "verifier"), ("estimator", "observer")):
-        for svc in stage:  # each serves every robot that appears, as under radrv up
-            # (a robot's counters are read after its world stopped: not retired meanwhile)
-            procs.start(svc, service_command(svc, EVERY_ROBOT, launch, ("--retire-after", "600")))
-        if not wait_started(session, stage, 120):
-            raise SystemExit(f"bench: not started after 120 s: {', '.join(stage)}")
-    procs.start(WORLD, [*service_command(WORLD, robots, launch), "--rate", str(args.rate / args.speedup)])
-    wait_tokens(session, [keys.alive(r, svc) for r in robots for svc in (WORLD, *PIPELINE)], 120)
+    for stage in (("adapter", "verifier"), ("estimator", "observer"), (WORLD,)):
+        for svc in stage:
+            if svc == WORLD:
+                cmd = [*service_command(svc, robots, launch), "--rate", str(args.rate / args.speedup)]
+            else:  # the robots and any other, one subscription per input for all, as radrv up runs it
+                cmd = service_command(svc, [*robots, ANY_OTHER], launch)
+            procs.start(svc, cmd)
+        wait_tokens(session, [keys.alive(r, svc) for r in robots for svc in stage], 120)
     on_start()
     start_ns = time.time_ns()
     time.sleep(args.warmup + args.duration)

@@ -29,7 +29,6 @@ from radrv.services.controller.lowlevel import SimulatedController
 from radrv.services.controller.ros_robot import RosRobot
 from radrv.services.estimator.bayes import EstimatorLogic
 from radrv.services.observer.tracker import ObserverLogic
-from radrv.services.pipeline import ANNOUNCERS, PIPELINE
 from radrv.services.verifier.logic import VerifierLogic
 
 LOGIC: dict[str, type[Processor]] = {"observer": ObserverLogic, "estimator": EstimatorLogic,
@@ -40,6 +39,7 @@ VIEWER = "viewer"
 EVERYTHING = f"{keys.ROOT}/**"  # as the recorder subscribes (rad/*/** would not include it)
 BRIDGE = "bridge"
 USERS = (*LOGIC, BRIDGE, RECORDER, VIEWER)
+FLEET = tuple(name for name in LOGIC if name != "controller")  # replicas, discovering robots
 ROUTER_LISTEN = ("tls/0.0.0.0:7447",)  # the compose router's
 
 
@@ -104,8 +104,7 @@ def service_rules(part: Part) -> list[dict[str, Any]]:
     beats = [keys.heartbeat("*", w) for w in part.watches]
     tokens = [keys.alive("*", w) for w in part.watches]
     inputs = list(part.subscribes)
-    fleet = _fleet_rules(name) if name in PIPELINE else [
-        _rule(f"{name}-process", "ingress", ["liveliness_token"], [keys.process(name, "*")])]
+    fleet = _fleet_rules(name) if name in FLEET else []
     foreign = [k for k in part.puts if not k.startswith(f"{keys.ROOT}/")]
     # a ROS subscriber may declare any type hash (the bridge does): learn of those too
     learn = [EVERYTHING, *foreign, *(k.rsplit("/", 1)[0] + "/*" for k in foreign)]
@@ -127,13 +126,12 @@ def service_rules(part: Part) -> list[dict[str, Any]]:
 
 
 def _fleet_rules(name: str) -> list[dict[str, Any]]:
-    """A pipeline service in a fleet: its process and replica tokens, the other replicas' and the
-    robots' announcers' (it discovers robots from them), the state its replicas hand on."""
+    """A pipeline service in a fleet: its replica token, the other replicas' and the robots'
+    announcers' (it discovers robots from them), the state its replicas hand on."""
     handoff = [keys.handoff("*", name)]
-    seen = [keys.replica(name, "*"), *(keys.alive("*", a) for a in ANNOUNCERS)]
+    seen = [keys.replica(name, "*"), *(keys.alive("*", a) for a in keys.ANNOUNCERS)]
     return [
-        _rule(f"{name}-fleet-token", "ingress", ["liveliness_token"],
-              [keys.process(name, "*"), keys.replica(name, "*")]),
+        _rule(f"{name}-fleet-token", "ingress", ["liveliness_token"], [keys.replica(name, "*")]),
         _rule(f"{name}-fleet-watch", "ingress", ["declare_liveliness_subscriber", "liveliness_query"], seen),
         _rule(f"{name}-fleet-see", "egress", ["liveliness_token", "reply"], seen),
         _rule(f"{name}-handoff", "ingress", ["put", "declare_subscriber"], handoff),

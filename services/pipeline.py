@@ -44,7 +44,6 @@ WORLD = "controller"  # the simulated low-level controller and dressing world (a
 PIPELINE = ("observer", "estimator", "verifier", "adapter")  # each publishes under its own stage name
 SERVICES = (WORLD, *PIPELINE)  # data-flow order, the world first
 BRIDGE = "bridge"  # a ROS 2 robot's topics <-> radrv's keys
-ANNOUNCERS = (WORLD, BRIDGE)  # a robot is there while one of these holds its token (``--robots '*'``)
 Policy = Literal["adaptive", "fixed", "none"]
 LogFn = Callable[..., None]
 

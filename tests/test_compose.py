@@ -97,7 +97,9 @@ def test_compose_has_the_router_and_every_service_of_a_robot_as_clients() -> Non
     for name, svc in radrv.items():
         cmd = svc["command"]
         assert cmd[cmd.index("--connect") + 1] == ROUTER_ENDPOINT, name
-        assert cmd[cmd.index("--robot") + 1] == "r1", name
+        # as radrv up runs them: the robot's controller, the pipeline for every robot that appears
+        robots = ["--robot", "r1"] if name == "controller-r1" else ["--robots", "r1,*"]
+        assert cmd[1:3] == robots, name
         config = cmd[cmd.index("--config") + 1]
         assert Path(local_command(svc, "x")[-1]).is_file(), f"{name}: {config} is not mounted from the repo"
 
@@ -170,6 +172,9 @@ def test_the_ros_overlay_is_radrv_up_ros() -> None:
     commands = sorted(svc["command"][0] for svc in services.values() if svc["command"][0] != "record")
     assert commands == sorted(up)
     assert "--ros" in services["controller-r1"]["command"] and "--ros" in up["controller"]
+    for svc in PIPELINE:
+        assert services[svc]["command"][1:3] == ["--robots", "r1,*"], svc
+        assert up[svc][up[svc].index("--robots") + 1] == "r1,*", svc
     assert services["bridge-r1"]["command"][:3] == ["bridge", "--robot", "r1"]
 
 

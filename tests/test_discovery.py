@@ -1,7 +1,7 @@
-"""``--robots '*'``: a service serves every robot that appears (its controller's token, or data for
-it), with one processor each and one subscription for all, and retires a robot once it is gone; a
-retired robot that comes back continues from its saved state. Bad robot ids in keys are refused,
-and the service goes on."""
+"""``--robots r0,*``: a service serves r0 from the start and every robot that appears (its
+controller's token, or data for it), with one processor each and one subscription for all, and
+retires a robot that appeared once it is gone (never a given one); a retired robot that comes back
+continues from its saved state. Bad robot ids in keys are refused, and the service goes on."""
 
 from __future__ import annotations
 
@@ -58,7 +58,7 @@ def test_an_estimator_for_every_robot_adopts_and_retires_them(tmp_path: Path) ->
         return int(estimates[robot][-1].observations["s0"]) if estimates.get(robot) else -1
 
     pipeline = Pipeline(load_config(None))
-    discovery = Discovery(pipeline.estimator, ("controller", "bridge"), tmp_path, retire_after_s=1.0)
+    discovery = Discovery(pipeline.estimator, keys.ANNOUNCERS, tmp_path, retire_after_s=1.0, given=("r0",))
     with Router([endpoint]):
         session = zenoh.open(zenoh_config("client", [endpoint]))
         session.declare_subscriber(keys.key("*", keys.ESTIMATE), on_estimate)
@@ -69,7 +69,7 @@ def test_an_estimator_for_every_robot_adopts_and_retires_them(tmp_path: Path) ->
         runner = ServiceRunner(discovery, connect=[endpoint], log=Log("estimator", "*", logs))
         runner.start()
         try:
-            assert wait(lambda: served(session) == {"r1", "r2"}, 10), logs.getvalue()
+            assert wait(lambda: served(session) == {"r0", "r1", "r2"}, 10), logs.getvalue()
             seq = {"r1": 0, "r2": 0, "r3": 0}
             for robot in ("r1", "r2", "r3"):  # r3: data, no token (its controller not seen yet)
                 for _ in range(3):
@@ -77,13 +77,13 @@ def test_an_estimator_for_every_robot_adopts_and_retires_them(tmp_path: Path) ->
                     seq[robot] += 1
             # one processor per robot: each counts its own three, none another's
             assert wait(lambda: all(counted(r) == 3 for r in seq), 10), (estimates, logs.getvalue())
-            assert served(session) == {"r1", "r2", "r3"}
+            assert served(session) == {"r0", "r1", "r2", "r3"}
             # a made-up robot id in a key is refused (and stays so), the service goes on
             session.put("rad/bad.id/observer/transition", transition("r1", 0))
             # r1's controller goes: r1 is retired once silent for retire_after_s; r3 has no token
-            # and is silent too; r2's bridge stays
+            # and is silent too; r2's bridge stays; r0 (given, no controller yet) is served all along
             tokens.pop("r1").undeclare()
-            assert wait(lambda: served(session) == {"r2"}, 10), logs.getvalue()
+            assert wait(lambda: served(session) == {"r0", "r2"}, 10), logs.getvalue()
             saved = json.loads((tmp_path / "estimator-r1.json").read_text())
             assert saved  # its state, kept for its return
             # r1 comes back: adopted again, from its saved state (its three, not the priors)
@@ -97,7 +97,8 @@ def test_an_estimator_for_every_robot_adopts_and_retires_them(tmp_path: Path) ->
     events = [json.loads(line) for line in logs.getvalue().splitlines()]
     names = [(e.get("robot"), e["event"]) for e in events]
     assert names.count(("r1", "robot_adopted")) == 2 and names.count(("r1", "robot_retired")) == 1
-    assert ("r3", "robot_retired") in names and ("r2", "robot_retired") not in names
+    assert ("r3", "robot_retired") in names
+    assert ("r2", "robot_retired") not in names and ("r0", "robot_retired") not in names
     refused = [e for e in events if e["event"] == "robot_refused"]
     assert len(refused) == 1 and "bad.id" in refused[0]["robot"]
     counters = runner.counters
@@ -131,3 +132,9 @@ def test_a_second_discovering_service_refuses_to_start(tmp_path: Path) -> None:
             sup.stop()
             token.undeclare()
             session.close()
+
+
+def test_the_announcers_are_the_services_that_speak_for_a_robot() -> None:
+    from radrv.services.pipeline import BRIDGE, WORLD
+
+    assert keys.ANNOUNCERS == (WORLD, BRIDGE)

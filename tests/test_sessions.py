@@ -124,8 +124,8 @@ def _outputs(path: Path) -> dict[str, list[dict[str, Any]]]:
     first_verdict: int | None = None
     with Recording(path) as rec:
         for _s, ch, m in rec.messages():
-            stage = ch.topic.split("/")[2]
-            if stage in INPUT_STAGES or stage in INFRASTRUCTURE:
+            _, robot, stage = ch.topic.split("/")[:3]
+            if stage in INPUT_STAGES or stage in INFRASTRUCTURE or robot == keys.FLEET:
                 continue
             msg = msgspec.json.decode(m.data)
             if stage == "verifier" and first_verdict is None:

@@ -40,7 +40,8 @@ def test_one_process_per_service_for_all_robots_with_shared_clock_and_seeds() ->
     assert [label for label, _ in cmds] == ["controller[r1..r10]", *(f"{s}[all]" for s in PIPELINE)]
     for label, cmd in cmds:
         assert cmd[:3] == [sys.executable, "-m", "radrv.cli"]
-        assert cmd[cmd.index("--robots") + 1] == (",".join(robots) if label.startswith("controller") else "*")
+        served = robots if label.startswith("controller") else [*robots, "*"]  # and any other
+        assert cmd[cmd.index("--robots") + 1] == ",".join(served)
         assert cmd[cmd.index("--connect") + 1] == "tcp/127.0.0.1:1"
         assert cmd[cmd.index("--epoch-ns") + 1] == "123" and cmd[cmd.index("--speedup") + 1] == "3.0"
         assert ("--scenario" in cmd) == label.startswith("controller")
@@ -85,6 +86,15 @@ def test_up_runs_all_reports_a_dead_child_and_stops(tmp_path: Path, monkeypatch:
         events = [(r["event"], r.get("child")) for r in records(stderr)]
         assert ("child_restarting", "verifier[all]") in events
         assert [c for e, c in events if e == "child_started"].count("verifier[all]") == 2
+
+        # the status line: who serves which robot (one process of each service, both robots)
+        def served_all() -> list[dict[str, object]]:
+            return [r for r in records(stderr) if r["event"] == "owners"
+                    and all(r[svc] == {"-": ["r1", "r2"]} for svc in PIPELINE)]
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not served_all():
+            time.sleep(0.2)
+        assert served_all(), [r for r in records(stderr) if r["event"] == "owners"]
 
         up.send_signal(signal.SIGTERM)
         assert up.wait(timeout=20) == 0

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
-from radrv.cli.up import EVERY_ROBOT, PER_ROBOT_SERVICES, label
+from radrv.cli.up import ANY_OTHER, PER_ROBOT_SERVICES, label
 from radrv.runtime import keys
 from radrv.runtime.router import free_tcp_endpoint
 from radrv.runtime.service import zenoh_config
@@ -25,7 +25,7 @@ from radrv.services.pipeline import BRIDGE, WORLD
 def child(service: str) -> str:
     """The child that serves robot r1's ``service`` in a one-robot session: a pipeline service
     serves every robot (``observer[all]``), the controller ``controller[r1]``."""
-    return label(service, ["r1"] if service in (WORLD, BRIDGE) else EVERY_ROBOT)
+    return label(service, ["r1"] if service in (WORLD, BRIDGE) else ["r1", ANY_OTHER])
 
 
 def log_of(log_dir: Path, service: str) -> Path:

@@ -47,7 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     if name != "bridge":  # a bridge speaks for one robot: the robot's own keys do not name it
         robots.add_argument("--robots", metavar="ID,ID,...",
                             help="serve these robots in one process, each with a processor of its own; '*': "
-                            "every robot whose controller (or bridge) appears, retired once it is gone"
+                            "every robot whose controller (or bridge) appears, retired once it is gone "
+                            "('r1,r2,*': those two from the start, and any other that appears)"
                             if name in PIPELINE else
                             "serve these robots in one process, each with a processor of its own")
     if name in PIPELINE:
@@ -164,13 +165,14 @@ def run(args: argparse.Namespace) -> int:
     from radrv.runtime import keys
     from radrv.runtime.identity import read_identity
     from radrv.runtime.service import Discovery, Log, ScaledClock, ServiceRunner
-    from radrv.services.pipeline import ANNOUNCERS, PIPELINE, Options, Pipeline
+    from radrv.services.pipeline import PIPELINE, Options, Pipeline
 
-    discover = args.robots == "*"
+    listed = args.robots.split(",") if args.robots else [args.robot or "r1"]
+    discover = "*" in listed
     if discover and args.command not in PIPELINE:
         raise RadrvError(f"the {args.command} speaks for its robots: --robots '*' is for the "
                          f"{', '.join(PIPELINE)}")
-    robots = [] if discover else args.robots.split(",") if args.robots else [args.robot or "r1"]
+    robots = [r for r in listed if r != "*"]
     try:
         for robot in robots:
             keys.check_robot_id(robot)
@@ -183,9 +185,9 @@ def run(args: argparse.Namespace) -> int:
         raise RadrvError("--rate must be positive")
     if args.retire_after is not None and not args.retire_after > 0:
         raise RadrvError("--retire-after must be positive")
-    if args.state and len(robots) != 1:
+    if args.state and (len(robots) != 1 or discover):
         raise RadrvError("--state keeps one robot's state: with --robots, give --state-dir")
-    log = Log(args.command, robots[0] if len(robots) == 1 else "*")
+    log = Log(args.command, robots[0] if len(robots) == 1 and not discover else "*")
     cfg = ros_section(cfg, args)
     speaks_ros = args.command == "controller" and args.ros is not None
     options = Options(live=True, policy=args.policy, artifact=args.artifact, scenario=args.scenario,
@@ -194,7 +196,8 @@ def run(args: argparse.Namespace) -> int:
     state_dir = Path(args.state_dir) if args.state_dir else None
     if discover:
         served: Discovery | dict[str, Processor] = Discovery(
-            lambda robot: pipeline.processor(args.command, robot), ANNOUNCERS, state_dir, args.retire_after)
+            lambda robot: pipeline.processor(args.command, robot), keys.ANNOUNCERS, state_dir,
+            args.retire_after, tuple(robots))
     else:
         served = {robot: pipeline.processor(args.command, robot, index=i) for i, robot in enumerate(robots)}
     state_files = {robot: state_dir / f"{args.command}-{robot}.json" for robot in robots} \

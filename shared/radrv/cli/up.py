@@ -2,10 +2,10 @@
 
 The process list is built in one place, ``service_commands``: one controller process for every
 robot's simulated world, one process of each pipeline service (or ``--replicas`` of them) serving
-every robot that appears (``--robots '*'``), a bridge per robot with ``--ros``. A service that runs
-once per session rather than per robot (the recorder, ``--record``) is passed to it as a session
-service. Children
-run in their own process group so the supervisor (``radrv.runtime.supervise``) decides the shutdown
+the session's robots from the start and any other that appears (``--robots r1,r2,*``), a bridge
+per robot with ``--ros``. A service that runs once per session rather than per robot (the
+recorder, ``--record``) is passed to it as a session service. Children run in their own process
+group so the supervisor (``radrv.runtime.supervise``) decides the shutdown
 order: services get SIGTERM (SIGKILL after a grace period), then the router closes.
 """
 
@@ -50,7 +50,8 @@ class Launch:
 
 
 STATEFUL = ("observer", "estimator", "adapter")  # restarted, they continue from their state files
-EVERY_ROBOT = ("*",)  # the robots of a pipeline service: every one that appears
+ANY_OTHER = "*"  # in a pipeline service's robots: and every other robot that appears
+STATUS_S = 5.0  # how often radrv up asks who serves each robot (logged when it changed)
 
 
 def robot_ids(n: int) -> list[str]:
@@ -63,7 +64,7 @@ def service_command(service: str, robots: Sequence[str] | None, launch: Launch,
     serves no robot in particular); docker-compose runs the same, minus the prefix."""
     cmd = [sys.executable, "-m", "radrv.cli", service, "--connect", launch.connect]
     if robots:
-        one = len(robots) == 1 and tuple(robots) != EVERY_ROBOT
+        one = len(robots) == 1
         cmd += ["--robot" if one else "--robots", ",".join(robots), "--speedup", repr(launch.speedup),
                 "--epoch-ns", str(launch.epoch_ns)]
         if service in STATEFUL and launch.state_dir is not None:
@@ -88,7 +89,7 @@ def label(service: str, robots: Sequence[str]) -> str:
     """A child's name: its service and the robots it serves: ``controller[r1]``,
     ``controller[r1,r2]``, ``controller[r1..r10]``, every robot ``verifier[all]``, a replica
     ``verifier#2[all]`` (log files are named after it)."""
-    if tuple(robots) == EVERY_ROBOT:
+    if ANY_OTHER in robots:
         return f"{service}[all]"
     return f"{service}[{','.join(robots) if len(robots) <= 2 else f'{robots[0]}..{robots[-1]}'}]"
 
@@ -100,7 +101,7 @@ def service_commands(robots: Sequence[str], launch: Launch,
     service for all the robots (a bridge speaks for one robot: one each)."""
     out = [(name, service_command(name, None, launch, extra)) for name, extra in session_services]
     for svc in launch.services():
-        groups = [[r] for r in robots] if svc == BRIDGE else [list(EVERY_ROBOT)] if svc in PIPELINE \
+        groups = [[r] for r in robots] if svc == BRIDGE else [[*robots, ANY_OTHER]] if svc in PIPELINE \
             else [list(robots)]
         for group in groups:
             if svc in PIPELINE and launch.replicas > 1:  # the replicas share the group's robots
@@ -132,25 +133,29 @@ def stop_session(supervisor: Supervisor) -> None:
     supervisor.stop()
 
 
-def wait_started(session: Any, labels: Sequence[str], timeout_s: float = 30.0,
-                 supervisor: Supervisor | None = None) -> bool:
-    """Block until every process of ``labels`` has subscribed to its inputs (holds its process
-    token: a service serving every robot holds no robot's token before a robot appears)."""
-    from collections import Counter
+def owners(session: Any, timeout_s: float = 2.0) -> dict[str, dict[str, list[str]]]:
+    """Who serves each robot now, per pipeline service: process (a replica's name, else ``-``) ->
+    robots, from the state every lane answers."""
+    import json
 
     from radrv.runtime import keys
-    from radrv.runtime.supervise import live_tokens
 
-    wanted = Counter(name.split("[")[0].split("#")[0] for name in labels)
-    deadline = time.monotonic() + timeout_s
-    while True:
-        short = {svc for svc, n in wanted.items()
-                 if len(live_tokens(session, keys.process(svc, "*"))) < n}
-        if not short:
-            return True
-        if time.monotonic() >= deadline or (supervisor is not None and supervisor.check()):
-            return False
-        time.sleep(0.1)
+    out: dict[str, dict[str, list[str]]] = {}
+    asked = {svc: session.get(keys.state("*", svc), timeout=timeout_s) for svc in PIPELINE}  # at once
+    for svc, replies in asked.items():
+        served: dict[str, list[str]] = {}
+        for reply in replies:
+            if reply.ok is not None:
+                state = json.loads(reply.ok.payload.to_bytes())
+                served.setdefault(state.get("replica") or "-", []).append(state["robot"])
+        out[svc] = {name: sorted(robots, key=_robot_order) for name, robots in sorted(served.items())}
+    return out
+
+
+def _robot_order(robot: str) -> tuple[int, str]:
+    """r2 before r10."""
+    digits = robot.lstrip("abcdefghijklmnopqrstuvwxyz_-")
+    return (int(digits), robot) if digits.isdigit() else (0, robot)
 
 
 def wait_alive(session: Any, robots: Sequence[str], timeout_s: float = 30.0,
@@ -165,8 +170,8 @@ def wait_alive(session: Any, robots: Sequence[str], timeout_s: float = 30.0,
 def start_session(supervisor: Supervisor, session: Any, robots: Sequence[str], launch: Launch,
                   session_services: Sequence[SessionService] = (), timeout_s: float = 30.0) -> None:
     """Start a session in the order that loses nothing: the session services (the recorder) until
-    each holds its ready token, then the pipeline services (and bridges) until each has subscribed
-    to its inputs, then the controllers, so that nobody misses what the world says first."""
+    each holds its ready token, then every robot's pipeline services (and bridges) until each holds
+    its liveliness token, then the controllers, so that nobody misses what the world says first."""
     from radrv.runtime import keys
     from radrv.services.recorder.service import ready_token
 
@@ -175,10 +180,11 @@ def start_session(supervisor: Supervisor, session: Any, robots: Sequence[str], l
         supervisor.start(name, commands[name])
     wait_for_tokens(session, keys.alive("*", "*"), {ready_token(name) for name, _ in session_services},
                     timeout_s, supervisor)
-    before_world = [name for s in launch.services() if s != WORLD for name in of_service(list(commands), s)]
-    for name in before_world:
+    before_world = [s for s in launch.services() if s != WORLD]
+    for name in (name for s in before_world for name in of_service(list(commands), s)):
         supervisor.start(name, commands[name])
-    wait_started(session, before_world, timeout_s, supervisor)
+    wait_for_tokens(session, keys.alive("*", "*"), {keys.alive(r, s) for r in robots for s in before_world},
+                    timeout_s, supervisor)
     for name in of_service(list(commands), WORLD):
         supervisor.start(name, commands[name])
 
@@ -274,11 +280,19 @@ def run(args: argparse.Namespace) -> int:
         if wait_alive(router.session, robots, supervisor=supervisor, services=launch.services()):
             log("info", "ready", robots=robots, router=listen, watch=keys.all_keys())
 
+    shown: dict[str, Any] = {"at": time.monotonic(), "owners": None}
+
     def healthy() -> bool:
         supervisor.restart_dead()  # with backoff; one that keeps dying is given up on, loudly
         if set(supervisor.children) <= supervisor.given_up:
             log("error", "all_children_exited")
             return False
+        if time.monotonic() - shown["at"] >= STATUS_S:  # the status line: who serves which robot
+            shown["at"] = time.monotonic()
+            now = owners(router.session)
+            if now != shown["owners"]:
+                shown["owners"] = now
+                log("info", "owners", **now)
         return True
 
     def stop() -> None:

@@ -128,12 +128,15 @@ class SessionWriter:
 
 def _message_type(key: str) -> type | None:
     """The Struct of a radrv key; None for keys outside the wire contract (recorded schemaless)."""
+    parts = key.split("/")
+    if parts[:2] == [keys.ROOT, keys.FLEET] and len(parts) == 5:  # a replica's token
+        return Liveliness
     try:
         _, topic = keys.parse(key)
     except ValueError:
         return None
     stage_types = {LIVELINESS_STAGE: Liveliness, STATE_STAGE: ServiceState, keys.HEARTBEAT: Heartbeat,
-                   keys.DEPENDENCY: DependencyChange}
+                   keys.DEPENDENCY: DependencyChange, keys.HANDOFF: ServiceState}
     return stage_types.get(topic[0]) or TOPIC_TYPES.get(topic)
 
 

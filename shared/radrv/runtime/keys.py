@@ -43,6 +43,9 @@ HEARTBEAT = "heartbeat"  # the stage chunk of heartbeats
 DEPENDENCY = "dependency"  # the stage chunk of what a watching service heard of those it watches
 HANDOFF = "handoff"  # the stage chunk of a robot's state, as its owning replica hands it on
 FLEET = "_fleet"  # the robot chunk of keys about a service's replicas, not about one robot
+# A robot is there while one of these holds its token: its controller, or a ROS 2 robot's bridge
+# (a service serving every robot, ``--robots '*'``, discovers robots by them)
+ANNOUNCERS = ("controller", "bridge")
 
 
 def check_robot_id(robot: str) -> str:
@@ -95,13 +98,6 @@ def handoff(robot: str, service: str) -> str:
 def replica(service: str, name: str) -> str:
     """Liveliness token of one replica of a service (``name`` may be ``*``)."""
     return f"{ROOT}/{FLEET}/replica/{service}/{name}"
-
-
-def process(service: str, zid: str) -> str:
-    """Liveliness token of one process of a service, once it has subscribed to its inputs (``zid``,
-    its Zenoh session id, may be ``*``): a discovering service has no robot's token before a robot
-    appears, and ``radrv up`` waits for this one instead."""
-    return f"{ROOT}/{FLEET}/process/{service}/{zid}"
 
 
 def all_keys(robot: str = "*") -> str:

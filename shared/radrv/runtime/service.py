@@ -262,18 +262,21 @@ class Lane:
 
 @dataclass(frozen=True)
 class Discovery:
-    """Serve every robot that appears (``--robots '*'``), not a list given at start.
+    """Serve every robot that appears (``--robots '*'``), and the ``given`` ones from the start.
 
     A robot appears when one of its ``announcers``' liveliness tokens does (its controller, or the
     bridge of a ROS 2 robot), or when data for it arrives; ``build`` makes its processor then (its
-    state from ``state_dir``, if it has one there). It is retired (state saved, processor closed)
-    once no announcer of it is alive and it sent nothing for ``retire_after_s``. Without replicas,
-    each input is one subscription for every robot (``rad/*/...``), dispatched by robot id."""
+    state from ``state_dir``, if it has one there). A robot that appeared is retired (state saved,
+    processor closed) once no announcer of it is alive and it sent nothing for ``retire_after_s``;
+    a given one is served all along (its token is there before its robot starts: ``radrv up``
+    starts the robots once every service holds theirs). Without replicas, each input is one
+    subscription for every robot (``rad/*/...``), dispatched by robot id."""
 
     build: Callable[[str], Processor]
     announcers: tuple[str, ...]
     state_dir: Path | None = None
     retire_after_s: float = RETIRE_AFTER_S
+    given: tuple[str, ...] = ()
 
 
 class ServiceRunner:
@@ -401,7 +404,10 @@ class ServiceRunner:
             self._refuse_doubles()
         if self.discovery is not None:
             self._discover()
-        self._declared.append(self._session.liveliness().declare_token(keys.process(name, self._zid)))
+            for robot in self.discovery.given:
+                if self._adopt(robot) is None:
+                    self.stop()
+                    raise RadrvError(f"the {name} cannot serve robot {robot}: see the log")
         self._helper = threading.Thread(target=self._run_jobs, name=f"{name}-offload", daemon=True)
         self._helper.start()
         self._worker = threading.Thread(target=self._work, name=f"{name}-worker", daemon=True)
@@ -494,9 +500,9 @@ class ServiceRunner:
     def _retire_silent(self) -> None:
         """Retire the discovered robots that are gone: no announcer alive, nothing heard lately."""
         assert self.discovery is not None
-        now, bound = time.monotonic_ns(), self.discovery.retire_after_s * 1e9
+        now, bound, given = time.monotonic_ns(), self.discovery.retire_after_s * 1e9, self.discovery.given
         for robot, lane in list(self.lanes.items()):
-            if not self._present.get(robot) and now - lane.heard_ns > bound:
+            if robot not in given and not self._present.get(robot) and now - lane.heard_ns > bound:
                 self._retire(lane)
 
     def _retire(self, lane: Lane) -> None:
@@ -1122,7 +1128,7 @@ class ServiceRunner:
 
         try:
             body = msgspec.json.encode(self.state(lane.robot))
-            query.reply(query.key_expr, body, encoding=zenoh.Encoding(ENCODING))
+            query.reply(keys.state(lane.robot, self.name), body, encoding=zenoh.Encoding(ENCODING))
         except Exception as err:
             lane.counters.errors += 1
             lane.log("error", "query_failed", error=f"{type(err).__name__}: {err}")
