@@ -184,15 +184,17 @@ def test_ros2_bag_replays_into_radrv_messages(tmp_path: Path, endpoint: str, cli
     assert [u.text for u in said] == ["ouch that hurts", "done"]
 
 
-def test_record_one_robot_with_its_metadata(tmp_path: Path, endpoint: str, client: Any) -> None:
-    out = tmp_path / "r2.mcap"
-    rec = subprocess.Popen([*RADRV, "record", "-o", str(out), "--robot", "r2", "--connect", endpoint],
+@pytest.mark.parametrize("flag, chosen", [("--robot", ["r2"]), ("--robots", ["r2", "r3"])])
+def test_record_chosen_robots_with_their_metadata(tmp_path: Path, endpoint: str, client: Any, flag: str,
+                                                 chosen: list[str]) -> None:
+    out = tmp_path / "chosen.mcap"
+    rec = subprocess.Popen([*RADRV, "record", "-o", str(out), flag, ",".join(chosen), "--connect", endpoint],
                            stderr=subprocess.PIPE)
-    robots = ["r1", "r2"]
+    robots = ["r1", "r2", "r3"]
     pubs = _publishers(client, robots)
     try:
         deadline = time.monotonic() + 20
-        while not pubs[1].matching_status.matching:
+        while not all(pubs[robots.index(r)].matching_status.matching for r in chosen):
             assert time.monotonic() < deadline, "the recorder never subscribed"
             time.sleep(0.05)
         _publish_at(pubs, robots, 200.0, 100)
@@ -205,6 +207,7 @@ def test_record_one_robot_with_its_metadata(tmp_path: Path, endpoint: str, clien
         counts = {ch.topic: r.summary.statistics.channel_message_counts.get(cid, 0)
                   for cid, ch in r.summary.channels.items()}
         meta = r.metadata()
-    assert counts == {"rad/r2/sensor/wrench": 100}
-    assert meta["session"]["robot"] == "r2" and meta["session"]["keys"] == "rad/r2/**"
+    assert counts == {f"rad/{robot}/sensor/wrench": 100 for robot in chosen}
+    assert meta["session"]["robot"] == ",".join(chosen)
+    assert meta["session"]["keys"] == " ".join(f"rad/{robot}/**" for robot in chosen)
     assert {"config", "model", "artifact"} <= set(meta)

@@ -13,8 +13,12 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     parser.add_argument("-o", "--output", metavar="FILE.mcap",
                         help="output file (default: radrv-<UTC date-time>.mcap in the current directory)")
     parser.add_argument("--keys", nargs="+", metavar="KEYEXPR",
-                        help="Zenoh key expressions to record (default rad/**, or rad/ID/** with --robot)")
-    parser.add_argument("--robot", metavar="ID", help="record only this robot (and name it in the metadata)")
+                        help="Zenoh key expressions to record (default rad/**, or rad/ID/** per robot of "
+                        "--robot or --robots)")
+    robots = parser.add_mutually_exclusive_group()
+    robots.add_argument("--robot", metavar="ID", help="record only this robot (and name it in the metadata)")
+    robots.add_argument("--robots", metavar="ID,ID,...",
+                        help="record only these robots ('*', the default: every robot and the fleet's keys)")
     parser.add_argument("--config", metavar="FILE",
                         help="the TOML configuration the session runs with (stored in the metadata)")
     parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
@@ -44,14 +48,15 @@ def run(args: argparse.Namespace) -> int:
     from radrv.services.recorder.service import RecorderService
 
     cfg = load_config(args.config)
-    if args.robot is not None:
-        try:
-            keys.check_robot_id(args.robot)
-        except ValueError as err:
-            raise RadrvError(str(err)) from err
-    key_exprs = args.keys or [keys.all_keys(args.robot) if args.robot else f"{keys.ROOT}/**"]
+    robots = [args.robot] if args.robot else [] if args.robots in (None, "*") else args.robots.split(",")
+    try:
+        for robot in robots:
+            keys.check_robot_id(robot)
+    except ValueError as err:
+        raise RadrvError(str(err)) from err
+    key_exprs = args.keys or [keys.all_keys(r) for r in robots] or [f"{keys.ROOT}/**"]
     output = args.output or time.strftime("radrv-%Y%m%d-%H%M%S.mcap", time.gmtime())
-    meta = session_metadata(cfg, args.config, args.robot, key_exprs)
+    meta = session_metadata(cfg, args.config, ",".join(robots) or None, key_exprs)
     foreign_keys: tuple[str, ...] = ()
     foreign = None
     if args.ros is not None:
@@ -67,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
                               foreign=foreign,
                               connect=args.connect or cfg.zenoh.connect,
                               listen=args.listen or cfg.zenoh.listen,
-                              log=Log("recorder", args.robot or "*"),
+                              log=Log("recorder", ",".join(robots) or "*"),
                               identity=read_identity(args.credentials))
     try:
         return service.run_until_signal()
