@@ -243,6 +243,7 @@ class Lane:
     active: bool = False  # served by this process (a replica serves the robots it owns)
     waiting_since: float | None = None  # owned, waiting for the previous owner to release it
     heard_ns: int = 0  # monotonic time of its last input (a discovered robot retires once silent)
+    keys: dict[Topic, str] = field(default_factory=dict)  # its output topics' keys, made once
 
     def restore(self) -> None:
         """Continue from the state file, if there is one."""
@@ -1078,7 +1079,8 @@ class ServiceRunner:
         if (outputs or raw) and lane.state_file is not None:
             self._save(lane)  # before the outputs leave: a restart never repeats what was published
         for topic, msg in outputs:
-            self._send(lane, keys.key(lane.robot, topic), msg)
+            key_expr = lane.keys.get(topic) or lane.keys.setdefault(topic, keys.key(lane.robot, topic))
+            self._send(lane, key_expr, msg)
             lane.counters.published["/".join(topic)] += 1
         for sample in raw:
             lane.last_out[sample.key] = sample.payload
