@@ -26,6 +26,7 @@ from typing import Any
 from radrv.runtime import keys
 from radrv.runtime.router import Router, free_tcp_endpoint
 from radrv.runtime.service import zenoh_config
+from radrv.runtime.supervise import live_tokens
 from radrv.services.pipeline import SERVICES
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -42,23 +43,36 @@ time.sleep(60)
 
 def time_to_token(session: Any, cmd: list[str], token: str, env: dict[str, str]) -> float:
     """Seconds from starting ``cmd`` until ``token`` is alive (the process is then stopped)."""
+    import zenoh
+
+    while live_tokens(session, token, timeout_s=0.5):  # the previous run's gone first
+        time.sleep(0.1)
     seen = []
-    sub = session.liveliness().declare_subscriber(token, lambda sample: seen.append(time.monotonic()))
+
+    def on_token(sample: Any) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            seen.append(time.monotonic())
+
+    sub = session.liveliness().declare_subscriber(token, on_token)
     started = time.monotonic()
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         while not seen and time.monotonic() - started < 60:
             if proc.poll() is not None:
-                raise SystemExit(f"bench: {' '.join(cmd)} exited with {proc.returncode}")
+                raise SystemExit(f"bench: {' '.join(cmd)} exited with {proc.returncode}: "
+                                 f"{proc.stderr.read().decode()[-2000:] if proc.stderr else ''}")
             time.sleep(0.002)
         if not seen:
             raise SystemExit(f"bench: no {token} after 60 s")
         return seen[0] - started
     finally:
         proc.terminate()
-        proc.wait(10)
+        try:
+            proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            raise SystemExit(f"bench: {' '.join(cmd)} did not stop within 10 s of SIGTERM") from None
         sub.undeclare()
-        time.sleep(0.3)  # the token gone before the next start
 
 
 def help_time(cmd: list[str], env: dict[str, str]) -> float:
