@@ -74,6 +74,8 @@ def _serve(logic: Any, conn: Connection, parent_end: Connection) -> None:
     parent_end.close()  # else the child keeps its own pipe open and never sees the parent go
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent decides
     os.nice(CHILD_NICENESS)
+    if hasattr(os, "SCHED_IDLE"):  # Linux: runs only on a core nothing else wants
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
     while True:
         try:
             payload, point = conn.recv()

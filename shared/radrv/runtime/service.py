@@ -64,6 +64,7 @@ LOG_FIRST, LOG_EVERY = 20, 1000  # rejections logged per key: the first ones, th
 # long). 10 s of a 1 kHz sensor: normal traffic never comes near it.
 MAX_QUEUED = 10_000
 _QUEUE_POLL_S = 0.2  # worker wake-up when idle: bounds the delay of a stop request
+SWITCH_INTERVAL_S = 0.0005
 _BATCH = 32  # inputs the worker takes in a row before it looks at its heartbeat and tick times
 # A state query waits for offloaded work in flight (so the snapshot is a point a replay can start
 # from), but no longer than this: then it is answered with the work counted as in flight.
@@ -392,6 +393,10 @@ class ServiceRunner:
         # lives as long as the service: out of the collector's sight, a full collection walks only
         # what the running service allocates (measured 13 ms -> 0 ms in the verifier)
         gc.freeze()
+        # The worker and the subscriptions' threads share the GIL: a thread waiting for it asks the
+        # holder to let go after this long (Python's default, 5 ms, adds up to that to a sample's
+        # wait whenever the worker is busy)
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
         name = self.name
         procs = [lane.processor for lane in self.lanes.values()]
         for proc in procs + ([self._template] if self._template else []):
