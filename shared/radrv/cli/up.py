@@ -191,7 +191,8 @@ def start_session(supervisor: Supervisor, session: Any, robots: Sequence[str], l
 
 def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     parser.add_argument("--robots", type=int, default=1,
-                        help="number of robots, each with its own services (default 1)")
+                        help="number of simulated robots, r1..rN, all served by one process of each "
+                        "service (default 1)")
     parser.add_argument("--scenario", default=None,
                         help="simulation scenario (default: [simulation] scenario)")
     parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
