@@ -39,9 +39,8 @@ VIEWER = "viewer"
 EVERYTHING = f"{keys.ROOT}/**"  # as the recorder subscribes (rad/*/** would not include it)
 BRIDGE = "bridge"
 USERS = (*LOGIC, BRIDGE, RECORDER, VIEWER)
-FLEET = tuple(name for name in LOGIC if name != "controller")  # replicas, discovering robots
+FLEET_SERVICES = tuple(name for name in LOGIC if name != "controller")  # replicas, discovering robots
 ROUTER_LISTEN = ("tls/0.0.0.0:7447",)  # the compose router's
-
 
 
 def _rule(rule_id: str, flow: str, messages: list[str], key_exprs: list[str]) -> dict[str, Any]:
@@ -104,7 +103,7 @@ def service_rules(part: Part) -> list[dict[str, Any]]:
     beats = [keys.heartbeat("*", w) for w in part.watches]
     tokens = [keys.alive("*", w) for w in part.watches]
     inputs = list(part.subscribes)
-    fleet = _fleet_rules(name) if name in FLEET else []
+    fleet = _fleet_rules(name) if name in FLEET_SERVICES else []
     foreign = [k for k in part.puts if not k.startswith(f"{keys.ROOT}/")]
     # a ROS subscriber may declare any type hash (the bridge does): learn of those too
     learn = [EVERYTHING, *foreign, *(k.rsplit("/", 1)[0] + "/*" for k in foreign)]

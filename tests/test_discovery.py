@@ -102,8 +102,10 @@ def test_an_estimator_for_every_robot_adopts_and_retires_them(tmp_path: Path) ->
     refused = [e for e in events if e["event"] == "robot_refused"]
     assert len(refused) == 1 and "bad.id" in refused[0]["robot"]
     counters = runner.counters
-    # every robot's samples are counted, the retired robots' too
+    # every robot's samples are counted, the retired robots' too, and the refused one as rejected
     assert sum(counters.handled.values()) == 10 and counters.errors == 0
+    assert counters.rejected == {"observer/transition": 1}
+    assert counters.received["rad/bad.id/observer/transition"] == 1
 
 
 def test_only_the_pipeline_services_discover_robots() -> None:

@@ -183,7 +183,7 @@ def run(args: argparse.Namespace) -> int:
         raise RadrvError(f"--robots names a robot twice: {args.robots}")
     if args.rate is not None and args.rate <= 0:
         raise RadrvError("--rate must be positive")
-    if args.retire_after is not None and not args.retire_after > 0:
+    if not args.retire_after > 0:
         raise RadrvError("--retire-after must be positive")
     if args.state and (len(robots) != 1 or discover):
         raise RadrvError("--state keeps one robot's state: with --robots, give --state-dir")

@@ -5,8 +5,8 @@ robot's simulated world, one process of each pipeline service (or ``--replicas``
 the session's robots from the start and any other that appears (``--robots r1,r2,*``), a bridge
 per robot with ``--ros``. A service that runs once per session rather than per robot (the
 recorder, ``--record``) is passed to it as a session service. Children run in their own process
-group so the supervisor (``radrv.runtime.supervise``) decides the shutdown
-order: services get SIGTERM (SIGKILL after a grace period), then the router closes.
+group so the supervisor (``radrv.runtime.supervise``) decides the shutdown order: services get
+SIGTERM (SIGKILL after a grace period), then the router closes.
 """
 
 from __future__ import annotations
@@ -176,17 +176,18 @@ def start_session(supervisor: Supervisor, session: Any, robots: Sequence[str], l
     from radrv.services.recorder.service import ready_token
 
     commands = dict(service_commands(robots, launch, session_services))
-    for name, _ in session_services:
-        supervisor.start(name, commands[name])
-    wait_for_tokens(session, keys.alive("*", "*"), {ready_token(name) for name, _ in session_services},
-                    timeout_s, supervisor)
     before_world = [s for s in launch.services() if s != WORLD]
-    for name in (name for s in before_world for name in of_service(list(commands), s)):
-        supervisor.start(name, commands[name])
-    wait_for_tokens(session, keys.alive("*", "*"), {keys.alive(r, s) for r in robots for s in before_world},
-                    timeout_s, supervisor)
-    for name in of_service(list(commands), WORLD):
-        supervisor.start(name, commands[name])
+    stages = [
+        ([name for name, _ in session_services], {ready_token(name) for name, _ in session_services}),
+        ([name for s in before_world for name in of_service(list(commands), s)],
+         {keys.alive(r, s) for r in robots for s in before_world}),
+        (of_service(list(commands), WORLD), set()),
+    ]
+    for labels, tokens in stages:
+        for name in labels:
+            supervisor.start(name, commands[name])
+        if tokens:
+            wait_for_tokens(session, keys.alive("*", "*"), tokens, timeout_s, supervisor)
 
 
 def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:

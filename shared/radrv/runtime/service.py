@@ -365,7 +365,7 @@ class ServiceRunner:
         self._routes: dict[str, tuple[str, Topic, str, Any]] = {}  # key -> robot, topic, label, decoder
         self._present: dict[str, set[str]] = {}  # discovered robots: their announcers alive
         self._refused: set[str] = set()  # discovered robots not served (a bad id or state file)
-        self._retired = Counters()  # what the retired robots' lanes counted
+        self._laneless = Counters()  # counted with no lane: retired robots', samples of robots not served
         # one subscription per input for every robot, dispatched by robot id (else one per robot)
         self._wildcard = self.discovery is not None and replica is None
 
@@ -374,7 +374,7 @@ class ServiceRunner:
         """Every lane's counters added up (a copy: each lane counts its own)."""
         total = Counters()
         with self._received_lock:
-            for c in (self._retired, *(lane.counters for lane in self.lanes.values())):
+            for c in (self._laneless, *(lane.counters for lane in self.lanes.values())):
                 _add(total, c)
         return total
 
@@ -399,7 +399,8 @@ class ServiceRunner:
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         name = self.name
         procs = [lane.processor for lane in self.lanes.values()]
-        for proc in procs + ([self._template] if self._template else []):
+        procs += [self._template] if self._template else []
+        for proc in procs:
             for topic in proc.inputs:
                 if topic not in TOPIC_TYPES:
                     raise ValueError(f"{name}: input {topic} is not a topic of the wire contract")
@@ -418,8 +419,7 @@ class ServiceRunner:
         self._helper.start()
         self._worker = threading.Thread(target=self._work, name=f"{name}-worker", daemon=True)
         self._worker.start()
-        inputs = sorted({"/".join(t) for proc in procs + ([self._template] if self._template else [])
-                         for t in proc.inputs})
+        inputs = sorted({"/".join(t) for proc in procs for t in proc.inputs})
         self.log("info", "started", mode=self.mode, connect=self.connect, listen=self.listen,
                  robots="*" if self.discovery else sorted(self.lanes), replica=self.replica, inputs=inputs,
                  tick_period_s=self.tick_period_s)
@@ -489,8 +489,11 @@ class ServiceRunner:
             lane = Lane(self.discovery.build(robot), robot, self.log.of(robot), state_file)
             lane.restore()
         except (RadrvError, ValueError) as err:
-            self._refused.add(robot)
-            self.log("error", "robot_refused", robot=excerpt(robot), error=excerpt(str(err)))
+            if len(self._refused) < MAX_ROBOTS:  # made-up ids cost bounded memory (and log lines)
+                self._refused.add(robot)
+            if _sparse(len(self._refused)):
+                self.log("error", "robot_refused", robot=excerpt(robot), error=excerpt(str(err)),
+                         count=len(self._refused))
             return None
         lane.heard_ns = time.monotonic_ns()
         self.lanes[robot] = lane
@@ -521,7 +524,7 @@ class ServiceRunner:
             self._release(lane, log=False)
         self._close(lane)
         with self._received_lock:
-            _add(self._retired, lane.counters)
+            _add(self._laneless, lane.counters)
             del self.lanes[lane.robot]
         self._present.pop(lane.robot, None)
         lane.log("info", "robot_retired", silent_s=round((time.monotonic_ns() - lane.heard_ns) / 1e9, 1))
@@ -736,7 +739,7 @@ class ServiceRunner:
                 if to is not None:
                     to.counters.received[key_expr] += 1
                 if self._waiting[key_expr] >= MAX_QUEUED:
-                    (to.counters if to is not None else self._retired).dropped[key_expr] += 1
+                    (to.counters if to is not None else self._laneless).dropped[key_expr] += 1
                     return
                 self._waiting[key_expr] += 1
             self._queue.put((kind, to, key_expr, sample.payload.to_bytes(), time.monotonic_ns(),
@@ -836,7 +839,10 @@ class ServiceRunner:
         if lane is None:  # a sample of a robot without a lane when it arrived
             robot = item[2].split("/", 2)[1]
             lane = self.lanes.get(robot) or self._adopt(robot)
-            if lane is None:
+            if lane is None:  # refused (a bad id, a bad state file, too many robots): counted
+                with self._received_lock:
+                    self._laneless.received[item[2]] += 1
+                    self._laneless.rejected["/".join(item[2].split("/")[2:])] += 1
                 return
             with self._received_lock:
                 lane.counters.received[item[2]] += 1
