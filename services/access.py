@@ -158,7 +158,7 @@ def recorder_rules(ros: Sequence[str] = ()) -> list[dict[str, Any]]:
         *robot,
         _rule("recorder-ask", "ingress", ["query"], [keys.state("*", "*")]),
         _rule("recorder-learn", "egress", ["declare_queryable"], [keys.state("*", "*")]),
-        _rule("recorder-token", "ingress", ["liveliness_token"], [keys.alive("_session", "*")]),
+        _rule("recorder-token", "ingress", ["liveliness_token"], [keys.alive(keys.SESSION, "*")]),
     ]
 
 

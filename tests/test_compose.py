@@ -31,7 +31,6 @@ from radrv.runtime.service import Log, decode_sample, open_session  # noqa: E402
 from radrv.runtime.supervise import Supervisor, wait_for_tokens  # noqa: E402
 from radrv.services.access import issue_credentials  # noqa: E402
 from radrv.services.pipeline import PIPELINE  # noqa: E402
-from radrv.services.recorder.service import ready_token  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = ROOT / "docker-compose.yml"
@@ -199,7 +198,7 @@ def test_compose_commands_run_a_session_locally(tmp_path: Path, monkeypatch: pyt
             # the recorder first, as `radrv up --record` does: in compose it joins whenever it is up,
             # and here it must hear the first verdicts
             supervisor.start("recorder", command("recorder"))
-            missing = wait_for_tokens(session, ready_token(), [ready_token()], 40, supervisor)
+            missing = wait_for_tokens(session, keys.ready("record"), [keys.ready("record")], 40, supervisor)
             assert not missing, logs.getvalue()
             for name in list(services):
                 supervisor.start(name, command(name))

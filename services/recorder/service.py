@@ -29,17 +29,10 @@ from radrv.runtime.identity import Identity
 from radrv.runtime.service import Log, open_session, session_mode
 from radrv.runtime.supervise import serve_until_signal
 
-SESSION_SCOPE = "_session"  # the robot chunk of once-per-session services' liveliness tokens
 # Before asking the services that ran first for their state: samples routed before our subscriptions
 # reached the router are handled by then, so a snapshot holds nothing the file does not.
 JOIN_SETTLE_S = 0.3
 STATE_TIMEOUT_S = 2.0
-
-
-def ready_token(service: str = "record") -> str:
-    """Held by a session service (named by its subcommand) once it is ready, e.g. the recorder once its
-    subscriptions are declared: ``radrv up`` starts the robots after it appears."""
-    return keys.alive(SESSION_SCOPE, service)
 
 
 class RecorderService:
@@ -115,7 +108,7 @@ class RecorderService:
                     self._asks.put((str(reply.ok.key_expr), time.monotonic() + JOIN_SETTLE_S))
         self._asker = threading.Thread(target=self._ask_states, name="recorder-states", daemon=True)
         self._asker.start()
-        self._declared.append(self._session.liveliness().declare_token(ready_token()))
+        self._declared.append(self._session.liveliness().declare_token(keys.ready("record")))
         self.log("info", "started", output=self.output, keys=self.key_exprs, ros=self.foreign_keys,
                  mode=self.mode, connect=self.connect, listen=self.listen)
 
@@ -147,7 +140,7 @@ class RecorderService:
                 robot, (_, service) = keys.parse(token)
             except ValueError:
                 continue
-            if robot == SESSION_SCOPE:
+            if robot == keys.SESSION:
                 continue
             state_key = keys.state(robot, service)
             if not any(zenoh.KeyExpr(k).includes(zenoh.KeyExpr(state_key)) for k in self.key_exprs):

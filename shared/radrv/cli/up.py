@@ -173,12 +173,11 @@ def start_session(supervisor: Supervisor, session: Any, robots: Sequence[str], l
     each holds its ready token, then every robot's pipeline services (and bridges) until each holds
     its liveliness token, then the controllers, so that nobody misses what the world says first."""
     from radrv.runtime import keys
-    from radrv.services.recorder.service import ready_token
 
     commands = dict(service_commands(robots, launch, session_services))
     before_world = [s for s in launch.services() if s != WORLD]
     stages = [
-        ([name for name, _ in session_services], {ready_token(name) for name, _ in session_services}),
+        ([name for name, _ in session_services], {keys.ready(name) for name, _ in session_services}),
         ([name for s in before_world for name in of_service(list(commands), s)],
          {keys.alive(r, s) for r in robots for s in before_world}),
         (of_service(list(commands), WORLD), set()),

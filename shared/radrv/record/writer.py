@@ -111,7 +111,7 @@ class SessionWriter:
             self._channels[key] = channel
             self._sequence[channel] = 0
             return channel
-        cls = _message_type(key)
+        cls = message_type(key)
         schema_id = 0
         if cls is not None:
             schema_id = self._schemas.get(cls, 0)
@@ -126,8 +126,9 @@ class SessionWriter:
         return channel
 
 
-def _message_type(key: str) -> type | None:
-    """The Struct of a radrv key; None for keys outside the wire contract (recorded schemaless)."""
+def message_type(key: str) -> type | None:
+    """The Struct of a radrv key; None for keys outside the wire contract (recorded schemaless).
+    The one mapping from keys to schemas: the recorder's channels and the live Foxglove view's."""
     parts = key.split("/")
     if parts[:2] == [keys.ROOT, keys.FLEET] and len(parts) == 5:  # a replica's token
         return Liveliness

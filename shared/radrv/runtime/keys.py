@@ -43,6 +43,7 @@ HEARTBEAT = "heartbeat"  # the stage chunk of heartbeats
 DEPENDENCY = "dependency"  # the stage chunk of what a watching service heard of those it watches
 HANDOFF = "handoff"  # the stage chunk of a robot's state, as its owning replica hands it on
 FLEET = "_fleet"  # the robot chunk of keys about a service's replicas, not about one robot
+SESSION = "_session"  # the robot chunk of once-per-session services' liveliness tokens
 # A robot is there while one of these holds its token: its controller, or a ROS 2 robot's bridge
 # (a service serving every robot, ``--robots '*'``, discovers robots by them)
 ANNOUNCERS = ("controller", "bridge")
@@ -65,6 +66,13 @@ def key(robot: str, topic: tuple[str, str]) -> str:
 def alive(robot: str, service: str) -> str:
     """Liveliness token of a running service."""
     return f"{ROOT}/{robot}/{ALIVE}/{service}"
+
+
+def ready(service: str) -> str:
+    """Held by a session service (named by its subcommand: ``record``, ``foxglove``) once it is
+    ready, e.g. the recorder once its subscriptions are declared: ``radrv up`` starts the robots
+    after it appears."""
+    return alive(SESSION, service)
 
 
 def parse_token(key_expr: str) -> tuple[str, str]:
