@@ -5,9 +5,10 @@ Each service authenticates as its own user (a client certificate and a password 
 outputs (``keys.PUBLISHER``), its heartbeat and what it heard of the services it watches; receive
 its inputs and the heartbeats and liveliness of those it watches; declare its own liveliness token
 and state queryable. The recorder may receive everything and ask every service's state; a viewer
-(``radrv demo``'s, a dashboard) may only receive. Everything else is denied (a rogue command on
-``adapter/command`` from the observer's credentials never reaches the controller). The rules are
-made from the processors' declared inputs and watches, so they cannot drift from the code.
+(``radrv demo``'s, a dashboard) may only receive, and so may the live Foxglove view, which holds its
+ready token besides. Everything else is denied (a rogue command on ``adapter/command`` from the
+observer's credentials never reaches the controller). The rules are made from the processors'
+declared inputs and watches, so they cannot drift from the code.
 """
 
 from __future__ import annotations
@@ -36,9 +37,10 @@ LOGIC: dict[str, type[Processor]] = {"observer": ObserverLogic, "estimator": Est
                                      "controller": SimulatedController}
 RECORDER = "recorder"
 VIEWER = "viewer"
-EVERYTHING = f"{keys.ROOT}/**"  # as the recorder subscribes (rad/*/** would not include it)
+FOXGLOVE = "foxglove"  # the live view (radrv foxglove): a viewer with a ready token
+EVERYTHING = keys.everything()  # as the recorder subscribes (rad/*/** would not include it)
 BRIDGE = "bridge"
-USERS = (*LOGIC, BRIDGE, RECORDER, VIEWER)
+USERS = (*LOGIC, BRIDGE, RECORDER, VIEWER, FOXGLOVE)
 FLEET_SERVICES = tuple(name for name in LOGIC if name != "controller")  # replicas, discovering robots
 ROUTER_LISTEN = ("tls/0.0.0.0:7447",)  # the compose router's
 
@@ -148,6 +150,12 @@ def viewer_rules(name: str = VIEWER) -> list[dict[str, Any]]:
     ]
 
 
+def foxglove_rules() -> list[dict[str, Any]]:
+    """The live view receives everything and sends nothing but its ready token."""
+    return [*viewer_rules(FOXGLOVE),
+            _rule(f"{FOXGLOVE}-token", "ingress", ["liveliness_token"], [keys.ready(FOXGLOVE)])]
+
+
 def recorder_rules(ros: Sequence[str] = ()) -> list[dict[str, Any]]:
     """The recorder views everything (and the robot's ``ros`` keys), asks every service's state,
     holds its ready token."""
@@ -176,6 +184,8 @@ def access_control(ros: RosCodec | None = None) -> dict[str, Any]:
             mine = recorder_rules(() if ros is None else ros.recorded()[0])
         elif user == VIEWER:
             mine = viewer_rules()
+        elif user == FOXGLOVE:
+            mine = foxglove_rules()
         else:
             mine = service_rules(parts[user]) if user in parts else []
         rules += mine

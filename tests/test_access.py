@@ -23,6 +23,7 @@ from radrv.runtime.router import free_tcp_endpoint  # noqa: E402
 from radrv.runtime.service import open_session, zenoh_config  # noqa: E402
 from radrv.services.access import (  # noqa: E402
     EVERYTHING,
+    FOXGLOVE,
     RECORDER,
     USERS,
     VIEWER,
@@ -39,7 +40,7 @@ def test_only_a_topics_publisher_may_put_it() -> None:
     (and its own heartbeat and dependency keys)."""
     for topic, publisher in keys.PUBLISHER.items():
         for user in USERS:
-            if user in (RECORDER, VIEWER, "bridge"):  # they put nothing of the key table
+            if user in (RECORDER, VIEWER, FOXGLOVE, "bridge"):  # they put nothing of the key table
                 continue
             [put] = [r for r in service_rules(part_of(user)) if r["id"] == f"{user}-put"]
             assert (keys.key("*", topic) in put["key_exprs"]) == (user == publisher), (topic, user)
@@ -144,6 +145,45 @@ def test_another_services_credentials_cannot_command_the_robot_nor_pose_as_the_a
     with lock:
         assert got == [b"from the adapter"]
         assert seen == [f"SampleKind.PUT:{keys.alive('r1', 'adapter')}"]  # the real adapter's, once
+    token.undeclare()
+    for fake in fakes:
+        fake.undeclare()
+
+
+def test_the_live_view_receives_everything_and_says_nothing_but_that_it_is_ready(secured: Secured) -> None:
+    """The Foxglove view's identity hears every message and token, holds its ready token (a viewer
+    sees it), and can neither command the robot nor pose as a service."""
+    heard: list[str] = []
+    lock = threading.Lock()
+
+    def on(what: str) -> Any:
+        def record(sample: Any) -> None:
+            with lock:
+                heard.append(f"{what}:{sample.key_expr}")
+        return record
+
+    view = secured.session(secured.identity(FOXGLOVE))
+    view.declare_subscriber(EVERYTHING, on("view"))
+    view.liveliness().declare_subscriber(EVERYTHING, on("view-token"))
+    controller = secured.session(secured.identity("controller"))
+    controller.declare_subscriber(keys.key("r1", keys.COMMAND), on("controller"))
+    watcher = secured.session(secured.identity(VIEWER))
+    watcher.liveliness().declare_subscriber(EVERYTHING, on("watcher-token"))
+    adapter = secured.session(secured.identity("adapter"))
+    rogue = secured.session(secured.identity(FOXGLOVE))  # another (a session hears its own puts)
+    time.sleep(0.5)
+    rogue.put(keys.key("r1", keys.COMMAND), b"rogue")  # refused by the router
+    fakes = [rogue.liveliness().declare_token(keys.alive("r1", "adapter")),  # likewise
+             rogue.liveliness().declare_token(keys.ready(FOXGLOVE))]
+    time.sleep(0.5)
+    adapter.put(keys.key("r1", keys.COMMAND), b"from the adapter")
+    token = adapter.liveliness().declare_token(keys.alive("r1", "adapter"))
+    time.sleep(1.0)
+    command, alive, ready = keys.key("r1", keys.COMMAND), keys.alive("r1", "adapter"), keys.ready(FOXGLOVE)
+    with lock:
+        assert sorted(heard) == sorted([f"view:{command}", f"controller:{command}", f"view-token:{alive}",
+                                        f"view-token:{ready}", f"watcher-token:{alive}",
+                                        f"watcher-token:{ready}"]), heard
     token.undeclare()
     for fake in fakes:
         fake.undeclare()

@@ -26,9 +26,11 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("radrv.services.pipeline", "radrv.services.sessions", "radrv.services.calibration"),
     ("radrv.cli",),
 )
-# Off the processors' path: the recorder is a service but no processor (raw payloads to a file), and
-# the verifier's confidence process is a backend the live wiring forks and attaches.
-NOT_PROCESSORS = ("radrv.services.recorder.service", "radrv.services.verifier.offload")
+# Off the processors' path: the recorder and the live Foxglove view are services but no processors
+# (raw payloads to a file, to a WebSocket server), and the verifier's confidence process is a backend
+# the live wiring forks and attaches.
+NOT_PROCESSORS = ("radrv.services.recorder.service", "radrv.services.foxglove.service",
+                  "radrv.services.verifier.offload")
 PROCESSOR_FORBIDDEN = ("zenoh", "radrv.runtime.service", "radrv.runtime.router", "radrv.runtime.supervise",
                        "time", "threading", "multiprocessing", "subprocess", "socket")
 

@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("demo", "run a whole simulated dressing session with live progress and a summary"),
     "evaluate": ("evaluate_policy", "run the closed loop in-process and compare policies"),
     "record": ("record", "record every message of a session to MCAP"),
+    "foxglove": ("foxglove", "serve every message of a session live to Foxglove (WebSocket)"),
     "replay": ("replay", "replay a recorded session (MCAP or ROS 2 bag) to Zenoh, or --check it"),
     "info": ("info", "summarise an MCAP recording"),
     "recover": ("recover", "salvage the complete chunks of a truncated MCAP recording"),

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from radrv.cli.foxglove import DEFAULT_PORT
 from radrv.runtime.supervise import Supervisor, wait_for_tokens
 from radrv.services.pipeline import BRIDGE, PIPELINE, SERVICES, WORLD
 
@@ -51,6 +52,7 @@ class Launch:
 
 STATEFUL = ("observer", "estimator", "adapter")  # restarted, they continue from their state files
 ANY_OTHER = "*"  # in a pipeline service's robots: and every other robot that appears
+FOXGLOVE_LAYOUT = "docs/foxglove/radrv-layout.json"  # what to import in Foxglove to see the session
 STATUS_S = 5.0  # how often radrv up asks who serves each robot (logged when it changed)
 
 
@@ -121,6 +123,11 @@ def of_service(labels: Sequence[str], service: str) -> list[str]:
 def recorder(output: str, launch: Launch) -> SessionService:
     """The recorder of a session: with ``--ros``, the robots' ROS 2 side too."""
     return ("record", ("-o", output, *(("--ros",) if launch.ros else ())))
+
+
+def foxglove(port: int) -> SessionService:
+    """The live view of a session: a Foxglove WebSocket server on this host's ``port``."""
+    return ("foxglove", ("--port", str(port)))
 
 
 def stop_session(supervisor: Supervisor) -> None:
@@ -208,6 +215,9 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         help="where a restarted observer, estimator or adapter finds its state (default: "
                         "a new temporary directory, removed at the end: each session starts afresh)")
     parser.add_argument("--record", metavar="FILE.mcap", help="also run the recorder, writing every message")
+    parser.add_argument("--foxglove", nargs="?", type=int, const=DEFAULT_PORT, metavar="PORT",
+                        help="also serve every message live to Foxglove on ws://127.0.0.1:PORT (default "
+                        f"{DEFAULT_PORT}; docs/foxglove.md)")
     parser.add_argument("--secure", action="store_true",
                         help="mutual TLS: every service authenticates to the router with an identity made "
                         "for this session, and may only do its own part of the key table (docs/security.md)")
@@ -274,12 +284,16 @@ def run(args: argparse.Namespace) -> int:
     except ConnectionError as err:
         raise RadrvError(str(err)) from err
     supervisor = Supervisor(log, log_dir)
-    extra = [recorder(args.record, launch)] if args.record else []
+    extra = [*([recorder(args.record, launch)] if args.record else []),
+             *([foxglove(args.foxglove)] if args.foxglove is not None else [])]
 
     def start() -> None:
         start_session(supervisor, router.session, robots, launch, extra)
         if wait_alive(router.session, robots, supervisor=supervisor, services=launch.services()):
             log("info", "ready", robots=robots, router=listen, watch=keys.all_keys())
+            if args.foxglove is not None:
+                log("info", "foxglove", url=f"ws://127.0.0.1:{args.foxglove}", layout=FOXGLOVE_LAYOUT,
+                    note="in Foxglove: Open connection, Foxglove WebSocket, this URL (docs/foxglove.md)")
 
     shown: dict[str, Any] = {"at": time.monotonic(), "owners": None}
 

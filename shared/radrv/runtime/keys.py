@@ -112,6 +112,12 @@ def all_keys(robot: str = "*") -> str:
     return f"{ROOT}/{robot}/**"
 
 
+def everything() -> str:
+    """Every radrv key, the fleet's and the session's included (``rad/**``): what the recorder and
+    the live view subscribe to."""
+    return f"{ROOT}/**"
+
+
 def subscriptions(robot: str, inputs: Sequence[Topic]) -> list[str]:
     """Key expressions that deliver exactly ``inputs``: a stage's wildcard (``rad/r1/sensor/*``) where
     every topic of that stage is an input, since one subscription keeps the order its samples were

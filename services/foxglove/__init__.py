@@ -1,0 +1,1 @@
+"""The live view: every message of a session on a Foxglove WebSocket server."""
