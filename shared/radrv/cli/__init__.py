@@ -30,6 +30,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "foxglove": ("foxglove", "serve every message of a session live to Foxglove (WebSocket)"),
     "replay": ("replay", "replay a recorded session (MCAP or ROS 2 bag) to Zenoh, or --check it"),
     "info": ("info", "summarise an MCAP recording"),
+    "report": ("report", "draw a recorded session as one self-contained HTML page (--json: its numbers)"),
     "recover": ("recover", "salvage the complete chunks of a truncated MCAP recording"),
 }
 

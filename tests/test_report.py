@@ -1,0 +1,251 @@
+"""``radrv report``: the numbers against counts made independently from the MCAP bytes, the plotted
+series against the recorded messages, the credible bands against mpmath, and the page as a browser
+draws it."""
+
+from __future__ import annotations
+
+import io
+import itertools
+import json
+import shutil
+import subprocess
+from collections import Counter
+from contextlib import redirect_stdout
+from pathlib import Path
+from typing import Any
+
+import mpmath
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
+from radrv.cli import main
+from radrv.cli.report import make_report
+from radrv.record.credible import central_interval
+from radrv.record.metadata import recorded_config
+from radrv.record.report import estimates_figure, parameter_bands, requirement_series, requirements_figure
+from radrv.record.session import Envelope, read_session
+from radrv.runtime.instance import instance_of
+
+SESSIONS_DIR = Path(__file__).parent / "data" / "sessions"
+SESSIONS = sorted(SESSIONS_DIR.glob("*.mcap"))
+
+
+def raw_messages(path: Path) -> list[tuple[str, int, dict[str, Any]]]:
+    """(key, log time, JSON object) of every radrv data message, read with the mcap library alone."""
+    out = []
+    with path.open("rb") as f:
+        for _schema, channel, message in make_reader(f).iter_messages(log_time_order=True):
+            stage = channel.topic.split("/")[2]
+            if stage in ("sensor", "observer", "estimator", "verifier", "adapter"):
+                out.append((channel.topic, message.log_time, json.loads(message.data)))
+    return out
+
+
+def independent_counts(path: Path) -> dict[str, Any]:
+    """The summary's numbers, from state names and raw JSON (not the model's roles, not radrv's decoder)."""
+    msgs = raw_messages(path)
+    moves = [m for k, _, m in msgs if k.endswith("/observer/transition") and m["src"] != m["dst"]]
+    into = Counter(m["dst_name"] for m in moves)
+    commands = [m for k, _, m in msgs if k.endswith("/adapter/command")]
+    controller = [m for k, _, m in msgs if k.endswith("/sensor/controller")]
+    episodes = [m["episode"] for k, _, m in msgs if k.endswith(("/sensor/controller", "/sensor/trajectory"))]
+    stamps = [m["stamp_ns"] for _, _, m in msgs]
+    compliant = sum(b["stamp_ns"] - a["stamp_ns"] for a, b in itertools.pairwise(controller)
+                    if a["mode"] == "compliant")
+    if controller and controller[-1]["mode"] == "compliant":
+        compliant += max(stamps) - controller[-1]["stamp_ns"]
+    autonomous_loops = sum(1 for k, _, m in msgs if k.endswith("/observer/transition")
+                           and m["src_name"] == m["dst_name"] == "autonomousResolution")
+    return {
+        "attempts": max(episodes) + 1,
+        "completions": into["dressingComplete"],
+        "aborts": into["abortTask"],
+        "escalations": into["undetectedEscalation"],
+        "hri": (into["requestHRI"], sum(1 for m in moves if (m["src_name"], m["dst_name"]) ==
+                                        ("requestHRI", "snagMitigated"))),
+        "autonomous": (into["autonomousResolution"], into["autonomousResolution"] + autonomous_loops,
+                       sum(1 for m in moves if (m["src_name"], m["dst_name"]) ==
+                           ("autonomousResolution", "snagMitigated"))),
+        "commands": len(commands),
+        "estimates": sum(1 for k, _, _ in msgs if k.endswith("/estimator/estimate")),
+        "verdict_sets": len({m["estimate_seq"] for k, _, m in msgs if k.endswith("/verifier/verdict")}),
+        "trajectories_completed": sum(1 for k, _, m in msgs
+                                      if k.endswith("/sensor/trajectory") and m["complete"]),
+        "time_compliant_s": compliant / 1e9,
+    }
+
+
+@pytest.fixture(scope="module")
+def reports(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, dict[str, Any]]]:
+    out = tmp_path_factory.mktemp("reports")
+    return {p.stem: make_report(p, out / f"{p.stem}.html") for p in SESSIONS}
+
+
+@pytest.mark.parametrize("path", SESSIONS, ids=[p.stem for p in SESSIONS])
+def test_the_summary_counts_what_the_recording_holds(path: Path, reports: dict[str, Any]) -> None:
+    _, summary = reports[path.stem]
+    want = independent_counts(path)
+    (robot,) = summary["robots"]
+    m = robot["mitigations"]
+    got = {k: robot[k] for k in ("attempts", "completions", "aborts", "escalations", "commands", "estimates",
+                                 "verdict_sets", "trajectories_completed")}
+    got["hri"] = (m["hri"]["chosen"], m["hri"]["succeeded"])
+    got["autonomous"] = (m["autonomous"]["chosen"], m["autonomous"]["attempts"], m["autonomous"]["succeeded"])
+    got["time_compliant_s"] = pytest.approx(robot["time_compliant_s"], abs=1e-9)
+    assert got == want
+    assert summary["model"]["hash"] and summary["config"]["sha256"]
+
+
+def test_the_sessions_show_the_outcomes_they_were_made_for(reports: dict[str, Any]) -> None:
+    robot = {name: s["robots"][0] for name, (_, s) in reports.items()}
+    assert robot["escalation_abort"]["aborts"] == robot["escalation_abort"]["escalations"] == 1
+    assert robot["snag_hri"]["mitigations"]["hri"] == {"chosen": 1, "succeeded": 1, "success_rate": 1.0}
+    assert robot["autonomous_recovery"]["mitigations"]["autonomous"]["success_rate"] == 1.0
+    assert robot["nominal"]["aborts"] == 0 and robot["nominal"]["completions"] >= 1
+
+
+@pytest.mark.parametrize("name", ["snag_hri", "drift"])
+def test_the_plots_have_every_recorded_point(name: str) -> None:
+    path = SESSIONS_DIR / f"{name}.mcap"
+    session = read_session(path)
+    data = session.robots["r1"]
+    instance = instance_of(recorded_config(session.metadata, name))
+    want = independent_counts(path)
+    bands = parameter_bands(data)
+    assert {len(t) for t, *_ in bands.values()} == {want["estimates"]}
+    series = requirement_series(data)
+    assert {len(s["t"]) for s in series.values()} == {want["verdict_sets"]}
+    assert set(series) >= {"H1", "H2", "H3", "H4", "H5"}
+    # the drawn lines: each step line has one point per message plus the session's end
+    fig = estimates_figure(data, instance, session.start_ns, None)
+    drawn = [len(line.get_xdata()) for ax in fig.axes for line in ax.lines]
+    assert drawn and set(drawn) == {want["estimates"] + 1}
+    fig = requirements_figure(data, session.start_ns)
+    drawn = [len(line.get_xdata()) for ax in fig.axes for line in ax.lines if line.get_label() == "value"]
+    assert len(drawn) == len(series) and set(drawn) == {want["verdict_sets"] + 1}
+
+
+def test_each_band_holds_the_estimate_and_its_stated_mass() -> None:
+    data = read_session(SESSIONS_DIR / "snag_hri.mcap").robots["r1"]
+    for p, (_t, value, lower, upper) in parameter_bands(data).items():
+        assert np.all(lower < upper), p
+        # the estimate is the posterior mean, which a 95% band of a Beta this wide contains
+        assert np.all((lower <= value) & (value <= upper)), p
+
+
+@pytest.mark.parametrize(("a", "b"), [(0.5, 0.5), (1.0, 9.0), (8.5, 1.5), (200.0, 30.0), (0.7, 2000.0)])
+def test_credible_intervals_agree_with_mpmath(a: float, b: float) -> None:
+    lower, upper = central_interval(np.array([a]), np.array([b]), 0.95)
+    assert float(mpmath.betainc(a, b, 0, lower[0], regularized=True)) == pytest.approx(0.025, abs=1e-9)
+    assert float(mpmath.betainc(a, b, 0, upper[0], regularized=True)) == pytest.approx(0.975, abs=1e-9)
+
+
+def test_the_force_envelope_stays_bounded_and_keeps_the_extremes() -> None:
+    rng = np.random.default_rng(7)
+    values = rng.normal(10, 2, 100_000)
+    env = Envelope(max_bins=500)
+    for i, v in enumerate(values):
+        env.add(i * 1_000_000, float(v))  # 100 s at 1 kHz
+    starts, low, high = env.series()
+    assert len(starts) <= 500 and env.samples == len(values)
+    assert min(low) == values.min() and max(high) == values.max()
+    assert starts == sorted(starts)
+
+
+def test_the_hidden_truth_follows_the_drift(reports: dict[str, Any]) -> None:
+    from radrv.services.controller.scenario import load_scenario, model_params
+
+    _, summary = reports["drift"]
+    scenario = load_scenario(summary["simulation"]["scenario"])
+    robot = summary["robots"][0]
+    final = scenario.truth_at(robot["attempts"] - 1)
+    assert final != scenario.truth_at(0)
+    assert robot["truth"] == model_params(final, 1.0, scenario.speed_exponent)
+
+
+def test_the_page_is_self_contained_and_holds_the_summary(reports: dict[str, Any]) -> None:
+    page, summary = reports["snag_hri"]
+    text = page.read_text()
+    assert text.count("<img ") == 3 and text.count("src='data:image/png;base64,") == 3
+    assert "http://" not in text and "https://" not in text  # opens without a network
+    embedded = text.split("<pre>", 1)[1].split("</pre>", 1)[0]
+    import html
+
+    assert json.loads(html.unescape(embedded)) == summary
+    decisions = summary["robots"][0]["decisions"]
+    for reason in ("H3 violated", "mitigation_success_hri"):
+        assert reason in text
+    assert sum(decisions.values()) == 3
+
+
+def test_a_payload_the_services_refuse_is_listed_not_fatal(tmp_path: Path) -> None:
+    """A recording holds what was on the wire, bad payloads too: the report lists them."""
+    src = SESSIONS_DIR / "snag_hri.mcap"
+    bad = tmp_path / "bad.mcap"
+    with src.open("rb") as f, bad.open("wb") as out:
+        reader = make_reader(f)
+        writer = Writer(out)
+        writer.start("radrv-recorder", "test")
+        summary = reader.get_summary()
+        assert summary is not None
+        schemas = {sid: writer.register_schema(s.name, s.encoding, s.data)
+                   for sid, s in summary.schemas.items()}
+        channels = {cid: writer.register_channel(ch.topic, ch.message_encoding, schemas.get(ch.schema_id, 0))
+                    for cid, ch in summary.channels.items()}
+        for name, data in ((m.name, m.metadata) for m in reader.iter_metadata()):
+            writer.add_metadata(name, dict(data))
+        injected = 0
+        for _s, channel, message in reader.iter_messages(log_time_order=True):
+            writer.add_message(channels[channel.id], message.log_time, message.data, message.publish_time)
+            if channel.topic.endswith("/estimator/estimate") and injected < 2:
+                payload = (b"{not json" if injected == 0
+                           else message.data.replace(b'"robot":"r1"', b'"robot":"r2"'))
+                writer.add_message(channels[channel.id], message.log_time, payload, message.publish_time)
+                injected += 1
+        writer.finish()
+    page, summary = make_report(bad, tmp_path / "bad.html")
+    assert summary["rejected"] == {"rad/r1/estimator/estimate": 2}
+    assert summary["robots"][0]["estimates"] == independent_counts(src)["estimates"]
+    text = page.read_text()
+    assert "2 recorded payloads this radrv refuses" in text and "robot &#x27;r2&#x27;" in text
+
+
+def test_cli_writes_beside_the_recording_and_prints_json(tmp_path: Path) -> None:
+    copy = tmp_path / "session.mcap"
+    shutil.copy(SESSIONS_DIR / "escalation_abort.mcap", copy)
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        assert main(["report", str(copy), "--json"]) == 0
+    summary = json.loads(buf.getvalue())
+    assert (tmp_path / "session.html").is_file()
+    assert summary["robots"][0]["aborts"] == 1 and summary["robots"][0]["commands"] == \
+        independent_counts(copy)["commands"]
+
+
+def test_a_damaged_file_is_one_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes((SESSIONS_DIR / "nominal.mcap").read_bytes()[:5000])
+    assert main(["report", str(cut), "-o", str(tmp_path / "cut.html")]) == 2
+    err = capsys.readouterr().err
+    assert "radrv recover" in err and "Traceback" not in err
+    assert not (tmp_path / "cut.html").exists()
+
+
+@pytest.mark.skipif(shutil.which("chromium") is None, reason="needs Debian's chromium (apt install chromium)")
+def test_a_browser_draws_the_page(reports: dict[str, Any], tmp_path: Path) -> None:
+    from PIL import Image
+
+    page, _ = reports["autonomous_recovery"]
+    shot = tmp_path / "shot.png"
+    subprocess.run(["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
+                    f"--screenshot={shot}", "--window-size=1280,2400", page.as_uri()],
+                   check=True, capture_output=True, timeout=120)
+    image = np.asarray(Image.open(shot).convert("RGB"))
+    assert image.shape == (2400, 1280, 3)
+    # not blank: plots and text in many colours, and the estimates' blue bands among them
+    assert len(np.unique(image.reshape(-1, 3), axis=0)) > 200
+    assert image.std() > 20
+    blue = 0.6 * np.array([0x90, 0xCA, 0xF9]) + 0.4 * 255  # the band's colour at its alpha, on white
+    band = (np.abs(image.astype(float) - blue).sum(axis=2) < 12).sum()
+    assert band > 1000, "the credible bands are not on the page"
