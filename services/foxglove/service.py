@@ -26,7 +26,7 @@ import foxglove
 import msgspec
 from radrv.errors import RadrvError
 from radrv.record import schema
-from radrv.record.writer import Liveliness, message_type
+from radrv.record.writer import message_type, raw_handlers
 from radrv.runtime import keys
 from radrv.runtime.identity import Identity
 from radrv.runtime.service import Log, open_session, session_mode
@@ -115,8 +115,6 @@ class FoxgloveService:
         return f"ws://{host}:{self.port}"
 
     def start(self) -> None:
-        import zenoh
-
         try:
             self._server = foxglove.start_server(name="radrv", host=self.host, port=self.port,
                                                  context=self.channels.context)
@@ -124,16 +122,7 @@ class FoxgloveService:
             raise RadrvError(f"cannot serve Foxglove on {self.host}:{self.port}: {err}") from err
         self.port = self._server.port
         self._session = open_session(self.mode, self.connect, (), self._identity)
-        forward = self.channels.forward
-        alive, gone = msgspec.json.encode(Liveliness(True)), msgspec.json.encode(Liveliness(False))
-
-        def on_sample(sample: Any) -> None:
-            forward(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns())
-
-        def on_token(sample: Any) -> None:
-            appeared = sample.kind == zenoh.SampleKind.PUT
-            forward(str(sample.key_expr), alive if appeared else gone, time.time_ns())
-
+        on_sample, on_token = raw_handlers(self.channels.forward)
         self._declared = [self._session.declare_subscriber(k, on_sample) for k in self.key_exprs]
         self._declared += [self._session.liveliness().declare_subscriber(k, on_token, history=True)
                            for k in self.key_exprs]

@@ -21,7 +21,7 @@ from typing import Any
 
 import msgspec
 from radrv.record.artifacts import attach_artifacts
-from radrv.record.writer import FLUSH_INTERVAL_S, Liveliness, QueuedWriter, SessionWriter
+from radrv.record.writer import FLUSH_INTERVAL_S, Liveliness, QueuedWriter, SessionWriter, raw_handlers
 from radrv.ros2.codec import BagChannel
 from radrv.runtime import keys
 from radrv.runtime.config import Config
@@ -77,24 +77,13 @@ class RecorderService:
         return self._queue.writer.count if self._queue else 0
 
     def start(self) -> None:
-        import zenoh
-
         self._session = open_session(self.mode, self.connect, self.listen, self._identity)
         writer = SessionWriter(self.output, foreign=self._foreign)
         writer.add_metadata(self._metadata)
         writer.flush()
         self._queue = QueuedWriter(writer, self._flush_interval_s)
         put = self._queue.put
-        alive, gone = msgspec.json.encode(Liveliness(True)), msgspec.json.encode(Liveliness(False))
-
-        def on_sample(sample: Any) -> None:
-            put(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns())
-
-        def on_token(sample: Any) -> None:
-            appeared = sample.kind == zenoh.SampleKind.PUT
-            put(str(sample.key_expr), alive if appeared else gone, time.time_ns())
-            if appeared:
-                self._asks.put((str(sample.key_expr), 0.0))
+        on_sample, on_token = raw_handlers(put, lambda key: self._asks.put((key, 0.0)))
 
         joined_ns = time.time_ns()  # what runs already was alive before anything is recorded
         self._declared = [self._session.declare_subscriber(k, on_sample)

@@ -11,7 +11,7 @@ import queue
 import threading
 import time
 from collections.abc import Callable, Mapping
-from typing import IO
+from typing import IO, Any
 
 import msgspec
 from mcap.writer import CompressionType, Writer
@@ -37,6 +37,28 @@ class Liveliness(msgspec.Struct, frozen=True):
 
     alive: bool
     before: bool = False
+
+
+def raw_handlers(put: Callable[[str, bytes, int], None], appeared: Callable[[str], None] | None = None,
+                 ) -> tuple[Callable[[Any], None], Callable[[Any], None]]:
+    """Zenoh callbacks (samples, liveliness) that hand on raw payloads as recorded: ``put(key,
+    payload, receive time)``, a token's change as a ``Liveliness`` record on its key, and the key of
+    a token that appeared to ``appeared``. The recorder's and the live Foxglove view's, so the two
+    say the same; nothing is decoded."""
+    import zenoh
+
+    alive, gone = msgspec.json.encode(Liveliness(True)), msgspec.json.encode(Liveliness(False))
+
+    def on_sample(sample: Any) -> None:
+        put(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns())
+
+    def on_token(sample: Any) -> None:
+        key, up = str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT
+        put(key, alive if up else gone, time.time_ns())
+        if up and appeared is not None:
+            appeared(key)
+
+    return on_sample, on_token
 
 
 class _Stamped(msgspec.Struct):
