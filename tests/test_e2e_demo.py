@@ -37,3 +37,7 @@ def test_demo_runs_a_session_and_summarises_it(tmp_path: Path, secure: list[str]
     for name in ("H1", "H2", "H3", "H5"):
         assert re.search(rf"^{name}\s+\d+\s+\d+\s+\d+\s", out, re.M), name  # checks, held, violated
     assert re.search(r"^commands issued: \d+ .*decisions: ", out, re.M)
+    # the session is recorded and drawn: the report beside the recording, its robot and its pictures
+    page = Path(re.search(r"; report (\S+\.html) ", out)[1])
+    text = page.read_text()
+    assert page.with_suffix(".mcap").is_file() and "Robot r1" in text and text.count("<img ") == 3

@@ -4,6 +4,7 @@ It is ``radrv up`` on a private port plus a watcher subscribed to ``rad/**``: th
 the wire (as any Zenoh tool could), shows the current abstract state, estimates, verdicts and the
 last command with its reason, stops the session after ``--episodes`` dressing attempts, and ends
 with estimates against the scenario's hidden truth, the verdict history and the commands issued.
+The session is recorded (``--record``, else in the log directory) and ``radrv report`` drawn beside it.
 """
 
 from __future__ import annotations
@@ -190,7 +191,7 @@ class DemoOptions:
     listen: str | None = None
     timeout_s: float = 150.0
     keep_messages: bool = False
-    record: str | None = None  # also run the recorder, writing every message to this MCAP file
+    record: str | None = None  # where the recorder writes every message (None: the log directory)
     secure: bool = False  # as radrv up --secure; the watcher is the read-only viewer
     ros: bool = False  # as radrv up --ros: the robot speaks ROS 2, through the bridge
     replicas: int = 1  # as radrv up --replicas
@@ -203,6 +204,7 @@ class DemoResult:
     dead: list[str]  # children that died during the session
     log_dir: Path
     duration_s: float
+    recording: Path
 
 
 def run_session(opts: DemoOptions, out: IO[str] | None = None, live: bool = False) -> DemoResult:
@@ -232,6 +234,7 @@ def run_session(opts: DemoOptions, out: IO[str] | None = None, live: bool = Fals
     log_dir = Path(tempfile.mkdtemp(prefix="radrv-demo-"))
     log_file = open(log_dir / "demo.log", "w")  # noqa: SIM115 - closed when the session ends
     log = Log("demo", "-", log_file)
+    recording = Path(opts.record) if opts.record else log_dir / "session.mcap"
     secrets = Path(tempfile.mkdtemp(prefix="radrv-demo-credentials-")) if opts.secure else None
     if secrets is not None:
         endpoint = tls_endpoint(endpoint)
@@ -252,7 +255,7 @@ def run_session(opts: DemoOptions, out: IO[str] | None = None, live: bool = Fals
         sub = session.declare_subscriber(keys.all_keys(), inbox.put)
         supervisor = Supervisor(log, log_dir)
         try:
-            extra = [recorder(opts.record, launch)] if opts.record else []
+            extra = [recorder(str(recording), launch, opts.scenario)]
             start_session(supervisor, session, robots, launch, extra)
             if not wait_alive(session, robots, timeout_s=60.0, supervisor=supervisor,
                               services=launch.services()):
@@ -282,7 +285,7 @@ def run_session(opts: DemoOptions, out: IO[str] | None = None, live: bool = Fals
         router.close()
         if secrets is not None:
             shutil.rmtree(secrets, ignore_errors=True)
-    return DemoResult(watcher, finished, dead, log_dir, time.monotonic() - start)
+    return DemoResult(watcher, finished, dead, log_dir, time.monotonic() - start, recording)
 
 
 def _fold(inbox: queue.SimpleQueue[Any], watcher: Watcher, wait_s: float) -> None:
@@ -327,7 +330,9 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     parser.add_argument("--listen", metavar="ENDPOINT",
                         help="router endpoint (default: a free loopback port, so it never clashes)")
     parser.add_argument("--timeout", type=float, default=d.timeout_s, help="give up after this many seconds")
-    parser.add_argument("--record", metavar="FILE.mcap", help="also run the recorder, writing every message")
+    parser.add_argument("--record", metavar="FILE.mcap",
+                        help="where to record the session (default: session.mcap in the log directory); "
+                        "its report is written beside it")
     parser.add_argument("--secure", action="store_true",
                         help="as radrv up --secure: TLS, one identity per service, the router's access "
                         "rules; the demo watches as the read-only viewer")
@@ -368,6 +373,11 @@ def run(args: argparse.Namespace) -> int:
                           model_params(truth, compliant, scenario.speed_exponent))
     print("\n".join(lines), file=out)
     print(f"session took {result.duration_s:.1f} s; service logs in {result.log_dir}", file=out)
+    if result.recording.is_file():
+        from radrv.cli.report import make_report
+
+        page, _ = make_report(result.recording, result.recording.with_suffix(".html"), scenario=args.scenario)
+        print(f"recording {result.recording}; report {page} (open it in a browser)", file=out)
     if result.dead:
         print(f"radrv demo: error: services died: {', '.join(result.dead)} (see their logs)", file=sys.stderr)
         return 1

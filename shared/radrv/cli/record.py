@@ -21,6 +21,10 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         help="record only these robots ('*', the default: every robot and the fleet's keys)")
     parser.add_argument("--config", metavar="FILE",
                         help="the TOML configuration the session runs with (stored in the metadata)")
+    parser.add_argument("--scenario", metavar="NAME|FILE",
+                        help="the simulated world's scenario, stored in the metadata (radrv report then "
+                        "shows its hidden truth); radrv up and demo pass theirs")
+    parser.add_argument("--seed", type=int, help="the simulated world's seed, stored with the scenario")
     parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                         help="router endpoint (repeatable; default [zenoh] connect, else tcp/127.0.0.1:7447)")
     parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
@@ -57,6 +61,9 @@ def run(args: argparse.Namespace) -> int:
     key_exprs = args.keys or [keys.all_keys(r) for r in robots] or [f"{keys.ROOT}/**"]
     output = args.output or time.strftime("radrv-%Y%m%d-%H%M%S.mcap", time.gmtime())
     meta = session_metadata(cfg, args.config, ",".join(robots) or None, key_exprs)
+    if args.scenario:
+        meta["simulation"] = {"scenario": args.scenario,
+                              **({"seed": str(args.seed)} if args.seed is not None else {})}
     foreign_keys: tuple[str, ...] = ()
     foreign = None
     if args.ros is not None:

@@ -120,9 +120,12 @@ def of_service(labels: Sequence[str], service: str) -> list[str]:
     return [name for name in labels if name.startswith((f"{service}[", f"{service}#"))]
 
 
-def recorder(output: str, launch: Launch) -> SessionService:
-    """The recorder of a session: with ``--ros``, the robots' ROS 2 side too."""
-    return ("record", ("-o", output, *(("--ros",) if launch.ros else ())))
+def recorder(output: str, launch: Launch, scenario: str) -> SessionService:
+    """The recorder of a session: with ``--ros``, the robots' ROS 2 side too; the simulated world's
+    scenario (``launch``'s, else the configuration's) and seed in its metadata."""
+    world = ("--scenario", launch.scenario or scenario, *(("--seed", str(launch.seed)) if launch.seed is not None
+                                                           else ()))
+    return ("record", ("-o", output, *world, *(("--ros",) if launch.ros else ())))
 
 
 def foxglove(port: int) -> SessionService:
@@ -284,7 +287,7 @@ def run(args: argparse.Namespace) -> int:
     except ConnectionError as err:
         raise RadrvError(str(err)) from err
     supervisor = Supervisor(log, log_dir)
-    extra = [*([recorder(args.record, launch)] if args.record else []),
+    extra = [*([recorder(args.record, launch, cfg.simulation.scenario)] if args.record else []),
              *([foxglove(args.foxglove)] if args.foxglove is not None else [])]
 
     def start() -> None:

@@ -7,7 +7,7 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import IO
 
-from mcap.reader import SeekingReader
+from mcap.reader import NonSeekingReader, SeekingReader
 from mcap.records import Attachment, Channel, Message, Schema
 from mcap.summary import Summary
 
@@ -79,15 +79,26 @@ class Recording:
             return {m.name: dict(m.metadata) for m in self._reader.iter_metadata()}
 
     def messages(
-        self, topics: Iterable[str] | None = None, start_ns: int | None = None, end_ns: int | None = None
+        self, topics: Iterable[str] | None = None, start_ns: int | None = None, end_ns: int | None = None,
+        in_log_time_order: bool = True,
     ) -> Iterator[tuple[Schema | None, Channel, Message]]:
-        """Messages in log-time order, optionally of some channels, in ``[start_ns, end_ns)``."""
+        """Messages in log-time order, optionally of some channels, in ``[start_ns, end_ns)``.
+        ``in_log_time_order=False``: in file order, read straight through one chunk at a time, which
+        keeps each channel's order as written at a fraction of the cost (no merge of the chunks by
+        time), for readers that keep channels apart. (The seeking reader, unordered, would open
+        every chunk before it yields a message.)"""
         with self._reading():
+            if not in_log_time_order:
+                self._file.seek(0)
+                yield from NonSeekingReader(self._file).iter_messages(
+                    topics=None if topics is None else list(topics), start_time=start_ns, end_time=end_ns,
+                    log_time_order=False)
+                return
             yield from self._reader.iter_messages(
                 topics=None if topics is None else list(topics),
                 start_time=start_ns,
                 end_time=end_ns,
-                log_time_order=True,
+                log_time_order=in_log_time_order,
             )
 
 

@@ -35,7 +35,8 @@ ACTION_COLOURS = {"continue": "#2e7d32", "compliant": "#f9a825", "hri": "#1565c0
 
 
 def _seconds(ns: Sequence[int] | np.ndarray, t0: int) -> np.ndarray:
-    return (np.asarray(ns, dtype=np.int64) - t0) / 1e9
+    """Session time; what came before the world's first message is drawn at its start."""
+    return np.maximum(np.asarray(ns, dtype=np.int64) - t0, 0) / 1e9
 
 
 def _png(fig: Any) -> str:
@@ -93,7 +94,7 @@ def timeline_figure(data: RobotData, instance: Instance, t0: int) -> Any:
     mode_ax.set_ylabel("mode", rotation=0, ha="right", va="center")
     for i, _sends in decisions(data):
         cmd = data.commands[i]
-        x = (cmd.stamp_ns - t0) / 1e9
+        x = max(0, cmd.stamp_ns - t0) / 1e9
         colour = ACTION_COLOURS.get(cmd.action, "#000000")
         state_ax.axvline(x, color=colour, linewidth=0.9, linestyle="--")
         state_ax.annotate(f"{cmd.action}", (x, 0), xycoords=("data", "axes fraction"), xytext=(2, 2),
@@ -368,12 +369,13 @@ def render_html(session: Session, summary: dict[str, Any], instance: Instance,
         body.append(_robot_section(data, s, instance, t0, truth))
     body.append("<h2>Rejected messages</h2>")
     if session.rejected_count or summary["service_rejected"] or summary["service_dropped"]:
-        rows = [[f"{(r.log_time_ns - t0) / 1e9:.2f}", r.key, r.reason] for r in session.rejected]
+        rows = [[f"{(r.log_time_ns - session.first_log_ns) / 1e9:.3f}", r.key, r.reason]
+                for r in session.rejected]
         total = sum(session.rejected_count.values())
         listed = f" (the first {len(rows)} listed)" if len(rows) < total else ""
         body.append(f"<p>{total} recorded payloads this radrv refuses{listed}</p>")
         if rows:
-            body.append(_table(["log time (s)", "key", "why"], rows, numeric=(0,)))
+            body.append(_table(["recorded at (s)", "key", "why"], rows, numeric=(0,)))
         for which in ("service_rejected", "service_dropped"):
             if summary[which]:
                 body.append(_table([which.replace("_", " "), "samples"], list(summary[which].items()),

@@ -19,6 +19,7 @@ import msgspec
 
 from radrv.record.reader import Recording
 from radrv.runtime import keys
+from radrv.runtime.keys import Topic
 from radrv.runtime.messages import (
     TOPIC_TYPES,
     Command,
@@ -29,6 +30,7 @@ from radrv.runtime.messages import (
     ServiceState,
     TrajectoryProgress,
     Transition,
+    Utterance,
     VerdictSet,
     Wrench,
     decode,
@@ -38,6 +40,7 @@ ENVELOPE_BINS = 2000  # force bins kept at most: more than a page's pixels acros
 FIRST_BIN_NS = 10_000_000
 MAX_REJECTED_KEPT = 200  # listed one by one; all of them are counted
 Progress = Callable[[int, int], None]  # (messages read, messages in the file)
+WORLD_TYPES = (Wrench, TrajectoryProgress, ControllerState, Utterance)  # what the robot and its user say
 
 
 class Envelope:
@@ -82,13 +85,26 @@ class RobotData:
     completed: int = 0  # trajectories the world reported complete
     episodes: int = 0  # dressing attempts started (highest episode number seen + 1)
     force: Envelope = field(default_factory=Envelope)  # |force| in N
-    first_ns: int | None = None
-    last_ns: int | None = None
+    # the session's span: of the world's own messages (the services speak before the robot starts and
+    # the adapter re-sends after it stopped), of every message for a recording without them
+    span: tuple[int, int] | None = None
+    world_span: tuple[int, int] | None = None
+
+    @property
+    def first_ns(self) -> int | None:
+        span = self.world_span or self.span
+        return None if span is None else span[0]
+
+    @property
+    def last_ns(self) -> int | None:
+        span = self.world_span or self.span
+        return None if span is None else span[1]
 
     def add(self, msg: Message) -> None:
         stamp = msg.stamp_ns
-        self.first_ns = stamp if self.first_ns is None else min(self.first_ns, stamp)
-        self.last_ns = stamp if self.last_ns is None else max(self.last_ns, stamp)
+        self.span = _widen(self.span, stamp)
+        if isinstance(msg, WORLD_TYPES):
+            self.world_span = _widen(self.world_span, stamp)
         if isinstance(msg, Wrench):
             f = msg.force
             self.force.add(stamp, math.sqrt(f.x * f.x + f.y * f.y + f.z * f.z))
@@ -111,6 +127,10 @@ class RobotData:
             self.conformance.append(msg)
 
 
+def _widen(span: tuple[int, int] | None, stamp: int) -> tuple[int, int]:
+    return (stamp, stamp) if span is None else (min(span[0], stamp), max(span[1], stamp))
+
+
 @dataclass(frozen=True)
 class Rejected:
     log_time_ns: int
@@ -126,6 +146,7 @@ class Session:
     metadata: dict[str, dict[str, str]]
     robots: dict[str, RobotData]
     messages: int  # messages read
+    first_log_ns: int  # when the recorder wrote its first message (its clock, not the stamps')
     rejected: list[Rejected]  # the first MAX_REJECTED_KEPT
     rejected_count: Counter[str]  # per key, all of them
     service_counters: dict[tuple[str, str], dict[str, Any]]  # (robot, service) -> its last recorded counters
@@ -141,49 +162,77 @@ class Session:
 
 def read_session(path: str | Path, progress: Progress | None = None, every: int = 50_000) -> Session:
     """Fold every message of a finished recording; ``progress(read, total)`` every ``every`` messages."""
-    robots: dict[str, RobotData] = {}
-    rejected: list[Rejected] = []
-    rejected_count: Counter[str] = Counter()
-    counters: dict[tuple[str, str], dict[str, Any]] = {}
-    state_decoder = msgspec.json.Decoder(ServiceState)
     with Recording(path) as rec:
         stats = rec.summary.statistics
         total = stats.message_count if stats else 0
-        metadata = rec.metadata()
-        read = 0
-        for _schema, channel, message in rec.messages():
-            read += 1
-            if progress is not None and read % every == 0:
-                progress(read, total)
-            key = keys.current(channel.topic)
-            try:
-                robot, topic = keys.parse(key)
-            except ValueError:
-                continue  # liveliness, fleet tokens, a ROS robot's own keys: not the session's story
-            cls = TOPIC_TYPES.get(topic)
-            if cls is None:
-                if topic[0] == keys.STATE:
-                    try:
-                        state = state_decoder.decode(message.data)
-                    except msgspec.MsgspecError:
-                        continue
-                    counters[(robot, state.service)] = state.counters
-                continue
-            reason = ""
-            try:
-                msg = decode(message.data, cls)
-            except msgspec.MsgspecError as err:
-                reason = str(err)
-            else:
-                if msg.robot != robot:
-                    reason = f"robot {msg.robot!r} on {robot!r}'s key"
-            if reason:
-                rejected_count[key] += 1
-                if len(rejected) < MAX_REJECTED_KEPT:
-                    rejected.append(Rejected(message.log_time, key, reason[:200]))
-                continue
-            robots.setdefault(robot, RobotData(robot)).add(msg)
-        if progress is not None and read >= every:
-            progress(read, total)
-    return Session(Path(path), metadata, dict(sorted(robots.items())), read, rejected, rejected_count,
-                   counters)
+        fold = _Fold()
+        for _schema, channel, message in rec.messages(in_log_time_order=False):  # per key, as written
+            fold.take(channel.id, channel.topic, message.data, message.log_time)
+            if progress is not None and fold.read % every == 0:
+                progress(fold.read, total)
+        if progress is not None and fold.read >= every:
+            progress(fold.read, total)
+        return Session(Path(path), rec.metadata(), dict(sorted(fold.robots.items())), fold.read,
+                       fold.first_log_ns or 0, fold.rejected, fold.rejected_count, fold.counters)
+
+
+Route = tuple[str, str, Topic, type[Message] | None]  # (key, robot, topic, message type)
+
+
+class _Fold:
+    """The per-message work of ``read_session``; what a key is (robot, topic, type) is worked out
+    once per channel."""
+
+    def __init__(self) -> None:
+        self.robots: dict[str, RobotData] = {}
+        self.rejected: list[Rejected] = []
+        self.rejected_count: Counter[str] = Counter()
+        self.counters: dict[tuple[str, str], dict[str, Any]] = {}
+        self.read = 0
+        self.first_log_ns: int | None = None
+        self._routes: dict[int, Route | None] = {}
+        self._state = msgspec.json.Decoder(ServiceState)
+
+    def _route(self, topic_name: str) -> Route | None:
+        key = keys.current(topic_name)
+        try:
+            robot, topic = keys.parse(key)
+        except ValueError:
+            return None  # liveliness, fleet tokens, a ROS robot's own keys: not the session's story
+        return key, robot, topic, TOPIC_TYPES.get(topic)
+
+    def take(self, channel_id: int, topic_name: str, data: bytes, log_time_ns: int) -> None:
+        self.read += 1
+        if self.first_log_ns is None:
+            self.first_log_ns = log_time_ns
+        if channel_id not in self._routes:
+            self._routes[channel_id] = self._route(topic_name)
+        route = self._routes[channel_id]
+        if route is None:
+            return
+        key, robot, topic, cls = route
+        if cls is None:
+            if topic[0] == keys.STATE:
+                try:
+                    state = self._state.decode(data)
+                except msgspec.MsgspecError:
+                    return
+                self.counters[(robot, state.service)] = state.counters
+            return
+        try:
+            msg = decode(data, cls)
+        except msgspec.MsgspecError as err:
+            self._reject(key, log_time_ns, str(err))
+            return
+        if msg.robot != robot:
+            self._reject(key, log_time_ns, f"robot {msg.robot!r} on {robot!r}'s key")
+            return
+        data_of = self.robots.get(robot)
+        if data_of is None:
+            data_of = self.robots[robot] = RobotData(robot)
+        data_of.add(msg)
+
+    def _reject(self, key: str, log_time_ns: int, reason: str) -> None:
+        self.rejected_count[key] += 1
+        if len(self.rejected) < MAX_REJECTED_KEPT:
+            self.rejected.append(Rejected(log_time_ns, key, reason[:200]))
