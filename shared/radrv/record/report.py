@@ -53,6 +53,14 @@ def _figure(rows: int, cols: int = 1, height_in: float = 2.0, **kw: Any) -> tupl
     return fig, axes
 
 
+def _grid(count: int, cols: int, height_in: float) -> tuple[Any, list[Any]]:
+    """Small multiples sharing the time axis: ``count`` panels, ``cols`` a row, the rest hidden."""
+    fig, axes = _figure(-(-count // cols), cols, height_in=height_in, sharex=True)
+    for ax in axes.flat[count:]:
+        ax.set_visible(False)
+    return fig, list(axes.flat[:count])
+
+
 def _end_s(data: RobotData, t0: int) -> float:
     return 0.0 if data.last_ns is None else (data.last_ns - t0) / 1e9
 
@@ -152,13 +160,11 @@ def estimates_figure(data: RobotData, instance: Instance, t0: int, truth: TruthA
     bands = parameter_bands(data)
     if not bands:
         return None
-    cols = 3
-    rows = -(-len(bands) // cols)
-    fig, axes = _figure(rows, cols, height_in=1.9, sharex=True)
+    fig, axes = _grid(len(bands), 3, 1.9)
     end = _end_s(data, t0)
     episodes = _episode_starts(data)
     ordered = sorted(bands.items(), key=lambda kv: _order(kv[0]))
-    for ax, (p, (t, value, lower, upper)) in zip(axes.flat, ordered, strict=False):
+    for ax, (p, (t, value, lower, upper)) in zip(axes, ordered, strict=True):
         x = np.append(_seconds(t, t0), end)
         ax.fill_between(x, np.append(lower, lower[-1]), np.append(upper, upper[-1]), step="post",
                         color="#90caf9", alpha=0.6, linewidth=0, label=f"{CREDIBLE_LEVEL:.0%} credible")
@@ -169,9 +175,7 @@ def estimates_figure(data: RobotData, instance: Instance, t0: int, truth: TruthA
         ax.set_title(f"{p}  {_branch_text(instance, p)}", fontsize=8, loc="left")
         ax.set_ylim(-0.02, 1.02)
         ax.tick_params(labelsize=7)
-    for ax in axes.flat[len(bands):]:
-        ax.set_visible(False)
-    handles, labels = axes.flat[0].get_legend_handles_labels()
+    handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=7, frameon=False)
     return fig
 
@@ -224,11 +228,9 @@ def requirements_figure(data: RobotData, t0: int) -> Any | None:
     series = requirement_series(data)
     if not series:
         return None
-    cols = 2
-    rows = -(-len(series) // cols)
-    fig, axes = _figure(rows, cols, height_in=2.0, sharex=True)
+    fig, axes = _grid(len(series), 2, 2.0)
     end = _end_s(data, t0)
-    for ax, (name, s) in zip(axes.flat, series.items(), strict=False):
+    for ax, (name, s) in zip(axes, series.items(), strict=True):
         x = np.append(_seconds(s["t"], t0), end)
         values = np.asarray(s["value"], dtype=float)
         for i, ok in enumerate(s["satisfied"]):
@@ -247,8 +249,6 @@ def requirements_figure(data: RobotData, t0: int) -> Any | None:
             twin.tick_params(labelsize=7, colors="#1e88e5")
         ax.set_title(f"{name}: {s['text']}", fontsize=8, loc="left")
         ax.tick_params(labelsize=7)
-    for ax in axes.flat[len(series):]:
-        ax.set_visible(False)
     return fig
 
 
