@@ -115,19 +115,20 @@ class FoxgloveService:
         return f"ws://{host}:{self.port}"
 
     def start(self) -> None:
+        """The server first, then the subscriptions, then the ready token: once ``radrv up`` sees
+        the token, everything the robots say reaches the server."""
         try:
             self._server = foxglove.start_server(name="radrv", host=self.host, port=self.port,
                                                  context=self.channels.context)
         except RuntimeError as err:
             raise RadrvError(f"cannot serve Foxglove on {self.host}:{self.port}: {err}") from err
-        self.port = self._server.port
+        self.port, self._started = self._server.port, time.monotonic()
         self._session = open_session(self.mode, self.connect, (), self._identity)
         on_sample, on_token = raw_handlers(self.channels.forward)
         self._declared = [self._session.declare_subscriber(k, on_sample) for k in self.key_exprs]
         self._declared += [self._session.liveliness().declare_subscriber(k, on_token, history=True)
                            for k in self.key_exprs]
         self._declared.append(self._session.liveliness().declare_token(keys.ready(NAME)))
-        self._started = time.monotonic()
         self.log("info", "started", url=self.url, keys=self.key_exprs, mode=self.mode, connect=self.connect)
 
     def stop(self) -> None:
