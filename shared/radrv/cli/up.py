@@ -123,8 +123,8 @@ def of_service(labels: Sequence[str], service: str) -> list[str]:
 def recorder(output: str, launch: Launch, scenario: str) -> SessionService:
     """The recorder of a session: with ``--ros``, the robots' ROS 2 side too; the simulated world's
     scenario (``launch``'s, else the configuration's) and seed in its metadata."""
-    world = ("--scenario", launch.scenario or scenario, *(("--seed", str(launch.seed)) if launch.seed is not None
-                                                           else ()))
+    seed = () if launch.seed is None else ("--seed", str(launch.seed))
+    world = ("--scenario", launch.scenario or scenario, *seed)
     return ("record", ("-o", output, *world, *(("--ros",) if launch.ros else ())))
 
 
