@@ -157,12 +157,21 @@ def main() -> None:
     start = time.perf_counter()
     artifact.evaluate_many({**fixed, "P7": grid[:, None], "P8": grid[None, :]})
     grid_t = time.perf_counter() - start
-    print(f"vectorised 1000x1000 grid (P7 x P8): {grid_t:.3f} s = {1e6 / grid_t / 1e6:.1f} M points/s")
+    print(f"vectorised 1000x1000 grid (P7 x P8): {grid_t:.3f} s = {1e6 / grid_t / 1e6:.1f} M points/s "
+          "(the fixed parameters substituted exactly first)")
+    # baseline: the general path, every parameter an array over the whole grid
+    whole = {k: np.full((1000, 1000), v) for k, v in fixed.items()}
+    start = time.perf_counter()
+    gx, gy = np.repeat(grid[:, None], 1000, 1), np.repeat(grid[None, :], 1000, 0)
+    artifact.evaluate_many({**whole, "P7": gx, "P8": gy})
+    general_t = time.perf_counter() - start
+    print(f"the same grid through the general path: {general_t:.3f} s = {1 / general_t:.1f} M points/s")
 
     storm_part = f"Storm {storm_t * 1e6:.0f} µs, {storm_t / mine:.0f}x faster" if storm_t else "Storm n/a"
     print(
         f"evaluate: radrv {mine * 1e6:.2f} µs per update vs {storm_part} (goal >= 100x), "
-        f"numpy solve {numpy_t / mine:.0f}x slower than radrv; grid {1 / grid_t:.1f} M points/s"
+        f"numpy solve {numpy_t / mine:.0f}x slower than radrv; grid {1 / grid_t:.1f} M points/s, "
+        f"{general_t / grid_t:.1f}x the general path (goal >= 10 M points/s)"
     )
 
 

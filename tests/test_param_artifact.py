@@ -89,6 +89,30 @@ def test_broadcasting_grid(artifact_path: Path) -> None:
     assert grid["H4"][3, 2] == pytest.approx(a.evaluate({**base, "P7": xs[3], "P8": ys[2]})["H4"], rel=1e-14)
 
 
+def test_a_grid_over_two_parameters_matches_exact(artifact_path: Path) -> None:
+    """Parameters that are one value over the whole grid are substituted exactly before the
+    evaluator is built (the heatmap path): held to the same 1e-12 relative as every other path,
+    also at the grid's corners, and equal to the general path (fixed values as whole arrays)."""
+    from radrv.param import artifact as module
+
+    a = load_artifact(artifact_path)
+    base = {k: (lo + hi) / 2 for k, (lo, hi) in a.region.items()}
+    (lo7, hi7), (lo8, hi8) = a.region["P7"], a.region["P8"]
+    xs, ys = np.linspace(lo7, hi7, 9), np.linspace(lo8, hi8, 6)
+    grid = a.evaluate_many({**base, "P7": xs[:, None], "P8": ys[None, :]})
+    assert len(a._specialised) == 1
+    general = a.evaluate_many({**{k: np.full((9, 6), v) for k, v in base.items()},
+                               "P7": np.repeat(xs[:, None], 6, 1), "P8": np.repeat(ys[None, :], 9, 0)})
+    for i, j in ((0, 0), (8, 5), (4, 2), (0, 5), (7, 1)):
+        exact = a.exact({k: Fraction(v) for k, v in {**base, "P7": xs[i], "P8": ys[j]}.items()})
+        for key, value in exact.items():
+            assert close(float(grid[key][i, j]), value, 1e-12), (key, i, j)
+            assert close(float(general[key][i, j]), value, 1e-12), (key, i, j)
+    for k in range(module.SPECIALISED_KEPT + 3):  # a sweep of fixed values keeps a bounded few
+        a.evaluate_many({**base, "P2": base["P2"] * (1 + k / 100), "P7": xs, "P8": ys[0]})
+    assert len(a._specialised) == module.SPECIALISED_KEPT
+
+
 def test_check_reports_bounds_and_margins(artifact_path: Path) -> None:
     a = load_artifact(artifact_path)
     base = {k: (lo + hi) / 2 for k, (lo, hi) in a.region.items()}

@@ -36,11 +36,15 @@ from radrv.param.evaluator import (
     exact_value,
     gradient_function,
     point_function,
+    substitute,
 )
 
 FORMAT = "radrv-artifact"
 VERSION = 1
 CHUNK = 1 << 16  # points per vectorised block, so a block's temporaries stay in cache
+SPECIALISED_KEPT = 8  # evaluators specialised to fixed parameter values, kept per artifact
+PointFunction = Callable[[Mapping[str, Any]], dict[str, Any]]
+Fixed = tuple[tuple[int, float], ...]  # (parameter index, value) of parameters fixed over a grid
 MAX_EXPONENT = 100_000  # far above any compiled degree; a larger one in a file costs minutes to verify
 _RATIONAL = re.compile(r"-?[0-9]+(/0*[1-9][0-9]*)?")  # p or p/q with q != 0
 # characters of one rational in a file (compiled ones have at most 14 here; Python parses at most
@@ -160,6 +164,7 @@ class Artifact:
         if verify:
             _check_factored(self, source)
         self._grad: Callable[[Mapping[str, Any]], dict[str, dict[str, Any]]] | None = None
+        self._specialised: dict[Fixed, PointFunction] = {}
 
     @functools.cached_property
     def _fast(self) -> Callable[[Mapping[str, Any]], dict[str, Any]]:
@@ -188,9 +193,13 @@ class Artifact:
         import numpy as np
 
         try:
-            cols = np.broadcast_arrays(*[np.asarray(points[n], dtype=float) for n in self.parameters])
+            arrays = [np.asarray(points[n], dtype=float) for n in self.parameters]
         except KeyError as err:
             raise self._missing(err) from None
+        fixed = tuple((i, float(a.reshape(-1)[0])) for i, a in enumerate(arrays)
+                      if a.size == 1 and math.isfinite(a.reshape(-1)[0]))
+        fast = self._specialise(fixed) if fixed and len(fixed) < len(arrays) else self._fast
+        cols = np.broadcast_arrays(*arrays)
         shape = cols[0].shape if cols else ()
         flat = [c.reshape(-1) for c in cols]
         size = flat[0].size if flat else 1
@@ -198,10 +207,23 @@ class Artifact:
         with np.errstate(divide="ignore", invalid="ignore"):
             for lo in range(0, size, CHUNK):
                 chunk = {n: c[lo : lo + CHUNK] for n, c in zip(self.parameters, flat, strict=True)}
-                block = self._fast(chunk)
+                block = fast(chunk)
                 for key, value in block.items():
                     out[key][lo : lo + CHUNK] = value
         return {key: v.reshape(shape) for key, v in out.items()}
+
+    def _specialise(self, fixed: Fixed) -> PointFunction:
+        """The evaluator with the parameters that are one value at every point substituted exactly
+        (a heatmap varies two of five): far fewer array operations, each coefficient rounded once."""
+        fn = self._specialised.get(fixed)
+        if fn is None:
+            values = {i: Fraction(v) for i, v in fixed}
+            factors = [substitute(f, values) for f in self._factors]
+            fn = point_function(self._keys, self._products, factors, self.parameters)
+            if len(self._specialised) >= SPECIALISED_KEPT:
+                self._specialised.pop(next(iter(self._specialised)))
+            self._specialised[fixed] = fn
+        return fn
 
     def gradient(self, point: Mapping[str, float]) -> dict[str, dict[str, float]]:
         """Every property's partial derivatives at ``point`` (nan for infinite properties)."""

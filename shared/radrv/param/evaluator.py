@@ -233,6 +233,20 @@ def derivative_terms(terms: Terms, var: int) -> dict[tuple[int, ...], Fraction]:
     return out
 
 
+def substitute(terms: Terms, fixed: Mapping[int, Fraction]) -> dict[tuple[int, ...], Fraction]:
+    """The polynomial with the variables of ``fixed`` (by index) replaced by their exact values:
+    their exponents become 0, and like monomials are collected exactly."""
+    out: dict[tuple[int, ...], Fraction] = {}
+    for m, c in terms.items():
+        coefficient: Fraction = Fraction(c)
+        for v, value in fixed.items():
+            if m[v]:
+                coefficient *= value ** m[v]
+        rest = tuple(0 if v in fixed else e for v, e in enumerate(m))
+        out[rest] = out.get(rest, Fraction(0)) + coefficient
+    return {m: c for m, c in out.items() if c}
+
+
 def exact_value(terms: Terms, values: Sequence[Fraction | int]) -> Fraction:
     """A polynomial's exact value at a rational (or integer: faster) point."""
     total = Fraction(0)
