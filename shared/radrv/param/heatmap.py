@@ -16,7 +16,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -217,7 +217,8 @@ def compute_grid(
     xs = np.linspace(x.low, x.high, resolution)
     ys = np.linspace(y.low, y.high, resolution)
     gx, gy = np.meshgrid(xs, ys)
-    arrays = {name: np.full(gx.size, value, dtype=float) for name, value in fixed.items()}
+    # the fixed parameters stay scalars: they broadcast, and the evaluator substitutes them first
+    arrays: dict[str, Any] = {name: np.float64(value) for name, value in fixed.items()}
     arrays[x.name], arrays[y.name] = gx.ravel(), gy.ravel()
     masks: dict[str, np.ndarray] = {}
     if region:
@@ -228,7 +229,8 @@ def compute_grid(
                 outside |= (coords < low - _BOUNDARY_TOLERANCE) | (coords > high + _BOUNDARY_TOLERANCE)
         masks["outside the declared region"] = outside.reshape(gx.shape)
     if well_defined is not None:
-        masks["a row is not a distribution"] = ~np.asarray(well_defined(arrays), dtype=bool).reshape(gx.shape)
+        ok = np.broadcast_to(np.asarray(well_defined(arrays), dtype=bool), (gx.size,))
+        masks["a row is not a distribution"] = ~ok.reshape(gx.shape)
     with np.errstate(all="ignore"):
         values = scale * np.asarray(func(arrays), dtype=float).reshape(gx.shape)
     masks["undefined (division by zero)"] = ~np.isfinite(values)
