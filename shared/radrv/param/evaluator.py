@@ -183,10 +183,12 @@ def _horner(terms: Terms, names: Sequence[str], body: list[ast.stmt]) -> ast.exp
     terms = {m: c for m, c in terms.items() if c}
     if not terms:
         return _const(0.0)
-    degrees = [max(m[v] for m in terms) for v in range(len(names))]
+    if len(terms) == 1:
+        return _monomial(*next(iter(terms.items())), names)
+    degrees = [max(column) for column in zip(*terms, strict=True)]
     if not any(degrees):
         return _const(_float(sum(terms.values())))
-    v = max(range(len(names)), key=lambda i: degrees[i])
+    v = max(range(len(names)), key=degrees.__getitem__)
     groups: dict[int, dict[tuple[int, ...], Fraction]] = {}
     for m, c in terms.items():
         groups.setdefault(m[v], {})[(*m[:v], 0, *m[v + 1 :])] = c
@@ -199,6 +201,21 @@ def _horner(terms: Terms, names: Sequence[str], body: list[ast.stmt]) -> ast.exp
             body.append(_assign(temp, acc))
             acc = _name(temp)
     return _times_power(acc, names[v], exps[-1])
+
+
+def _monomial(m: tuple[int, ...], c: Fraction, names: Sequence[str]) -> ast.expr:
+    """``c·x^m``, the tree ``_horner`` makes of one term (the same splits in the same order, so the
+    same rounding), without its recursion: most of its calls in a gradient are single terms."""
+    degrees = list(m)
+    order: list[int] = []
+    while any(degrees):
+        v = max(range(len(names)), key=degrees.__getitem__)
+        order.append(v)
+        degrees[v] = 0
+    acc: ast.expr = _const(_float(c))
+    for v in reversed(order):
+        acc = _times_power(acc, names[v], m[v])
+    return acc
 
 
 def _float(c: Fraction | int) -> float:

@@ -434,8 +434,10 @@ def _assemble_model(items: list, text: str, file: str | None) -> ast.Model:
     )
 
 
+@functools.lru_cache(maxsize=16)
 def parse_model(text: str, file: str | None = None) -> ast.Model:
-    """Parse and check a PRISM DTMC model; renamed modules come back expanded."""
+    """Parse and check a PRISM DTMC model; renamed modules come back expanded. The same text is
+    parsed once per process (the tree is immutable): a verifier reads its model for each role."""
     from radrv.prism.semantics import check_model
 
     model = _assemble_model(_to_ast(_parse_tree(text, "model", file), file), text, file)
