@@ -78,10 +78,13 @@ def predictions(pipeline: Pipeline, point: Mapping[str, float]) -> dict[str, flo
     return out
 
 
-def calibrate(pipeline: Pipeline, attempts: int, seed: int) -> dict[str, Any]:
+def calibrate(pipeline: Pipeline, attempts: int, seed: int, workers: int = 1) -> dict[str, Any]:
     """``radrv evaluate --calibration``'s summary: sessions of ``pipeline``'s scenario, world seeds
-    ``seed``, ``seed + 1``, ..., until ``attempts`` dressing attempts are over."""
+    ``seed``, ``seed + 1``, ..., until ``attempts`` dressing attempts are over. Sessions run in
+    rounds on ``workers`` processes; those past the point where the attempts are reached are
+    dropped, so the result is the sequential one."""
     from radrv.services.controller.scenario import model_params
+    from radrv.services.parallel import map_sessions
 
     policy = pipeline.options.policy or pipeline.cfg.adapter.policy
     if policy == "adaptive":
@@ -98,14 +101,24 @@ def calibrate(pipeline: Pipeline, attempts: int, seed: int) -> dict[str, Any]:
     choice = "autonomous" if policy == "fixed" else sim.default_mitigation
     hri, autonomous = pipeline.instance.decision
     decision = {hri: 1.0, autonomous: 0.0} if choice == "hri" else {hri: 0.0, autonomous: 1.0}
+
+    def one(s: int) -> tuple[list[Any], dict[str, float]]:
+        loop = pipeline.closed_loop("eval", s)
+        done = loop.run(scenario.episodes)
+        return done, predictions(pipeline, {**loop.estimator.params(), **decision})
+
     records: list[Any] = []
     estimates: list[dict[str, float]] = []
     session = seed
     while len(records) < attempts:
-        loop = pipeline.closed_loop("eval", session)
-        records += loop.run(scenario.episodes)
-        estimates.append(predictions(pipeline, {**loop.estimator.params(), **decision}))
-        session += 1
+        wanted = max(1, -(-(attempts - len(records)) // scenario.episodes))  # if every attempt finishes
+        batch = map_sessions(one, range(session, session + wanted), workers)
+        for done, predicted in batch:
+            if len(records) >= attempts:
+                break
+            records += done
+            estimates.append(predicted)
+            session += 1
     hidden = model_params(scenario.truth, speed, scenario.speed_exponent)
     truth = predictions(pipeline, {**hidden, **decision})
     counts = {"abort": sum(r.outcome == "abort" for r in records),

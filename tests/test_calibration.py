@@ -55,6 +55,7 @@ def test_a_short_calibration_has_the_issues_shape_and_consistent_counts() -> Non
         assert lo <= r["observed"] <= hi
         assert 0 <= r["predicted_truth"] <= 1 and 0 <= r["predicted_estimate"] <= 1
     assert rows["abort"]["n"] == out["attempts"] and rows["mitigation_success"]["n"] > 0
+    assert calibrate(pipeline, attempts=30, seed=11, workers=2) == out  # rounds on two workers: the same
 
 
 def test_calibration_refuses_what_has_no_single_truth(capsys) -> None:

@@ -50,6 +50,18 @@ def test_cli_table_and_errors(capsys) -> None:
     assert "not a shipped scenario" in capsys.readouterr().err
 
 
+def test_the_same_seed_gives_the_same_json_on_one_worker_or_two(capsys) -> None:
+    """Sessions run on forked workers come back in seed order: the output does not depend on how
+    many there are (5 sessions over 2 workers: uneven shares)."""
+    outputs = []
+    for workers in ("1", "2"):
+        assert main(["evaluate", "--scenario", "snag-prone", "--sessions", "5", "--episodes", "2",
+                     "--seed", "3", "--workers", workers, "--json"]) == 0
+        outputs.append(capsys.readouterr().out)
+    assert outputs[0] == outputs[1] and json.loads(outputs[0])["sessions"] == 5
+    assert main(["evaluate", "--workers", "0"]) == 2
+
+
 def test_same_seed_same_result() -> None:
     adaptive = pipeline("adaptive", "snag_prone")
     first = evaluate(adaptive, 1, 3, 2)

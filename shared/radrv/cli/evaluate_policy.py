@@ -54,6 +54,9 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         "the hidden truth and at the final estimates (with --policy fixed or none)")
     parser.add_argument("--attempts", type=int, default=2000, metavar="N",
                         help="with --calibration: dressing attempts to run at least (default 2000)")
+    parser.add_argument("--workers", type=int, default=None, metavar="N",
+                        help="sessions run on N processes at once (default: every available core); the "
+                        "results are the same for any N")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
 
 
@@ -70,14 +73,17 @@ def mean_ci(samples: Sequence[float], clip: bool) -> tuple[float, list[float] | 
     return mean, [lo, hi]
 
 
-def evaluate(pipeline: Pipeline, sessions: int, seed: int, episodes: int) -> dict[str, Any]:
+def evaluate(pipeline: Pipeline, sessions: int, seed: int, episodes: int, workers: int = 1) -> dict[str, Any]:
     """The summary ``--json`` prints: ``sessions`` closed loops of ``pipeline``, world seeds
-    ``seed``, ``seed + 1``, ..."""
+    ``seed``, ``seed + 1``, ..., on ``workers`` processes."""
+    from radrv.services.parallel import map_sessions
+
     per_session: dict[str, list[float]] = {"completion": [], "abort": [], "escalation": []}
     durations: list[float] = []
     unfinished = 0
-    for i in range(sessions):
-        records = pipeline.closed_loop("eval", seed + i).run(episodes)
+    runs = map_sessions(lambda s: pipeline.closed_loop("eval", s).run(episodes),
+                        range(seed, seed + sessions), workers)
+    for records in runs:
         unfinished += episodes - len(records)
         if not records:
             continue
@@ -114,7 +120,7 @@ def _calibration(pipeline: Pipeline, args: argparse.Namespace) -> int:
 
     if args.attempts < 1:
         raise RadrvError("--attempts must be at least 1")
-    out = calibrate(pipeline, args.attempts, args.seed)
+    out = calibrate(pipeline, args.attempts, args.seed, args.workers)
     if args.json:
         print(json.dumps(out))
         return 0
@@ -141,7 +147,7 @@ def _interval(summary: dict[str, Any], key: str, fmt: str) -> str:
 
 
 def _compare(pipeline_of: Any, args: argparse.Namespace, episodes: int) -> int:
-    rows = [(label, evaluate(pipeline_of(policy, abort), args.sessions, args.seed, episodes))
+    rows = [(label, evaluate(pipeline_of(policy, abort), args.sessions, args.seed, episodes, args.workers))
             for label, policy, abort in COMPARED]
     if args.json:
         print(json.dumps({"scenario": rows[0][1]["scenario"], "comparison": [
@@ -167,6 +173,12 @@ def run(args: argparse.Namespace) -> int:
         raise RadrvError("--sessions and --episodes must be at least 1")
     if not args.rate > 0:
         raise RadrvError("--rate must be positive")
+    if args.workers is None:
+        from radrv.services.parallel import available_cores
+
+        args.workers = available_cores()
+    elif args.workers < 1:
+        raise RadrvError("--workers must be at least 1")
     cfg = load_config(args.config)
 
     def pipeline_of(policy: str, abort: bool) -> Pipeline:
@@ -179,7 +191,7 @@ def run(args: argparse.Namespace) -> int:
     episodes = args.episodes or pipeline.scenario.episodes
     if args.compare:
         return _compare(pipeline_of, args, episodes)
-    summary = evaluate(pipeline, args.sessions, args.seed, episodes)
+    summary = evaluate(pipeline, args.sessions, args.seed, episodes, args.workers)
     if args.json:
         print(json.dumps(summary))
         return 0
