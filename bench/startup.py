@@ -28,8 +28,8 @@ from radrv.runtime.router import Router, free_tcp_endpoint
 from radrv.runtime.service import zenoh_config
 from radrv.runtime.supervise import live_tokens
 from radrv.services.pipeline import SERVICES
+from revision import remove_worktree, worktree
 
-ROOT = Path(__file__).resolve().parents[1]
 BARE = """import sys, time, zenoh
 c = zenoh.Config()
 c.insert_json5("mode", '"client"')
@@ -98,15 +98,6 @@ def measure(endpoint: str, session: Any, env: dict[str, str], repeat: int) -> di
     return out
 
 
-def worktree(rev: str, where: Path) -> dict[str, str]:
-    """An environment that imports radrv from revision ``rev`` (checked out at ``where``)."""
-    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(where), rev], check=True,
-                   capture_output=True)
-    # radrv.services lives beside radrv in the tree: the installed (editable) layout, by a link
-    (where / "shared" / "radrv" / "services").symlink_to(where / "services")
-    return {**os.environ, "PYTHONPATH": str(where / "shared")}
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -130,8 +121,7 @@ def main() -> None:
                     before = measure(endpoint, session, {**base, "XDG_CACHE_HOME": env["XDG_CACHE_HOME"]},
                                      args.repeat)
                 finally:
-                    subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
-                                    str(Path(tmp) / "base")], check=False)
+                    remove_worktree(Path(tmp) / "base")
             session.close()
     bare = now["bare zenoh client"][0]
     head = f"{'process':<20} {'ready s':>8} {'/ bare':>7} {'--help s':>9}"
