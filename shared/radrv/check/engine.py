@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import operator
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from fractions import Fraction
 from typing import Any
 
@@ -75,8 +75,8 @@ class Outcome:
 
 def _children(expr: ast.Expr) -> list[ast.Expr]:
     found: list[ast.Expr] = []
-    for f in fields(expr):
-        value = getattr(expr, f.name)
+    for name in expr.__struct_fields__:
+        value = getattr(expr, name)
         if isinstance(value, ast.Expr):
             found.append(value)
         elif isinstance(value, tuple):

@@ -7,57 +7,50 @@ expression nodes too, so arithmetic over them (``C_S2 * P=? [F s=2]``) is an ord
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from fractions import Fraction
+
+import msgspec
 
 from radrv.errors import Pos
 
 
-@dataclass(frozen=True)
-class Expr:
+class Expr(msgspec.Struct, frozen=True):
     """Base of every expression node."""
 
     pos: Pos
 
 
-@dataclass(frozen=True)
 class Literal(Expr):
     value: bool | int | Fraction  # doubles are exact decimals: 0.4 is Fraction(2, 5)
 
 
-@dataclass(frozen=True)
 class Ident(Expr):
     name: str
 
 
-@dataclass(frozen=True)
 class LabelRef(Expr):
     """``"label"`` inside a property (``"init"`` and ``"deadlock"`` are built in)."""
 
     name: str
 
 
-@dataclass(frozen=True)
 class Unary(Expr):
     op: str  # "!" or "-"
     operand: Expr
 
 
-@dataclass(frozen=True)
 class Binary(Expr):
     op: str  # + - * / = != < <= > >= & | => <=>
     left: Expr
     right: Expr
 
 
-@dataclass(frozen=True)
 class Ite(Expr):
     cond: Expr
     then: Expr
     other: Expr
 
 
-@dataclass(frozen=True)
 class Call(Expr):
     func: str  # min max floor ceil pow mod log
     args: tuple[Expr, ...]
@@ -66,13 +59,11 @@ class Call(Expr):
 # --- property queries -------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class Bound:
+class Bound(msgspec.Struct, frozen=True):
     op: str  # "<" "<=" ">" ">="
     value: Expr
 
 
-@dataclass(frozen=True)
 class Until(Expr):
     """``left U<=k right``; ``F φ`` is ``true U φ`` (left is None); ``bound`` None means unbounded."""
 
@@ -81,46 +72,39 @@ class Until(Expr):
     bound: Expr | None = None
 
 
-@dataclass(frozen=True)
 class Globally(Expr):
     operand: Expr
     bound: Expr | None = None
 
 
-@dataclass(frozen=True)
 class Next(Expr):
     """Parsed so it can be refused with a clear message."""
 
     operand: Expr
 
 
-@dataclass(frozen=True)
 class ReachReward(Expr):
     """``F φ`` inside ``R[...]``: reward accumulated until φ is reached."""
 
     target: Expr
 
 
-@dataclass(frozen=True)
 class Cumulative(Expr):
     bound: Expr
 
 
-@dataclass(frozen=True)
 class Unsupported(Expr):
     """An operator the checker refuses (``S``, ``I=k``, ...), kept so the error names it."""
 
     what: str
 
 
-@dataclass(frozen=True)
 class ProbQuery(Expr):
     kind: str  # "P", "Pmin", "Pmax" (all equal on a DTMC)
     path: Until | Globally | Next | Unsupported
     bound: Bound | None = None  # None means "=?"
 
 
-@dataclass(frozen=True)
 class RewardQuery(Expr):
     kind: str  # "R", "Rmin", "Rmax"
     reward: str | int | None  # name, 1-based index, or None for the first structure
@@ -128,8 +112,7 @@ class RewardQuery(Expr):
     bound: Bound | None = None
 
 
-@dataclass(frozen=True)
-class Property:
+class Property(msgspec.Struct, frozen=True):
     name: str | None
     text: str  # the property as written, whitespace normalised
     expr: Expr
@@ -139,30 +122,26 @@ class Property:
 # --- models -----------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class Constant:
+class Constant(msgspec.Struct, frozen=True):
     name: str
     type: str  # "int" "double" "bool"
     value: Expr | None
     pos: Pos
 
 
-@dataclass(frozen=True)
-class Formula:
+class Formula(msgspec.Struct, frozen=True):
     name: str
     expr: Expr
     pos: Pos
 
 
-@dataclass(frozen=True)
-class Label:
+class Label(msgspec.Struct, frozen=True):
     name: str
     expr: Expr
     pos: Pos
 
 
-@dataclass(frozen=True)
-class Variable:
+class Variable(msgspec.Struct, frozen=True):
     name: str
     type: str  # "int" or "bool"
     low: Expr | None  # bounds for int
@@ -171,53 +150,46 @@ class Variable:
     pos: Pos
 
 
-@dataclass(frozen=True)
-class Assignment:
+class Assignment(msgspec.Struct, frozen=True):
     var: str
     expr: Expr
     pos: Pos
 
 
-@dataclass(frozen=True)
-class Update:
+class Update(msgspec.Struct, frozen=True):
     prob: Expr  # Literal(1) when omitted
     assignments: tuple[Assignment, ...]  # empty for "true"
     pos: Pos
 
 
-@dataclass(frozen=True)
-class Command:
+class Command(msgspec.Struct, frozen=True):
     action: str | None
     guard: Expr
     updates: tuple[Update, ...]
     pos: Pos
 
 
-@dataclass(frozen=True)
-class Module:
+class Module(msgspec.Struct, frozen=True):
     name: str
     variables: tuple[Variable, ...]
     commands: tuple[Command, ...]
     pos: Pos
 
 
-@dataclass(frozen=True)
-class RewardItem:
+class RewardItem(msgspec.Struct, frozen=True):
     action: str | None  # None: a state reward; "" for [] transition rewards
     guard: Expr
     value: Expr
     pos: Pos
 
 
-@dataclass(frozen=True)
-class RewardStruct:
+class RewardStruct(msgspec.Struct, frozen=True):
     name: str | None
     items: tuple[RewardItem, ...]
     pos: Pos
 
 
-@dataclass(frozen=True)
-class Model:
+class Model(msgspec.Struct, frozen=True):
     type: str  # "dtmc"
     constants: tuple[Constant, ...] = ()
     formulas: tuple[Formula, ...] = ()
@@ -227,4 +199,4 @@ class Model:
     rewards: tuple[RewardStruct, ...] = ()
     init: Expr | None = None
     file: str | None = None
-    source: str = field(default="", repr=False)
+    source: str = ""

@@ -2,16 +2,17 @@
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable, Iterator
+
+import msgspec
 
 from radrv.prism import ast
 
 
 def _children_fields(node: ast.Expr) -> Iterator[tuple[str, object]]:
-    for f in dataclasses.fields(node):
-        if f.name != "pos":
-            yield f.name, getattr(node, f.name)
+    for name in node.__struct_fields__:
+        if name != "pos":
+            yield name, getattr(node, name)
 
 
 def _rebuild(value: object, fn: Callable[[ast.Expr], ast.Expr]) -> object:
@@ -27,7 +28,7 @@ def _rebuild(value: object, fn: Callable[[ast.Expr], ast.Expr]) -> object:
 def map_expr(expr: ast.Expr, fn: Callable[[ast.Expr], ast.Expr]) -> ast.Expr:
     """Rebuild ``expr`` bottom-up, applying ``fn`` to every node after its children."""
     changes = {name: _rebuild(v, fn) for name, v in _children_fields(expr)}
-    return fn(dataclasses.replace(expr, **changes))
+    return fn(msgspec.structs.replace(expr, **changes))
 
 
 def walk(expr: ast.Expr) -> Iterator[ast.Expr]:
