@@ -31,7 +31,7 @@ import pytest
 from radrv.runtime import keys
 from radrv.runtime.config import load_config
 from radrv.runtime.messages import VerdictSet
-from radrv.runtime.processor import Output, Processor, Topic
+from radrv.runtime.processor import Output, Processor, Topic, due, next_tick_ns
 from radrv.services.adapter.policy import margin_of
 from radrv.services.controller.scenario import SHIPPED
 from radrv.services.pipeline import Options, Pipeline
@@ -45,7 +45,10 @@ RATE_HZ = 50.0
 class Lossy(Processor):
     """A processor whose outputs on ``lossy`` topics are dropped with probability ``p`` or delayed
     (up to ``MAX_DELAY_S``, in order) with probability ``p``; ``hung``: it says nothing. It keeps
-    the last verdict set it was handed (what the adapter knows)."""
+    the last verdict set it was handed (what the adapter knows). It ticks at every step, to let go
+    of what it delayed, and ticks the processor inside on that one's own period."""
+
+    tick_period_s = 1 / RATE_HZ
 
     def __init__(self, inner: Processor, lossy: tuple[Topic, ...], p: float, rng: random.Random) -> None:
         self.inner, self.lossy, self.p, self.rng = inner, lossy, p, rng
@@ -54,6 +57,7 @@ class Lossy(Processor):
         self.hung = False
         self.now = 0
         self.held: deque[tuple[int, Output]] = deque()  # (due, output), dues never decreasing
+        self.inner_due = 0.0  # the inner processor's next tick
 
     def _filter(self, outputs: list[Output]) -> list[Output]:
         out = []
@@ -79,6 +83,9 @@ class Lossy(Processor):
         released = []
         while self.held and self.held[0][0] <= now_ns:
             released.append(self.held.popleft()[1])
+        if not due(now_ns, self.inner_due):
+            return released
+        self.inner_due = next_tick_ns(now_ns, self.inner.tick_period_s)
         return released + self._filter(self.inner.tick(now_ns))
 
 

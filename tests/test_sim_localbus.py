@@ -57,3 +57,35 @@ def test_run_ticks_on_the_grid_until_done_or_the_step_limit() -> None:
     assert bus.run(2.5e6, lambda: len(seen) >= 3, 10, seen.append) == 3
     assert seen == [0, 2_500_000, 5_000_000] and len(bus.log) == 1
     assert bus.run(1e6, lambda: False, 4) == 4
+
+
+class Counting(Processor):
+    """Records when it is ticked."""
+
+    name = "counting"
+
+    def __init__(self, period_s: float | None) -> None:
+        self.tick_period_s = period_s
+        self.ticks: list[int] = []
+
+    def handle(self, topic: Topic, msg: Message) -> list[Output]:
+        return []
+
+    def tick(self, now_ns: int) -> list[Output]:
+        self.ticks.append(now_ns)
+        return []
+
+
+def test_each_processor_ticks_on_its_own_period_over_the_grid() -> None:
+    """As the service runner ticks them: every processor at the first step, then each at the first
+    step at or after its next period; a period equal to a grid whose steps are rounded to whole ns
+    (30 Hz) still ticks at every step; without a period, only the first."""
+    adapter, every, once = Counting(0.1), Counting(1 / 30), Counting(None)
+    bus = LocalBus([adapter, once])
+    bus.run(2e7, lambda: False, 26)  # 0 .. 500 ms at 50 Hz
+    assert adapter.ticks == [k * 100_000_000 for k in range(6)] and once.ticks == [0]
+    LocalBus([every]).run(1e9 / 30, lambda: False, 300)
+    assert len(every.ticks) == 300
+    slow = Counting(0.25)  # not a multiple of the step: the first step at or after each multiple
+    LocalBus([slow]).run(1e8, lambda: False, 11)
+    assert slow.ticks == [0, 300_000_000, 500_000_000, 800_000_000, 1_000_000_000]

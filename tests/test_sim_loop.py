@@ -28,6 +28,7 @@ class Alternating(Processor):
 
     name = "test-adapter"
     inputs = (keys.CONTROLLER_STATE,)
+    tick_period_s = 0.1  # as the adapter's
 
     def __init__(self) -> None:
         self.seq = 0

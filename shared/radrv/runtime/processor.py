@@ -10,6 +10,7 @@ call methods instead of probing for attributes.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -37,8 +38,9 @@ class Processor:
 
     - ``tick_period_s``: call ``tick`` this often, in the processor's clock time (a sped-up clock
       ticks more often in wall time); ``None``: the service runner never ticks it. ``LocalBus``
-      ticks every processor at each of its own ``tick`` calls instead: the caller's time grid
-      stands in for every period.
+      ticks on its caller's time grid: every processor at the first step, then each at the first
+      step at or after its next period (on every step if the period is shorter), as the runner
+      would; a processor without a period only at the first.
     - ``offload()``: work taken out of ``handle``/``tick`` (the verifier's Monte Carlo) that the
       service runner runs on a helper thread, publishing the results in hand-over order; what it
       takes, ``tick`` no longer does. ``LocalBus`` never calls it, so ``tick`` does that work inline.
@@ -114,6 +116,21 @@ class Processor:
         return []
 
 
+def due(now_ns: int, at_ns: float) -> bool:
+    """Whether a tick planned ``at_ns`` is due at ``now_ns`` (a time grid's steps are rounded to
+    whole ns: within half of one, a step is on time)."""
+    return now_ns + 0.5 >= at_ns
+
+
+def next_tick_ns(now_ns: int, period_s: float | None) -> float:
+    """After a tick at ``now_ns``: the next multiple of the period (missed ones skipped, the grid
+    kept, as the service runner does); never again without a period."""
+    if period_s is None:
+        return math.inf
+    period_ns = period_s * 1e9
+    return ((now_ns + 0.5) // period_ns + 1) * period_ns
+
+
 class LocalBus:
     """Deterministic in-process delivery: FIFO, subscribers in registration order, no threads.
 
@@ -126,6 +143,9 @@ class LocalBus:
         self.log: list[Output] = []
         self._record = record
         self._queue: deque[Output] = deque()
+        # each processor's next tick (ns), by identity: drivers may add processors as they go, and
+        # one added later ticks at its first step, as a service that starts late
+        self._due: dict[int, float] = {}
 
     def publish(self, outputs: Iterable[Output]) -> None:
         self._queue.extend(outputs)
@@ -139,7 +159,9 @@ class LocalBus:
 
     def tick(self, now_ns: int) -> None:
         for proc in self.processors:
-            self.publish(proc.tick(now_ns))
+            if due(now_ns, self._due.get(id(proc), 0.0)):
+                self._due[id(proc)] = next_tick_ns(now_ns, proc.tick_period_s)
+                self.publish(proc.tick(now_ns))
 
     def run(self, period_ns: float, done: Callable[[], bool], max_steps: int,
             on_step: Callable[[int], None] | None = None) -> int:
