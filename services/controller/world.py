@@ -61,6 +61,7 @@ class DressingWorld:
         self._target = 0.0
         self._rate = 0.0  # N/s towards the target
         self._noise = 0.0
+        self._gains: dict[float, tuple[float, float]] = {}  # per step size: (decay, noise scale)
 
     def begin_episode(self, episode: int) -> None:
         self.truth = self.scenario.truth_at(episode)
@@ -78,8 +79,12 @@ class DressingWorld:
             self.excess = self._target
         else:
             self.excess += math.copysign(step, self._target - self.excess)
-        a = math.exp(-dt / self.cfg.noise_tau_s)
-        self._noise = a * self._noise + math.sqrt(1 - a * a) * self.cfg.noise_n * self.rng.gauss(0.0, 1.0)
+        gains = self._gains.get(dt)
+        if gains is None:  # a run steps by one or two sizes: the same numbers, computed once
+            a = math.exp(-dt / self.cfg.noise_tau_s)
+            gains = self._gains[dt] = (a, math.sqrt(1 - a * a) * self.cfg.noise_n)
+        a, scale = gains
+        self._noise = a * self._noise + scale * self.rng.gauss(0.0, 1.0)
         return max(0.0, self.cfg.baseline_n + self.excess + self._noise)
 
     @property

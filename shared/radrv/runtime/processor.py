@@ -158,10 +158,13 @@ class LocalBus:
                     self._queue.extend(proc.handle(topic, msg))
 
     def tick(self, now_ns: int) -> None:
+        planned, late = self._due, now_ns + 0.5  # due() inlined: this loop runs at every sample
         for proc in self.processors:
-            if due(now_ns, self._due.get(id(proc), 0.0)):
-                self._due[id(proc)] = next_tick_ns(now_ns, proc.tick_period_s)
-                self.publish(proc.tick(now_ns))
+            if late >= planned.get(id(proc), 0.0):
+                planned[id(proc)] = next_tick_ns(now_ns, proc.tick_period_s)
+                outputs = proc.tick(now_ns)
+                if outputs:
+                    self.publish(outputs)
 
     def run(self, period_ns: float, done: Callable[[], bool], max_steps: int,
             on_step: Callable[[int], None] | None = None) -> int:
