@@ -158,9 +158,9 @@ class LocalBus:
                     self._queue.extend(proc.handle(topic, msg))
 
     def tick(self, now_ns: int) -> None:
-        planned, late = self._due, now_ns + 0.5  # due() inlined: this loop runs at every sample
+        planned = self._due
         for proc in self.processors:
-            if late >= planned.get(id(proc), 0.0):
+            if due(now_ns, planned.get(id(proc), 0.0)):
                 planned[id(proc)] = next_tick_ns(now_ns, proc.tick_period_s)
                 outputs = proc.tick(now_ns)
                 if outputs:
