@@ -10,6 +10,11 @@ P=?[F s=7], P=?[F s=8]; other constants as the paper's first configuration), the
 scaling families (zeroconf n, brp N/MAX, crowds, nand). Prints one row per size with the ratio
 radrv/Storm and ends with one summary line. ``--quick`` skips the large sizes.
 
+Both run as installed packages run: with their modules' bytecode cached. An editable install under
+``PYTHONDONTWRITEBYTECODE`` (this development machine) would compile radrv's sources in every
+process (about 50 ms); so both processes get a private bytecode cache (``PYTHONPYCACHEPREFIX``),
+filled by a first, untimed run of each.
+
     python bench/compile.py [--quick] [--storm-timeout 300]
     python bench/compile.py --orders [--quick]   # in-process: elimination orders x coefficient kinds
 """
@@ -17,6 +22,7 @@ radrv/Storm and ends with one summary line. ``--quick`` skips the large sizes.
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import tempfile
@@ -102,11 +108,21 @@ def cases() -> list[Case]:
     return out
 
 
+_ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+_WARM: set[str] = set()  # the programs already run once (their bytecode cached)
+
+
 def timed(command: list[str], timeout: float) -> float | None:
-    """Wall-clock seconds of a whole process, None on timeout; failures abort the benchmark."""
+    """Wall-clock seconds of a whole process, None on timeout; failures abort the benchmark. The
+    first time a program runs, it runs once untimed first, to cache its bytecode."""
+    program = command[2]
+    if program not in _WARM:
+        _WARM.add(program)
+        timed(command, timeout)
     start = time.perf_counter()
     try:
-        done = subprocess.run(command, capture_output=True, text=True, timeout=timeout, check=False)
+        done = subprocess.run(command, capture_output=True, text=True, timeout=timeout, check=False,
+                              env=_ENV)
     except subprocess.TimeoutExpired:
         return None
     if done.returncode != 0:
@@ -178,6 +194,7 @@ def main() -> None:
     rows: dict[str, tuple[float | None, float | None]] = {}
     print(f"{'size':<22}{'radrv s':>10}{'Storm s':>10}{'radrv/Storm':>13}")
     with tempfile.TemporaryDirectory() as tmp:
+        _ENV["PYTHONPYCACHEPREFIX"] = str(Path(tmp) / "pycache")
         for i, case in enumerate(cases()):
             if args.quick and case.large:
                 continue
