@@ -49,6 +49,10 @@ class Decision(NamedTuple):
     value: float | None = None
     bound: float | None = None
 
+    def __deepcopy__(self, memo: dict[int, Any]) -> Decision:
+        """A value: a deep copy of the adapter (``replay --check`` tries histories on copies) shares it."""
+        return self
+
 
 def margin_of(v: Verdict) -> float | None:
     """Distance to the bound, positive when satisfied: the verifier's, or computed from value and bound."""

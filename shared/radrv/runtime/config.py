@@ -19,7 +19,7 @@ from radrv.runtime.messages import HEARTBEAT_S
 from radrv.tomlfile import read_toml
 
 
-class ZenohSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+class ZenohSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True, frozen=True):
     connect: list[str] = []
     listen: list[str] = []
     router_listen: list[str] = msgspec.field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
@@ -33,7 +33,7 @@ class ZenohSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
             raise ValueError("max_ahead_s and max_behind_s must be positive")
 
 
-class ObserverSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+class ObserverSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True, frozen=True):
     """Signal processing and thresholds that turn force samples and chat into model-level events."""
 
     force_cutoff_hz: float = 5.0  # first-order low-pass on the force magnitude
@@ -58,7 +58,7 @@ class ObserverSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
             raise ValueError("intent_confidence must be in [0, 1]")
 
 
-class EstimatorSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+class EstimatorSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True, frozen=True):
     """Priors and ageing of the Bayesian update (the paper's Section on runtime verification)."""
 
     c0: float = 10.0  # weight of the prior, in observations
@@ -82,7 +82,7 @@ class EstimatorSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True)
 STRUCTURAL = {"trajectory_steps": "MAX_TIME_TRAJECTORY", "retry_budget": "MAX_TIME"}
 
 
-class ModelSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+class ModelSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True, frozen=True):
     """The model instance every part of the loop shares (docs/runtime.md, "One model instance")."""
 
     trajectory_steps: int = 4  # trajectory segments per dressing attempt (MAX_TIME_TRAJECTORY)
@@ -98,7 +98,7 @@ class ModelSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
         return {const: getattr(self, field) for field, const in STRUCTURAL.items()}
 
 
-class VerifierSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+class VerifierSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True, frozen=True):
     artifact: str = ""
     model: str = ""
     properties: str = ""
@@ -121,7 +121,7 @@ class VerifierSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
             raise ValueError("min_abort must be in [0, 1)")
 
 
-class AdapterSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+class AdapterSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True, frozen=True):
     """The adaptation policy: which verdicts guard the task, hysteresis, and the command set points."""
 
     policy: Literal["adaptive", "fixed", "none"] = "adaptive"  # fixed: always autonomous, never compliant
@@ -160,7 +160,7 @@ class AdapterSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
             raise ValueError("need 0 < compliant_speed <= nominal_speed and a positive force limit")
 
 
-class SimulationSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+class SimulationSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True, frozen=True):
     """The simulated low-level controller and dressing world (the stand-in for a robot bridge)."""
 
     scenario: str = "nominal"  # a shipped scenario name (nominal, snag_prone, ...) or a TOML file path
@@ -217,7 +217,7 @@ class SimulationSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True
             raise ValueError("rasa_fraction must be in [0, 1]")
 
 
-class RosSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+class RosSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True, frozen=True):
     """How the bridge (and the simulated robot of ``radrv up --ros``) speak ROS 2 on Zenoh."""
 
     flavour: Literal["rmw_zenoh", "ros2dds"] = "rmw_zenoh"
@@ -238,7 +238,7 @@ class RosSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
             raise ValueError("rasa_timeout_s must be positive")
 
 
-class Config(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+class Config(msgspec.Struct, kw_only=True, forbid_unknown_fields=True, frozen=True):
     zenoh: ZenohSection = msgspec.field(default_factory=ZenohSection)
     model: ModelSection = msgspec.field(default_factory=ModelSection)
     observer: ObserverSection = msgspec.field(default_factory=ObserverSection)
