@@ -18,7 +18,7 @@ import mpmath
 import numpy as np
 import pytest
 from mcap.reader import make_reader
-from mcap.writer import Writer
+from mcap_rewrite import Record, rewrite
 from radrv.cli import main
 from radrv.cli.report import make_report
 from radrv.record.credible import central_interval
@@ -183,27 +183,19 @@ def test_a_payload_the_services_refuse_is_listed_not_fatal(tmp_path: Path) -> No
     """A recording holds what was on the wire, bad payloads too: the report lists them."""
     src = SESSIONS_DIR / "snag_hri.mcap"
     bad = tmp_path / "bad.mcap"
-    with src.open("rb") as f, bad.open("wb") as out:
-        reader = make_reader(f)
-        writer = Writer(out)
-        writer.start("radrv-recorder", "test")
-        summary = reader.get_summary()
-        assert summary is not None
-        schemas = {sid: writer.register_schema(s.name, s.encoding, s.data)
-                   for sid, s in summary.schemas.items()}
-        channels = {cid: writer.register_channel(ch.topic, ch.message_encoding, schemas.get(ch.schema_id, 0))
-                    for cid, ch in summary.channels.items()}
-        for name, data in ((m.name, m.metadata) for m in reader.iter_metadata()):
-            writer.add_metadata(name, dict(data))
-        injected = 0
-        for _s, channel, message in reader.iter_messages(log_time_order=True):
-            writer.add_message(channels[channel.id], message.log_time, message.data, message.publish_time)
-            if channel.topic.endswith("/estimator/estimate") and injected < 2:
+
+    def inject(records: list[Record]) -> list[Record]:
+        out, injected = [], 0
+        for r in records:
+            out.append(r)
+            if r.topic.endswith("/estimator/estimate") and injected < 2:
                 payload = (b"{not json" if injected == 0
-                           else message.data.replace(b'"robot":"r1"', b'"robot":"r2"'))
-                writer.add_message(channels[channel.id], message.log_time, payload, message.publish_time)
+                           else r.data.replace(b'"robot":"r1"', b'"robot":"r2"'))
+                out.append(r._replace(data=payload))
                 injected += 1
-        writer.finish()
+        return out
+
+    rewrite(src, bad, inject)
     page, summary = make_report(bad, tmp_path / "bad.html")
     assert summary["rejected"] == {"rad/r1/estimator/estimate": 2}
     assert summary["robots"][0]["estimates"] == independent_counts(src)["estimates"]

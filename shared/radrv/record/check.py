@@ -37,10 +37,12 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import msgspec
+from mcap.records import Channel
+from mcap.records import Message as McapMessage
 
 from radrv.record.joined import Life, Start, recorded_starts
 from radrv.record.metadata import override_file, recorded_config
-from radrv.record.reader import Recording
+from radrv.record.reader import OutOfOrder, Recording, sorted_file_order
 from radrv.record.writer import LIVELINESS_STAGE, Liveliness
 from radrv.runtime import keys
 from radrv.runtime.config import Config
@@ -440,11 +442,22 @@ def check_file(path: str | Path, compose: Compose, override: str | Path | None =
         tracked = frozenset(c.topic for c in rec.summary.channels.values()
                             if c.topic.split("/")[2:3] == [LIVELINESS_STAGE])
         origin = stats.message_start_time if stats else 0
-        checker = Checker(compose(cfg, pinned, recorded_topics(rec)), origin, tracked, recorded_starts(rec))
-        for _schema, channel, message in rec.messages():
-            if not checker.feed(channel.topic, message.data, message.log_time):
-                break
-        return checker.finish()
+        starts = recorded_starts(rec)
+
+        def run(messages: Iterator[tuple[Any, Channel, McapMessage]], straight: bool) -> Outcome:
+            checker = Checker(compose(cfg, pinned, recorded_topics(rec)), origin, tracked, starts)
+            for _schema, channel, message in messages:
+                if not checker.feed(channel.topic, message.data, message.log_time):
+                    break
+            if straight:  # a difference stands only if the rest is in order too (else OutOfOrder)
+                for _ in messages:
+                    pass
+            return checker.finish()
+
+        try:
+            return run(sorted_file_order(rec), True)  # read straight through: a fraction of the merge's cost
+        except OutOfOrder:
+            return run(rec.messages(), False)  # written out of order: again, merged into log-time order
 
 
 def check_recording(path: str | Path, compose: Compose, override: str | Path | None = None) -> int:

@@ -16,6 +16,10 @@ from radrv.errors import RadrvError
 MAGIC = b"\x89MCAP0\r\n"  # starts and ends every complete MCAP file
 
 
+class OutOfOrder(Exception):
+    """A recording's file order is not its log-time order (``Recording.sorted_file_order``)."""
+
+
 class Recording:
     """A finished MCAP file, opened for indexed reading (summary, metadata, messages by log time)."""
 
@@ -100,6 +104,19 @@ class Recording:
                 end_time=end_ns,
                 log_time_order=in_log_time_order,
             )
+
+
+def sorted_file_order(rec: Recording) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    """The messages in log-time order, read straight through: a recorder writes them as they come,
+    so file order is log-time order, and then the same order ``messages()`` merges the chunks into
+    (ties in file order). Raises ``OutOfOrder`` at the first message logged before the one before
+    it: a caller that must see log-time order starts again with ``messages()``."""
+    last = -1
+    for item in rec.messages(in_log_time_order=False):
+        if item[2].log_time < last:
+            raise OutOfOrder(f"{rec.path}: message at {item[2].log_time} ns after one at {last} ns")
+        last = item[2].log_time
+        yield item
 
 
 def _ends_with_magic(file: IO[bytes]) -> bool:
