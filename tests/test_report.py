@@ -126,7 +126,7 @@ def test_the_plots_have_every_recorded_point(name: str) -> None:
     assert len(drawn) == len(series) and set(drawn) == {want["verdict_sets"] + 1}
 
 
-def test_each_band_holds_the_estimate_and_its_stated_mass() -> None:
+def test_each_band_holds_its_estimate() -> None:
     data = read_session(SESSIONS_DIR / "snag_hri.mcap").robots["r1"]
     for p, (_t, value, lower, upper) in parameter_bands(data).items():
         assert np.all(lower < upper), p

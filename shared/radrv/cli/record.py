@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
             keys.check_robot_id(robot)
     except ValueError as err:
         raise RadrvError(str(err)) from err
-    key_exprs = args.keys or [keys.all_keys(r) for r in robots] or [f"{keys.ROOT}/**"]
+    key_exprs = args.keys or [keys.all_keys(r) for r in robots] or [keys.everything()]
     output = args.output or time.strftime("radrv-%Y%m%d-%H%M%S.mcap", time.gmtime())
     meta = session_metadata(cfg, args.config, ",".join(robots) or None, key_exprs)
     if args.scenario:

@@ -6,7 +6,12 @@ import argparse
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from radrv.record.session import Progress
+    from radrv.record.summary import TruthAt
+    from radrv.runtime.config import Config
 
 
 def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
@@ -27,19 +32,19 @@ def run(args: argparse.Namespace) -> int:
 
     out = Path(args.output) if args.output else Path(args.file).with_suffix(".html")
     started = time.monotonic()
-    path = make_report(args.file, out, config=args.config, scenario=args.scenario, progress=_progress())
-    summary = path[1]
+    page, summary = make_report(args.file, out, config=args.config, scenario=args.scenario,
+                                progress=_progress())
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
         robots = ", ".join(f"{r['robot']}: {r['attempts']} attempts, {r['completions']} completed, "
                            f"{r['aborts']} aborted, {r['commands']} commands" for r in summary["robots"])
-        print(f"radrv report: {path[0]} ({robots or 'no robots'}; {time.monotonic() - started:.1f} s)")
+        print(f"radrv report: {page} ({robots or 'no robots'}; {time.monotonic() - started:.1f} s)")
     return 0
 
 
 def make_report(recording: str | Path, output: str | Path, *, config: str | None = None,
-                scenario: str | None = None, progress: Any = None) -> tuple[Path, dict[str, Any]]:
+                scenario: str | None = None, progress: Progress | None = None) -> tuple[Path, dict[str, Any]]:
     """Read, summarise and draw one recording; (the page's path, the summary). Also what
     ``radrv demo`` calls on its own recording."""
     from radrv.record.metadata import override_file, recorded_config
@@ -58,7 +63,7 @@ def make_report(recording: str | Path, output: str | Path, *, config: str | None
     return write_report(session, summary, instance, output, truth), summary
 
 
-def _truth(scenario: str | None, cfg: Any) -> Any:
+def _truth(scenario: str | None, cfg: Config) -> TruthAt | None:
     """The scenario's hidden truth per episode, at nominal and at the adapter's compliant speed."""
     if not scenario:
         return None
@@ -74,7 +79,7 @@ def _truth(scenario: str | None, cfg: Any) -> Any:
     return truth_at
 
 
-def _progress() -> Any:
+def _progress() -> Progress:
     """Progress on stderr for long files, one line rewritten in place on a terminal."""
     tty = sys.stderr.isatty()
 

@@ -162,7 +162,8 @@ def estimates_figure(data: RobotData, instance: Instance, t0: int, truth: TruthA
         return None
     fig, axes = _grid(len(bands), 3, 1.9)
     end = _end_s(data, t0)
-    episodes = _episode_starts(data)
+    # the hidden truth per episode, once: (its first stamp, at nominal speed, at compliant speed)
+    truths = [(start, *truth(e)) for e, start in _episode_starts(data)] if truth is not None else []
     ordered = sorted(bands.items(), key=lambda kv: _order(kv[0]))
     for ax, (p, (t, value, lower, upper)) in zip(axes, ordered, strict=True):
         x = np.append(_seconds(t, t0), end)
@@ -170,8 +171,8 @@ def estimates_figure(data: RobotData, instance: Instance, t0: int, truth: TruthA
                         color="#90caf9", alpha=0.6, linewidth=0, label=f"{CREDIBLE_LEVEL:.0%} credible")
         ax.step(x, np.append(value, value[-1]), where="post", color="#0d47a1", linewidth=1.2,
                 label="estimate")
-        if truth is not None and episodes:
-            _truth_lines(ax, p, truth, episodes, t0, end)
+        if truths:
+            _truth_lines(ax, p, truths, t0, end)
         ax.set_title(f"{p}  {_branch_text(instance, p)}", fontsize=8, loc="left")
         ax.set_ylim(-0.02, 1.02)
         ax.tick_params(labelsize=7)
@@ -194,12 +195,12 @@ def _branch_text(instance: Instance, param: str) -> str:
     return f"{label(src)} → {label(dst)}" if dst is not None else label(src)
 
 
-def _truth_lines(ax: Any, param: str, truth: TruthAt, episodes: list[tuple[int, int]], t0: int,
-                 end: float) -> None:
+def _truth_lines(ax: Any, param: str, truths: list[tuple[int, dict[str, float], dict[str, float]]],
+                 t0: int, end: float) -> None:
     """The hidden truth per episode: at nominal speed (dashed) and, where it differs, compliant (dotted)."""
-    xs = [*((start - t0) / 1e9 for _, start in episodes), end]
-    nominal = [truth(e)[0].get(param) for e, _ in episodes]
-    compliant = [truth(e)[1].get(param) for e, _ in episodes]
+    xs = [*((start - t0) / 1e9 for start, _, _ in truths), end]
+    nominal = [at_nominal.get(param) for _, at_nominal, _ in truths]
+    compliant = [at_compliant.get(param) for _, _, at_compliant in truths]
     if any(v is None for v in nominal):
         return
     ax.step(xs, [*nominal, nominal[-1]], where="post", color="#c62828", linestyle="--", linewidth=1,
