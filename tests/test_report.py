@@ -241,3 +241,25 @@ def test_a_browser_draws_the_page(reports: dict[str, Any], tmp_path: Path) -> No
     blue = 0.6 * np.array([0x90, 0xCA, 0xF9]) + 0.4 * 255  # the band's colour at its alpha, on white
     band = (np.abs(image.astype(float) - blue).sum(axis=2) < 12).sum()
     assert band > 1000, "the credible bands are not on the page"
+
+
+def test_the_truth_lines_follow_the_episodes() -> None:
+    """Each parameter the world has a truth for gets a dashed line holding, per episode, the
+    scenario's value in that episode (the drift session's changes from its fourth attempt)."""
+    from radrv.cli.report import _truth
+
+    session = read_session(SESSIONS_DIR / "drift.mcap")
+    cfg = recorded_config(session.metadata, "drift")
+    truth = _truth(session.metadata["simulation"]["scenario"], cfg)
+    data = session.robots["r1"]
+    fig = estimates_figure(data, instance_of(cfg), session.start_ns, truth)
+    episodes = sorted({s.episode for s in data.states})
+    drawn = {}
+    for ax in fig.axes:
+        for line in ax.lines:
+            if line.get_label() == "truth (nominal speed)":
+                drawn[ax.get_title(loc="left").split()[0]] = list(line.get_ydata())
+    assert truth is not None and set(drawn) == set(truth(0)[0])
+    for p, ys in drawn.items():
+        assert ys[:-1] == [truth(e)[0][p] for e in episodes], p
+    assert any(len(set(ys)) > 1 for ys in drawn.values())  # the drift shows
