@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
@@ -195,6 +196,29 @@ def percentiles(values: list[int]) -> tuple[float, float, int]:
     return pick(0.50), pick(0.99), len(xs)
 
 
+def p99_interval(values: list[int], level: float = 0.95) -> tuple[float, float]:
+    """A distribution-free interval for the 99th percentile, in milliseconds: order statistics
+    ``x(l) <= x(u)`` with ``P(x(l) <= p99 <= x(u)) >= level``, from the number of values below the
+    true p99 being Binomial(n, 0.99); an end beyond the data is infinite (too few values to bound it)."""
+    n = len(values)
+    if not n:
+        return float("nan"), float("nan")
+    xs = sorted(values)
+    # the binomial distribution's CDF, summed in log space from both ends of the central mass
+    logs = [math.lgamma(n + 1) - math.lgamma(k + 1) - math.lgamma(n - k + 1)
+            + k * math.log(0.99) + (n - k) * math.log(0.01) for k in range(n + 1)]
+    cdf, acc = [], 0.0
+    for lp in logs:
+        acc += math.exp(lp)
+        cdf.append(acc)
+    tail = (1 - level) / 2
+    lo = max((k for k in range(n + 1) if cdf[k] <= tail), default=-1)  # P(B <= lo) <= tail
+    hi = min((k for k in range(n + 1) if cdf[k] >= 1 - tail), default=n)  # P(B <= hi) >= 1 - tail
+    low = xs[lo] / 1e6 if lo >= 0 else float("-inf")  # x(lo+1), 0-based: lo
+    high = xs[hi] / 1e6 if hi < n else float("inf")  # x(hi+1)
+    return low, high
+
+
 def window(series: list[tuple[int, int]], lo_ns: int, hi_ns: int) -> list[int]:
     """Latency of the first arrival per stamp (a deferred confidence re-sends a verdict's stamp)."""
     first: dict[int, int] = {}
@@ -211,13 +235,14 @@ def wait_tokens(session: Any, tokens: list[str], timeout_s: float) -> None:
 
 
 def run_pipeline(endpoint: str, robots: list[str], args: argparse.Namespace, log_dir: Path,
-                 on_start: Callable[[], None]) -> dict[str, Any]:
+                 on_start: Callable[[], None], duration: float) -> dict[str, Any]:
     from radrv.cli.up import ANY_OTHER, Launch, service_command
 
     procs = supervisor(log_dir, "pipeline")
     sink_out = log_dir / "pipeline-sink.json"
     keys_map = {keys.key(r, topic): f"{r}:{topic[1]}" for r in robots for topic in MEASURED}
-    launch = Launch(connect=endpoint, scenario=args.scenario, seed=1, speedup=args.speedup)
+    launch = Launch(connect=endpoint, config=args.config, scenario=args.scenario, seed=1,
+                    speedup=args.speedup)
     procs.start("pipeline-sink", me("sink", endpoint, json.dumps(keys_map), str(sink_out),
                                     str(launch.epoch_ns), str(args.speedup)))
     session = _session(endpoint)
@@ -233,7 +258,7 @@ def run_pipeline(endpoint: str, robots: list[str], args: argparse.Namespace, log
         wait_tokens(session, [keys.alive(r, svc) for r in robots for svc in stage], 120)
     on_start()
     start_ns = time.time_ns()
-    time.sleep(args.warmup + args.duration)
+    time.sleep(args.warmup + duration)
     end_ns = time.time_ns()
     cpu_by = {name: cpu_seconds(child.pid) for name, child in procs.children.items()}  # so far
     procs.stop(only={WORLD})  # the source stops; the pipeline drains
@@ -268,12 +293,13 @@ def run_pipeline(endpoint: str, robots: list[str], args: argparse.Namespace, log
     for r in robots:
         caused = {s for s, _ in series[f"{r}:verdict"]}
         commands += window([(s, lat) for s, lat in series[f"{r}:command"] if s in caused], lo, end_ns)
-    if wrenches < 0.9 * args.rate * len(robots) * (args.warmup + args.duration):
+    if wrenches < 0.9 * args.rate * len(robots) * (args.warmup + duration):
         print(f"bench: warning: only {wrenches} force samples: the controllers fell behind {args.rate:g} Hz",
               file=sys.stderr)
     stages = {t: percentiles([x for r in robots for x in window(series[f"{r}:{t}"], lo, end_ns)])
               for t in ("transition", "estimate")}
-    return {"verdict": percentiles(verdicts), "command": percentiles(commands), "lost": lost,
+    return {"verdict": percentiles(verdicts), "verdict_p99_interval": p99_interval(verdicts),
+            "command": percentiles(commands), "lost": lost,
             "samples_per_verdict": per_verdict,
             "messages": checked, "wrench": wrenches, "dead": procs.failed(), "stages": stages, "lossy": lossy,
             "processes": processes, "cpu_s": sum(cpu_by.values()), "cpu_by": cpu_by}
@@ -387,8 +413,11 @@ def main() -> int:
     parser.add_argument("--robots", type=int, default=1, help="robots, each with a pipeline (default 1)")
     parser.add_argument("--rate", type=float, default=1000.0, help="force samples per second per robot")
     parser.add_argument("--duration", type=float, default=10.0, help="measured seconds per phase")
+    parser.add_argument("--one-duration", type=float,
+                        help="measured seconds of the one-robot phase (default: --duration x robots)")
     parser.add_argument("--warmup", type=float, default=2.0, help="seconds ignored at the start")
     parser.add_argument("--scenario", default="snag_prone", help="simulation scenario (default snag_prone)")
+    parser.add_argument("--config", help="the services' configuration file (default: the built-in one)")
     parser.add_argument("--together", action="store_true",
                         help="run the raw chains at the same time as the pipeline, so both see the same "
                         "machine load (for one robot; ten robots and their raw chains saturate two cores)")
@@ -413,15 +442,19 @@ def main() -> int:
         print(f"bench: {args.robots} robot(s), {args.rate:g} Hz force samples (wall clock), world at "
               f"{args.speedup:g}x, {args.duration:g} s per phase, logs in {log_dir}", flush=True)
         one = None
-        if len(robots) > 1:  # the same pipeline for one robot: what the fleet is compared with too
+        if len(robots) > 1:  # the same pipeline for one robot: what the fleet is compared with too,
+            # for as many robot-seconds, so both p99s rest on as many verdicts (the p99 of a few dozen
+            # is their maximum)
+            one_s = args.one_duration if args.one_duration is not None else args.duration * len(robots)
             (log_dir / "one").mkdir()
-            one = run_pipeline(endpoint, robots[:1], args, log_dir / "one", lambda: None)
-            print(f"bench: one robot first: sample -> verdict p99 {one['verdict'][1]:.3f} ms", flush=True)
+            one = run_pipeline(endpoint, robots[:1], args, log_dir / "one", lambda: None, one_s)
+            print(f"bench: one robot first, {one_s:g} s: sample -> verdict p99 {one['verdict'][1]:.3f} ms "
+                  f"of {one['verdict'][2]} verdicts", flush=True)
         if args.together:
             raw_chain = RawChain(endpoint, robots, args, log_dir)  # idle until the pipeline runs
-            pipe = run_pipeline(endpoint, robots, args, log_dir, raw_chain.start_sources)
+            pipe = run_pipeline(endpoint, robots, args, log_dir, raw_chain.start_sources, args.duration)
         else:
-            pipe = run_pipeline(endpoint, robots, args, log_dir, lambda: None)
+            pipe = run_pipeline(endpoint, robots, args, log_dir, lambda: None, args.duration)
             raw_chain = RawChain(endpoint, robots, args, log_dir)
             time.sleep(2.0 + 0.2 * len(robots))  # relays declared before the sources start
             raw_chain.start_sources()
@@ -467,6 +500,11 @@ def main() -> int:
     verdict = "met" if ratio <= 2.0 and fleet <= 2.0 and pipe["lost"] == 0 else "NOT met"
     print(f"p99 pipeline / raw = {ratio:.2f} (sample->verdict against every sample over 4 raw hops); "
           f"against raw with the pipeline's traffic {like:.2f}")
+    def interval(phase: dict[str, Any]) -> str:
+        low, high = phase["verdict_p99_interval"]
+        return f"{phase['verdict'][1]:.3f} ms, 95% interval {low:.3f}-{high:.3f}, of {phase['verdict'][2]}"
+
+    print(f"sample -> verdict p99: {interval(pipe)}" + (f"; one robot: {interval(one)}" if one else ""))
     against_one = f", {fleet:.2f} against one robot's ({one['verdict'][1]:.3f} ms)" if one else ""
     print(f"goal p99 ratio <= 2.0 (against every sample{', and against one robot' if one else ''}) with "
           f"no loss at {args.rate:g} Hz x {args.robots} robot(s): {ratio:.2f}{against_one}: {verdict}")
