@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 from lark import Lark
-from radrv.prism import parser as prism_parser
+from radrv.prism import lark_parser
 from radrv.prism.tables import cache_dir, load_parser
 
 MODEL = (Path(__file__).parent.parent / "models" / "rad_snag.pm").read_text()
@@ -19,7 +19,7 @@ def fresh_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
 
 
 def _model_parser() -> Lark:
-    return load_parser(prism_parser._grammar(), "model", prism_parser._DropNewlines(),
+    return load_parser(lark_parser.grammar(), "model", lark_parser.DropNewlines(),
                        propagate_positions=True, maybe_placeholders=False)
 
 
@@ -42,4 +42,4 @@ def test_a_corrupt_cache_falls_back_to_building(fresh_cache: Path) -> None:
     _model_parser()
     (cached,) = fresh_cache.glob("lalr-model-*.json")
     cached.write_text('{"data": {"truncated')
-    assert _model_parser().parse(MODEL) == prism_parser._parser("model").parse(MODEL)
+    assert _model_parser().parse(MODEL) == lark_parser.lark_parser("model").parse(MODEL)
