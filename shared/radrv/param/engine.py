@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 from radrv.check import graph
 from radrv.errors import RadrvError
 from radrv.param.eliminate import DEFAULT_ORDER, eliminate
+from radrv.param.lump import lump
 from radrv.param.ratfunc import RatFunc, Ring
 from radrv.param.unroll import unroll
 from radrv.prism import ast
@@ -170,12 +171,19 @@ class Engine:
             return self.ring.zero
         maybe = self._reachable_within(lambda s: s not in no and s not in yes)
         b = {s: sum((p for t, p in self.rows[s].items() if t in yes), self.ring.zero) for s in maybe}
-        return eliminate(self.rows, maybe, b, self.initial, self.ring.zero, self.ring.one, self.order)
+        return self._solve(maybe, b)
 
     def bounded_until(self, left: frozenset[int] | None, right: frozenset[int], k: int) -> RatFunc:
         no = graph.prob0(self.rows, left, right, self.preds)
         fixed = dict.fromkeys(right, self.ring.one) | dict.fromkeys(no, self.ring.zero)
         return unroll(self.rows, self.initial, k, fixed, {}, self.ring.zero)
+
+    def _solve(self, transient: frozenset[int], b: dict[int, RatFunc]) -> RatFunc:
+        """``x[initial]`` of ``x = b + P x`` on ``transient``: lumped, then eliminated."""
+        zero, one = self.ring.zero, self.ring.one
+        quotient = lump(self.rows, transient, b, self.initial, zero)
+        blocks = range(len(quotient.rows))
+        return eliminate(quotient.rows, blocks, quotient.b, quotient.initial, zero, one, self.order)
 
     def _reachable_within(self, keep: Callable[[int], bool]) -> frozenset[int]:
         """States kept by ``keep`` that the initial state reaches through kept states only."""
@@ -203,8 +211,7 @@ class Engine:
             if self.initial not in yes:
                 return INF
             maybe = self._reachable_within(lambda s: s not in targets)
-            b = {s: gain[s] for s in maybe}
-            return eliminate(self.rows, maybe, b, self.initial, self.ring.zero, self.ring.one, self.order)
+            return self._solve(maybe, {s: gain[s] for s in maybe})
         if isinstance(path, ast.Cumulative):
             self.kinds.add("bounded")
             k = self._steps(path.bound)
