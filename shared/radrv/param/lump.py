@@ -41,7 +41,8 @@ def lump(
     zero: Any,
 ) -> Quotient:
     """The coarsest lumping of the system on ``transient`` that respects ``b`` (successors outside
-    ``transient`` are ignored, as ``eliminate`` ignores them: the caller folded them into ``b``)."""
+    ``transient`` are ignored, as ``eliminate`` ignores them: the caller folded them into ``b``;
+    ``rows`` hold no zero probabilities)."""
     order = sorted(transient)  # numbering independent of set iteration order
     block = _classes({s: b.get(s, zero) for s in order})
     _refine(rows, order, block, zero)
@@ -59,6 +60,7 @@ def _refine(rows: Sequence[Mapping[int, Any]], order: list[int], block: dict[int
     Only a state one of whose successors changed block can change signature, so each round
     recomputes just those (``dirty``); a block's untouched states keep its ``common`` signature,
     and the group that matches it (or the largest, if none is untouched) keeps the block's number.
+    The coarsest stable partition is unique, so the order states are visited in does not matter.
     """
     preds: dict[int, list[int]] = {s: [] for s in order}
     for s in order:
@@ -70,11 +72,11 @@ def _refine(rows: Sequence[Mapping[int, Any]], order: list[int], block: dict[int
     dirty = set(order)
     while dirty:
         touched: dict[int, dict[Hashable, list[int]]] = {}
-        for s in sorted(dirty):
+        for s in dirty:
             groups = touched.setdefault(block[s], {})
             groups.setdefault(_signature(rows[s], block, zero), []).append(s)
         moved: list[int] = []
-        for k, groups in sorted(touched.items()):
+        for k, groups in touched.items():
             untouched = sum(len(g) for g in groups.values()) < size[k]
             stay = common[k] if untouched else max(groups, key=lambda g: len(groups[g]))
             common[k] = stay
@@ -91,13 +93,22 @@ def _refine(rows: Sequence[Mapping[int, Any]], order: list[int], block: dict[int
 
 
 def _signature(row: Mapping[int, Any], block: Mapping[int, int], zero: Any) -> frozenset[tuple[int, Any]]:
-    """The probability of moving into each block (transient successors only, zero sums dropped)."""
+    """The probability of moving into each block (transient successors only; a sum that cancels
+    to zero is dropped, so it compares equal to no edge)."""
     sums: dict[int, Any] = {}
+    merged = False
     for t, p in row.items():
         k = block.get(t)
-        if k is not None:
-            sums[k] = sums[k] + p if k in sums else p
-    return frozenset((k, v) for k, v in sums.items() if v != zero)
+        if k is None:
+            continue
+        if k in sums:
+            sums[k] = sums[k] + p
+            merged = True
+        else:
+            sums[k] = p
+    if merged:
+        return frozenset((k, v) for k, v in sums.items() if v != zero)
+    return frozenset(sums.items())
 
 
 def _classes(keys: Mapping[int, Hashable]) -> dict[int, int]:

@@ -100,13 +100,14 @@ def _fraction(c: Any) -> Fraction:
 class RatFunc:
     """``num / den`` in canonical form; immutable; supports + - * / with ints and Fractions."""
 
-    __slots__ = ("den", "num", "ring")
+    __slots__ = ("_hash", "den", "num", "ring")
 
     def __init__(self, ring: Ring, num: Any, den: Any) -> None:
         """Trusts that ``num``/``den`` is already canonical; use ``Ring`` methods or arithmetic."""
         self.ring = ring
         self.num = num
         self.den = den
+        self._hash: int | None = None
 
     # --- construction helpers -----------------------------------------------------------------
 
@@ -235,7 +236,10 @@ class RatFunc:
         return bool(self.num == o.num and self.den == o.den)
 
     def __hash__(self) -> int:
-        return hash((str(self.num), str(self.den)))
+        """Cached: lumping hashes the same transition probabilities round after round."""
+        if self._hash is None:
+            self._hash = hash((str(self.num), str(self.den)))
+        return self._hash
 
     def __bool__(self) -> bool:
         return not self.num.is_zero()
