@@ -35,7 +35,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def build_parser(selected: str | None) -> argparse.ArgumentParser:
+def build_parser(selected: str | None, alone: bool = False) -> argparse.ArgumentParser:
+    """The parser, with ``selected``'s arguments; ``alone``: with that command only (every
+    subparser costs argparse's gettext look-ups, about 0.5 ms each, for nothing the command uses)."""
     parser = argparse.ArgumentParser(
         prog="radrv",
         description="Symbolic runtime verification and adaptive decision-making for robot-assisted "
@@ -43,6 +45,8 @@ def build_parser(selected: str | None) -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_text) in COMMANDS.items():
+        if alone and name != selected:
+            continue
         cmd = sub.add_parser(name, help=help_text, description=help_text)
         if name == selected:
             importlib.import_module(f"radrv.cli.{module}").add_arguments(cmd, name)
@@ -64,7 +68,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def _dispatch(argv: list[str]) -> int:
     selected = next((a for a in argv if not a.startswith("-")), None)
-    parser = build_parser(selected if selected in COMMANDS else None)
+    alone = bool(argv) and argv[0] in COMMANDS  # the command first, no option of radrv's own before it
+    parser = build_parser(selected if selected in COMMANDS else None, alone)
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()

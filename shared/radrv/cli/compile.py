@@ -4,7 +4,6 @@ properties of a parametric DTMC, printed and optionally saved as an artifact."""
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from typing import Any
 
@@ -69,6 +68,8 @@ def run(args: argparse.Namespace) -> int:
     if args.output:
         artifact.save(args.output)
     if args.json:
+        import json
+
         print(json.dumps(summary(artifact)))
         return 0
     print(f"parameters: {', '.join(artifact.parameters) or '(none)'}")
