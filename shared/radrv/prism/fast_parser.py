@@ -1,6 +1,7 @@
 """A hand-written parser of prism.lark's language: recursive descent, precedence climbing for
 expressions, over radrv.prism.tokenizer's tokens. It exists for start-up time: importing lark and
-loading its tables costs a fresh ``radrv`` process about 60 ms, this module about 1.
+loading its tables costs a fresh ``radrv`` process about 60 ms, this module and its tokenizer
+about 1.5.
 
 It builds exactly the items the lark parser builds (radrv.prism.lark_parser), positions included,
 or gives up (``Unparsed``) and leaves the input to lark, which then parses it or reports the syntax
@@ -34,6 +35,7 @@ _REL_OPS = frozenset({"<", "<=", ">", ">="})
 _FUNCS = frozenset({"min", "max", "floor", "ceil", "round", "pow", "mod", "log"})
 _MODEL_TYPES = frozenset({"dtmc", "probabilistic", "mdp", "nondeterministic", "ctmc", "stochastic", "pta"})
 _PAREN_DEPTH = {"(": 1, ")": -1}
+_DEFINITIONS = frozenset({"const", "formula", "label"})
 _CONST_TYPES = frozenset({"int", "double", "bool"})
 # what can follow a string that starts a guard; after 'rewards' anything else makes it the name
 _AFTER_GUARD_ATOM = frozenset({"^", "*", "/", "+", "<", "<=", ">", ">=", "=", "!=", "&", "|", "<=>", "=>",
@@ -236,21 +238,19 @@ class _Parser:
         self.take(";")
         return ast.Constant(name[1], ctype, value, self.pos(name))
 
-    def formula(self) -> ast.Formula:
-        self.take("formula")
-        name = self.take("IDENT")
+    def definition(self) -> ast.Constant | ast.Formula | ast.Label:
+        """``const ...;``, ``formula NAME = expr;`` or ``label "name" = expr;`` (models, property files)."""
+        kind = self.peek()
+        if kind == "const":
+            return self.constant()
+        self.i += 1
+        name = self.take("STRING" if kind == "label" else "IDENT")
         self.take("=")
         value = self.expr()
         self.take(";")
+        if kind == "label":
+            return ast.Label(nodes.unquote(name[1]), value, self.pos(name))
         return ast.Formula(name[1], value, self.pos(name))
-
-    def label(self) -> ast.Label:
-        self.take("label")
-        name = self.take("STRING")
-        self.take("=")
-        value = self.expr()
-        self.take(";")
-        return ast.Label(nodes.unquote(name[1]), value, self.pos(name))
 
     def variable(self) -> ast.Variable:
         name = self.take("IDENT")
@@ -365,12 +365,8 @@ class _Parser:
             if kind in _MODEL_TYPES:
                 self.i += 1
                 items.append(("type", kind, self.pos(tok)))
-            elif kind == "const":
-                items.append(self.constant())
-            elif kind == "formula":
-                items.append(self.formula())
-            elif kind == "label":
-                items.append(self.label())
+            elif kind in _DEFINITIONS:
+                items.append(self.definition())
             elif kind == "global":
                 self.i += 1
                 items.append(("global", self.variable()))
@@ -392,12 +388,8 @@ class _Parser:
         while (kind := self.peek()) != "EOF":
             if kind == "NL" or kind == ";":
                 self.i += 1
-            elif kind == "const":
-                items.append(self.constant())
-            elif kind == "label":
-                items.append(self.label())
-            elif kind == "formula":
-                items.append(self.formula())
+            elif kind in _DEFINITIONS:
+                items.append(self.definition())
             else:
                 items.append(self.property())
                 if self.peek() not in ("NL", ";", "EOF"):

@@ -30,6 +30,7 @@ _TOKEN = re.compile(
     r"|(?P<NUMBER>\d+(?:\.\d+)?(?:[eE][+-]?\d+)?)"
     r'|(?P<STRING>"(?:[^"\\\n]|\\.)*")'
     r"|(?P<symbol><=>|=>|<=|>=|!=|->|\.\.|[-+*/^<>=!&|?:;,()\[\]{}])"
+    r"|(?P<other>.)"
 )
 _OPEN, _CLOSE = frozenset("([{"), frozenset(")]}")
 
@@ -40,20 +41,18 @@ def tokenize(text: str, newlines: bool) -> list[Token] | None:
     With ``newlines`` (property files) a newline outside brackets is an NL token, as lark's
     post-lexer keeps it; elsewhere, and in models, newlines are dropped."""
     out: list[Token] = []
-    line, line_start, depth, at, end = 1, 0, 0, 0, len(text)
-    match = _TOKEN.match
-    while at < end:
-        m = match(text, at)
-        if m is None:
-            return None
-        kind, value, start, at = m.lastgroup, m.group(), at, m.end()
+    line, line_start, depth = 1, 0, 0
+    for m in _TOKEN.finditer(text):
+        kind = m.lastgroup
         if kind == "skip":
             continue
+        start = m.start()
         if kind == "NL":
             if newlines and not depth:
-                out.append(("NL", value, line, start - line_start + 1))
-            line, line_start = line + 1, at
+                out.append(("NL", "\n", line, start - line_start + 1))
+            line, line_start = line + 1, start + 1
             continue
+        value = m.group()
         if kind == "symbol":
             kind = value
             if value in _OPEN:
@@ -62,6 +61,8 @@ def tokenize(text: str, newlines: bool) -> list[Token] | None:
                 depth -= 1
         elif kind == "IDENT" and value in KEYWORDS:
             kind = value
+        elif kind == "other":
+            return None
         out.append((kind, value, line, start - line_start + 1))  # type: ignore[arg-type]
-    out.append(("EOF", "", line, end - line_start + 1))
+    out.append(("EOF", "", line, len(text) - line_start + 1))
     return out
