@@ -1,0 +1,46 @@
+"""What a ``radrv`` process imports: a command loads what it uses, and nothing a parse does not need.
+
+Start-up time is most of ``radrv compile`` on small models; these tests pin the imports that decide
+it (they time nothing).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+from radrv.cli import COMMANDS
+
+MODELS = Path(__file__).resolve().parents[1] / "shared" / "radrv" / "data" / "models"
+HEAVY = ("lark", "matplotlib", "zenoh", "numpy", "mcap", "stormpy")
+
+
+def loaded_after(argv: list[str]) -> tuple[set[str], str]:
+    """The heavy packages a fresh process has imported after ``radrv ARGV``, and its output."""
+    probe = ("import sys\nfrom radrv.cli import main\ntry:\n    main(sys.argv[1:])\nfinally:\n"
+             f"    print('loaded:', *sorted(m for m in {HEAVY!r} if m in sys.modules), file=sys.stderr)")
+    done = subprocess.run([sys.executable, "-c", probe, *argv], capture_output=True, text=True, check=False)
+    (line,) = [line for line in done.stderr.splitlines() if line.startswith("loaded:")]
+    return set(line.split()[1:]), done.stdout
+
+
+def test_compile_imports_no_parser_generator_plot_or_bus() -> None:
+    argv = ["compile", str(MODELS / "rad_snag.pm"), str(MODELS / "rad_snag.pctl"),
+            "--param", "P2,P4,P5,P7,P8", "--json", "--const",
+            "P3=0.1,P6=0.05,P9=0.1,p10=0.8,C_S2=10,C_S8=5,R_S7=10,BASE_REWARD_S3=20,MAX_TIME_TRAJECTORY=2,MAX_TIME=2"]
+    heavy, out = loaded_after(argv)
+    assert '"parameters": ["P2", "P4", "P5", "P7", "P8"]' in out
+    assert heavy == set()
+
+
+def test_the_help_lists_every_command_and_imports_none() -> None:
+    heavy, out = loaded_after(["--help"])
+    listed = {line.split()[0] for line in out.splitlines() if line.startswith("    ") and line[4] != " "}
+    assert listed == set(COMMANDS), out
+    assert heavy == set()
+
+
+def test_a_command_s_help_is_its_own() -> None:
+    _, out = loaded_after(["compile", "--help"])
+    assert out.startswith("usage: radrv compile ") and "--param" in out
