@@ -1,7 +1,7 @@
 """A hand-written parser of prism.lark's language: recursive descent, precedence climbing for
 expressions, over radrv.prism.tokenizer's tokens. It exists for start-up time: importing lark and
 loading its tables costs a fresh ``radrv`` process about 60 ms, this module and its tokenizer
-about 1.5.
+about 1.5 ms.
 
 It builds exactly the items the lark parser builds (radrv.prism.lark_parser), positions included,
 or gives up (``Unparsed``) and leaves the input to lark, which then parses it or reports the syntax
