@@ -70,13 +70,14 @@ def fast_replay(path: Path, endpoint: str) -> float:
 
 
 def check(path: Path) -> int:
+    """What ``radrv replay FILE --check`` does; the messages it compared."""
     from radrv.record.check import check_file
     from radrv.services.pipeline import Pipeline
 
     out = check_file(path, Pipeline.for_recording)
     if out.difference is not None:
         raise SystemExit(out.difference.describe())
-    return raw_read(path)
+    return out.compared
 
 
 def main() -> int:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import NamedTuple
 
@@ -17,8 +17,11 @@ class Record(NamedTuple):
     publish_time: int
 
 
-def rewrite(src: Path, dst: Path, edit: Callable[[list[Record]], list[Record]]) -> None:
-    """Copy ``src`` to ``dst`` with its messages, in file order, replaced by ``edit(messages)``."""
+def rewrite(src: Path, dst: Path, edit: Callable[[list[Record]], list[Record]] = list,
+            topics: Mapping[str, str] | None = None) -> None:
+    """Copy ``src`` to ``dst`` with its messages, in file order, replaced by ``edit(messages)``,
+    and the channels of ``topics`` under their new names."""
+    rename = topics or {}
     with src.open("rb") as f, dst.open("wb") as out:
         reader = make_reader(f)
         summary = reader.get_summary()
@@ -27,7 +30,7 @@ def rewrite(src: Path, dst: Path, edit: Callable[[list[Record]], list[Record]]) 
         writer.start("radrv-recorder", "test")
         schemas = {sid: writer.register_schema(s.name, s.encoding, s.data)
                    for sid, s in summary.schemas.items()}
-        channels = {ch.topic: writer.register_channel(ch.topic, ch.message_encoding,
+        channels = {ch.topic: writer.register_channel(rename.get(ch.topic, ch.topic), ch.message_encoding,
                                                       schemas.get(ch.schema_id, 0))
                     for ch in summary.channels.values()}
         for m in reader.iter_metadata():

@@ -14,6 +14,7 @@ from typing import Any
 
 import msgspec
 import pytest
+from mcap_rewrite import rewrite
 from radrv.cli import main
 from radrv.record.artifacts import unpack_artifacts
 from radrv.record.check import INPUT_TOPICS, check_file, field_differences, recorded_topics
@@ -292,13 +293,15 @@ def test_check_delivers_to_a_service_only_while_it_was_alive(tmp_path: Path) -> 
     assert check_file(tmp_path / "unknown.mcap", Pipeline.for_recording).difference is not None
 
 
-def test_a_recording_with_the_keys_of_an_earlier_version_still_checks_and_replays() -> None:
+def test_a_recording_with_the_keys_of_an_earlier_version_still_checks_and_replays(tmp_path: Path) -> None:
     """``chat/utterance`` and ``controller/state`` became ``sensor/utterance`` and ``sensor/controller``
-    (all the observer's inputs under one stage); a recording made before still reproduces exactly,
-    and replays under the current names."""
+    (all the observer's inputs under one stage); a recording made before (a session with those
+    keys under their old names) still reproduces exactly, and replays under the current names."""
     from radrv.record.replay import recording_source
 
-    legacy = Path(__file__).parent / "data" / "legacy" / "snag_hri-keys-v0.mcap"
+    legacy = tmp_path / "snag_hri-keys-v0.mcap"
+    old = {keys.key("r1", new): keys.key("r1", was) for was, new in keys.RENAMED.items()}
+    rewrite(SESSIONS_DIR / "snag_hri.mcap", legacy, topics=old)
     with Recording(legacy) as rec:
         recorded = {c.topic for c in rec.summary.channels.values()}
     assert {"rad/r1/chat/utterance", "rad/r1/controller/state"} <= recorded

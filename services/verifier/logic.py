@@ -171,7 +171,6 @@ class VerifierLogic(Processor):
         self._verdicts(point)
         self.what_if(point)
         self.evaluator.evaluate_many({p: np.full(2, v) for p, v in point.items()})
-        self.evaluator.gradient(point)  # the complete set's, here or in the forked child
 
     def handle(self, topic: Topic, msg: Message) -> list[Output]:
         assert isinstance(msg, Estimate)

@@ -3,7 +3,7 @@
 The draws take milliseconds of Python and numpy, which in the service's own process hold the GIL
 that the Zenoh callback and the worker need for the next estimate's fast verdicts (measured: a
 helper thread in-process tripled the verifier hop's median). A child forked from the warmed-up
-logic runs the same ``statistics`` code (the gradients too, 0.2-0.5 ms) on the same seeded draws,
+logic runs the same ``statistics`` code (the gradients too, a few ms) on the same seeded draws,
 so the numbers are identical; the parent's helper thread only waits on a pipe, which releases the
 GIL.
 """

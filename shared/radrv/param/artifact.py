@@ -34,7 +34,6 @@ from radrv.param.evaluator import (
     Product,
     exact_product,
     exact_value,
-    gradient_function,
     point_function,
     substitute,
 )
@@ -43,6 +42,7 @@ FORMAT = "radrv-artifact"
 VERSION = 1
 CHUNK = 1 << 16  # points per vectorised block, so a block's temporaries stay in cache
 SPECIALISED_KEPT = 8  # evaluators specialised to fixed parameter values, kept per artifact
+STEP = 1e-20  # the gradient's complex step: far below any parameter's ulp, far above underflow
 PointFunction = Callable[[Mapping[str, Any]], dict[str, Any]]
 Fixed = tuple[tuple[int, float], ...]  # (parameter index, value) of parameters fixed over a grid
 MAX_EXPONENT = 100_000  # far above any compiled degree; a larger one in a file costs minutes to verify
@@ -163,7 +163,6 @@ class Artifact:
         self._products = [_product(p.factored) if p.factored else None for p in data.properties]
         if verify:
             _check_factored(self, source)
-        self._grad: Callable[[Mapping[str, Any]], dict[str, dict[str, Any]]] | None = None
         self._specialised: dict[Fixed, PointFunction] = {}
 
     @functools.cached_property
@@ -226,20 +225,33 @@ class Artifact:
         return fn
 
     def gradient(self, point: Mapping[str, float]) -> dict[str, dict[str, float]]:
-        """Every property's partial derivatives at ``point`` (nan for infinite properties)."""
-        if self._grad is None:
-            self._grad = gradient_function(self._keys, self._products, self._factors, self.parameters)
+        """Every property's partial derivatives at ``point`` (nan for infinite properties).
+
+        By the complex step (Squire and Trapp, SIAM Review 40, 1998): the closed forms are pure
+        arithmetic, so evaluated at ``x + ih`` along one parameter their imaginary part is ``h``
+        times the derivative, up to ``O(h^2)`` (nothing at ``h = 1e-20``), with no difference
+        taken, hence no cancellation: as accurate as the value itself, from the one evaluator
+        every update already uses (no second one to build: that took most of a second)."""
         try:
-            return self._grad(point)
+            base: dict[str, complex] = {n: complex(float(point[n])) for n in self.parameters}
         except KeyError as err:
             raise self._missing(err) from None
-        except ZeroDivisionError:
-            import numpy as np
+        out: dict[str, dict[str, float]] = {key: {} for key in self._keys}
+        for name in self.parameters:
+            shifted = {**base, name: complex(base[name].real, STEP)}
+            try:
+                values = self._fast(shifted)
+            except ZeroDivisionError:  # a pole of some property: the others are unaffected
+                import numpy as np
 
-            with np.errstate(divide="ignore", invalid="ignore"):
-                arrays = self._grad({n: np.array([float(point[n])]) for n in self.parameters})
-            first = {k: {n: np.asarray(v).reshape(-1)[0] for n, v in g.items()} for k, g in arrays.items()}
-            return {k: {n: float(v) for n, v in g.items()} for k, g in first.items()}
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    arrays = self._fast({n: np.array([v]) for n, v in shifted.items()})
+                values = {k: complex(np.asarray(v).reshape(-1)[0]) for k, v in arrays.items()}
+            for key, product in zip(self._keys, self._products, strict=True):
+                value = complex(values[key])
+                finite = product is not None and math.isfinite(value.real)
+                out[key][name] = value.imag / STEP if finite else math.nan
+        return out
 
     def check(self, point: Mapping[str, float]) -> dict[str, Verdict]:
         """Every property's value against its bound (properties without a bound: satisfied None)."""

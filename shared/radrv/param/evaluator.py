@@ -11,10 +11,10 @@ stays "parse data only".
 
 Properties are products of shared irreducible factors (``scale · Π f^e / Π g^e``): the factors
 common to several properties (denominators of the same chain, mostly) are evaluated once per
-update. Gradients use the logarithmic derivative of that product. The same function accepts
-numpy arrays, which gives the vectorised path. Horner's rule keeps rounding error small (Higham,
-*Accuracy and Stability of Numerical Algorithms*, 2002, §5.1); the tests hold every path to
-1e-12 relative against exact values.
+update. The same function accepts numpy arrays, which gives the vectorised path, and complex
+numbers, which gives gradients (``Artifact.gradient``). Horner's rule keeps rounding error small
+(Higham, *Accuracy and Stability of Numerical Algorithms*, 2002, §5.1); the tests hold every path
+to 1e-12 relative against exact values.
 """
 
 from __future__ import annotations
@@ -49,35 +49,6 @@ def point_function(
     body = _load_point(names) + _factor_values(factors, products, names)
     values = [_const(float("inf")) if p is None else _product(p) for p in products]
     body.append(ast.Return(_dict(keys, values), **_AT))
-    return _function(body)
-
-
-def gradient_function(
-    keys: Sequence[str], products: Sequence[Product | None], factors: Sequence[Terms], names: Sequence[str]
-) -> Callable[[Mapping[str, Any]], dict[str, dict[str, Any]]]:
-    """``f(point) -> {key: {name: ∂value/∂name}}`` by ``∂v = v · Σ ± e · ∂f / f`` over the factors."""
-    body = _load_point(names) + _factor_values(factors, products, names)
-    used = sorted({i for p in products if p for i, _ in (*p.numerator, *p.denominator)})
-    for i in used:
-        for v, _ in enumerate(names):
-            variables = [f"x{j}" for j in range(len(names))]
-            body.append(_assign(f"d{i}_{v}", _horner(derivative_terms(factors[i], v), variables, body)))
-    results: list[ast.expr] = []
-    for p in products:
-        if p is None:
-            results.append(_dict(names, [_const(float("nan"))] * len(names)))
-            continue
-        grads = []
-        for v, _ in enumerate(names):
-            total: ast.expr = _const(0.0)
-            for sign, part in ((ast.Add(), p.numerator), (ast.Sub(), p.denominator)):
-                for i, e in part:
-                    term = _bin(_name(f"d{i}_{v}"), ast.Div(), _name(f"f{i}"))
-                    term = _bin(_const(float(e)), ast.Mult(), term) if e != 1 else term
-                    total = _bin(total, sign, term)
-            grads.append(_bin(_product(p), ast.Mult(), total))
-        results.append(_dict(names, grads))
-    body.append(ast.Return(_dict(keys, results), **_AT))
     return _function(body)
 
 
@@ -205,7 +176,7 @@ def _horner(terms: Terms, names: Sequence[str], body: list[ast.stmt]) -> ast.exp
 
 def _monomial(m: tuple[int, ...], c: Fraction, names: Sequence[str]) -> ast.expr:
     """``c·x^m``, the tree ``_horner`` makes of one term (the same splits in the same order, so the
-    same rounding), without its recursion: most of its calls in a gradient are single terms."""
+    same rounding), without its recursion: most of its calls are single terms."""
     degrees = list(m)
     order: list[int] = []
     while any(degrees):
@@ -239,15 +210,6 @@ def _times_power(expr: ast.expr, name: str, k: int) -> ast.expr:
 
 
 # --- exact helpers ----------------------------------------------------------------------------------
-
-
-def derivative_terms(terms: Terms, var: int) -> dict[tuple[int, ...], Fraction]:
-    """The partial derivative of a polynomial given by its terms."""
-    out: dict[tuple[int, ...], Fraction] = {}
-    for m, c in terms.items():
-        if m[var]:
-            out[(*m[:var], m[var] - 1, *m[var + 1 :])] = c * m[var]
-    return out
 
 
 def substitute(terms: Terms, fixed: Mapping[int, Fraction]) -> dict[tuple[int, ...], Fraction]:
