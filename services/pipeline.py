@@ -61,7 +61,7 @@ class Options:
     artifact: str | None = None  # the verifier's requirements artifact instead of [verifier] artifact
     pinned: Mapping[str, Path] | None = None  # artifacts by role the verifier evaluates as they are
     confidences: bool = True  # False: the verifier draws no Monte Carlo samples (nobody reads them)
-    live: bool = False  # run by the service runner: the verifier's statistics go to a forked child
+    live: bool = False  # the verifier's statistics go to a forked child (the service runner; replay --check)
     conformance: bool = True  # the observer checks every step against the verified model
     scenario: str | Scenario | None = None  # the world's scenario instead of [simulation] scenario
     seed: int | None = None  # the world's seed instead of [simulation] seed
@@ -90,8 +90,9 @@ class Pipeline:
     def for_recording(cls, cfg: Config, pinned: Mapping[str, Path], topics: frozenset[Topic]) -> Pipeline:
         """The pipeline of a recording: its configuration, its own artifacts (by role) if it has any,
         and a conformance monitor if the recording has conformance violations (one made before
-        there was a monitor has none, and its transitions all say they conform)."""
-        return cls(cfg, Options(pinned=pinned or None, conformance=keys.CONFORMANCE in topics))
+        there was a monitor has none, and its transitions all say they conform). The verifier's
+        confidences are computed in a child, on another core, as soon as they are known."""
+        return cls(cfg, Options(pinned=pinned or None, conformance=keys.CONFORMANCE in topics, live=True))
 
     def processor(self, name: str, robot: str, index: int = 0) -> Processor:
         """Service ``name``'s processor for ``robot``; ``index``: the robot's place in its process

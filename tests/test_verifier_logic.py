@@ -177,6 +177,30 @@ def test_a_forked_confidence_process_gives_the_same_numbers() -> None:
         child(msg, point)
 
 
+def test_work_submitted_ahead_is_collected_by_its_own_call_in_any_order() -> None:
+    """Questions go to the child as soon as they are submitted; each call gets its own answer,
+    also when the calls come in another order than the questions, or with one never submitted;
+    a submission nobody collects takes nothing from the others."""
+    from radrv.services.verifier.offload import ConfidenceProcess
+
+    logic = VerifierLogic(HandEvaluator(), VerifierSettings(samples=300))
+    msgs = [estimate(seq=s, posteriors=(POST,)) for s in (1, 2, 3, 4)]
+    point = logic.point(msgs[0].params)
+    local = [logic.statistics(m, point) for m in msgs]
+    assert len({str(x) for x in local}) == 4  # each estimate's own seeded draws
+    child = ConfidenceProcess(logic)
+    try:
+        for m in msgs[:3]:
+            child.submit(m, point)
+        assert child(msgs[2], point) == local[2]
+        assert child(msgs[3], point) == local[3]  # never submitted
+        assert child(msgs[0], point) == local[0]  # msgs[1]'s answer is left waiting, unclaimed
+        child.submit(msgs[0], point)
+        assert child(msgs[0], point) == local[0]
+    finally:
+        child.close()
+
+
 def test_an_estimate_outside_the_checked_region_is_marked_and_still_evaluated() -> None:
     logic = VerifierLogic(HandEvaluator(), VerifierSettings(samples=0))
     inside = logic.handle(keys.ESTIMATE, estimate())[0][1]

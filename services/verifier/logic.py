@@ -75,6 +75,9 @@ class StatisticsBackend(Protocol):
 
     def __call__(self, msg: Estimate, point: dict[str, float]) -> Statistics: ...
 
+    def submit(self, msg: Estimate, point: dict[str, float]) -> None:
+        """Start on it now, for a call with the same arguments later; returns at once."""
+
     def close(self) -> None: ...
 
 
@@ -202,6 +205,9 @@ class VerifierLogic(Processor):
         service runner does, so a Monte Carlo run never delays the next estimate's verdicts); what
         is taken here, ``tick`` no longer does. Each job only reads its own estimate."""
         jobs = [functools.partial(self._complete, *entry) for entry in self.pending]
+        if self.statistics_backend is not None:
+            for msg, point, _fast in self.pending:
+                self.statistics_backend.submit(msg, point)
         self.pending.clear()
         return jobs
 

@@ -14,6 +14,7 @@ import multiprocessing
 import os
 import signal
 import threading
+from collections import deque
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -22,6 +23,10 @@ from radrv.services.verifier.logic import Statistics
 
 # Below the services' priority: on a busy machine the statistics wait, not the next verdicts.
 CHILD_NICENESS = 19
+# Questions submitted ahead of their call and not yet collected, at most: a few in flight keep the
+# child busy; more would only fill the pipes (and a probe's copy that never collects its own).
+AHEAD = 8
+Question = tuple[bytes, tuple[tuple[str, float], ...]]  # an encoded estimate and its point
 
 
 class ConfidenceProcess:
@@ -29,6 +34,9 @@ class ConfidenceProcess:
 
     Fork before any Zenoh session is opened (the service wiring does): the child is then a plain
     copy of a single-threaded process. It ends when the pipe closes, that is with its parent.
+    Work ``submit``-ted is started at once and collected by the call with the same arguments, so
+    a caller that knows its next jobs (``replay --check``) has them computed on another core while
+    it goes on; answers come back in the order the questions went.
     """
 
     def __init__(self, logic: Any) -> None:
@@ -38,7 +46,10 @@ class ConfidenceProcess:
                                  name="verifier-confidence")
         self._proc.start()
         child_end.close()
-        self._lock = threading.Lock()  # one request in flight: answers pair with their questions
+        self._sending = threading.Lock()  # a question and its place in ``_asked`` go together
+        self._receiving = threading.Lock()  # one reader of the answers
+        self._asked: deque[Question] = deque()  # sent, not yet answered, in the order sent
+        self._answers: dict[Question, Any] = {}  # answered, not yet collected
         self._users = 1  # the verifiers sharing it (``share``); it ends when the last one closes
 
     def share(self) -> ConfidenceProcess:
@@ -46,17 +57,38 @@ class ConfidenceProcess:
         self._users += 1
         return self
 
+    def submit(self, msg: Estimate, point: dict[str, float]) -> None:
+        """Start on it now; a call with the same arguments collects it. Never waits for the child
+        (beyond ``AHEAD`` questions in flight it does nothing: the call will ask)."""
+        question = _question(msg, point)
+        with self._sending:
+            if len(self._asked) + len(self._answers) < AHEAD and question not in self._asked:
+                self._ask(question)
+
     def __call__(self, msg: Estimate, point: dict[str, float]) -> Statistics:
-        with self._lock:
+        question = _question(msg, point)
+        with self._sending:
+            if question not in self._asked and question not in self._answers:
+                self._ask(question)
+        with self._receiving:
             try:
-                self._conn.send((encode(msg), point))
-                ok, reply = self._conn.recv()
+                while question not in self._answers:  # answers to earlier questions are kept
+                    self._answers[self._asked[0]] = self._conn.recv()
+                    self._asked.popleft()
             except (EOFError, OSError) as err:
                 raise RuntimeError(f"the confidence process is gone ({type(err).__name__})") from err
+            ok, reply = self._answers.pop(question)
         if not ok:
             raise RuntimeError(f"in the confidence process: {reply}")
         statistics: Statistics = reply
         return statistics
+
+    def _ask(self, question: Question) -> None:
+        self._asked.append(question)
+        try:
+            self._conn.send(question)
+        except (EOFError, OSError) as err:
+            raise RuntimeError(f"the confidence process is gone ({type(err).__name__})") from err
 
     def close(self) -> None:
         """One verifier is done with it: the last one ends the child (a robot retired from a process
@@ -68,6 +100,10 @@ class ConfidenceProcess:
         self._proc.join(2.0)
         if self._proc.is_alive():
             self._proc.kill()
+
+
+def _question(msg: Estimate, point: dict[str, float]) -> Question:
+    return encode(msg), tuple(point.items())
 
 
 def _serve(logic: Any, conn: Connection, parent_end: Connection) -> None:
@@ -82,6 +118,6 @@ def _serve(logic: Any, conn: Connection, parent_end: Connection) -> None:
         except (EOFError, OSError):
             return
         try:
-            conn.send((True, logic.statistics(decode(payload, Estimate), point)))
+            conn.send((True, logic.statistics(decode(payload, Estimate), dict(point))))
         except Exception as err:  # reported to the parent, which logs and counts it
             conn.send((False, f"{type(err).__name__}: {err}"))

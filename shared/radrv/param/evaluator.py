@@ -46,10 +46,11 @@ def point_function(
 ) -> Callable[[Mapping[str, Any]], dict[str, Any]]:
     """``f(point) -> {key: value}``; a None product is an infinite value. ``point`` maps each of
     ``names`` to a float (or a numpy array)."""
-    body = _load_point(names) + _factor_values(factors, products, names)
+    loads = _load_point(names)
+    body = _factor_values(factors, products, names)
     values = [_const(float("inf")) if p is None else _product(p) for p in products]
     body.append(ast.Return(_dict(keys, values), **_AT))
-    return _function(body)
+    return _function(loads + _hoist_powers(body, [f"x{i}" for i in range(len(names))]))
 
 
 def straight_line(
@@ -64,7 +65,49 @@ def straight_line(
         top = _horner(dict(num), names, body)
         results.append(top if den is None else _bin(top, ast.Div(), _horner(dict(den), names, body)))
     body.append(ast.Return(ast.Tuple(results, ast.Load(), **_AT), **_AT))
-    return _function(body, names)
+    return _function(_hoist_powers(body, names), names)
+
+
+class _Powers(ast.NodeTransformer):
+    """Replaces ``x ** k`` (``x`` a point variable, ``k >= 2``) by a name bound once per call."""
+
+    def __init__(self, variables: Sequence[str]) -> None:
+        self.variables = frozenset(variables)
+        self.used: set[tuple[str, int]] = set()
+
+    def visit_BinOp(self, node: ast.BinOp) -> ast.expr:
+        self.generic_visit(node)
+        left, right = node.left, node.right
+        if isinstance(node.op, ast.Pow) and isinstance(left, ast.Name) and left.id in self.variables \
+                and isinstance(right, ast.Constant) and isinstance(right.value, int) and right.value >= 2:
+            self.used.add((left.id, right.value))
+            return _name(f"{left.id}_{right.value}")
+        return node
+
+
+def _hoist_powers(body: list[ast.stmt], variables: Sequence[str]) -> list[ast.stmt]:
+    """``body`` with each power of a variable computed once, first, by repeated squaring
+    (``x_5 = x_3 * x_2``): a closed form raises the same few variables to the same few powers
+    hundreds of times, and numpy's ``power`` for an exponent other than 2 costs as much as ~15
+    multiplications per element (Python's, for a float, several)."""
+    powers = _Powers(variables)
+    body = [powers.visit(stmt) for stmt in body]
+    defined: set[tuple[str, int]] = set()
+    first: list[ast.stmt] = []
+
+    def name(x: str, k: int) -> str:
+        if k == 1:
+            return x
+        if (x, k) not in defined:
+            half = k // 2
+            left, right = name(x, k - half), name(x, half)
+            first.append(_assign(f"{x}_{k}", _bin(_name(left), ast.Mult(), _name(right))))
+            defined.add((x, k))
+        return f"{x}_{k}"
+
+    for x, k in sorted(powers.used):
+        name(x, k)
+    return first + body
 
 
 # --- building the syntax tree ---------------------------------------------------------------------

@@ -279,10 +279,12 @@ class Checker:
             life = self._lives[(robot, service)] = self._lives.get((robot, service), 0) + 1
             restored = self._restored(robot, service, life)
             if restored is not None:
+                svc.proc.close()
                 svc = services[service] = restored
             elif token.before and not svc.was_alive and (robot, service, life) not in self.starts:
                 self.outcome.joined.append(f"{service}[{robot}]")
             elif not svc.alive and svc.was_alive:  # a restart: a new process, fresh state
+                svc.proc.close()
                 svc = services[service] = _Service(self.composer.processor(service, robot))
         svc.was_alive = svc.was_alive or alive
         svc.alive = alive
@@ -368,11 +370,15 @@ class Checker:
                 svc.queued.append((topic, msg))
 
     def finish(self) -> Outcome:
-        """Hand over the inputs after the last recorded output; what they make is counted as trailing."""
+        """Hand over the inputs after the last recorded output; what they make is counted as trailing.
+        Then every processor is closed (a verifier's confidence child ends)."""
         if self.outcome.difference is None:
             for services in self._robots.values():
                 for svc in services.values():
                     self.outcome.trailing += sum(1 for _ in svc.drain())
+        for services in self._robots.values():
+            for svc in services.values():
+                svc.proc.close()
         return self.outcome
 
 
