@@ -225,3 +225,8 @@ def test_command_line_value_errors_name_the_item(call, text: str, message: str) 
     with pytest.raises(RadrvError) as err:
         call(text)
     assert str(err.value) == message
+
+
+def test_a_reward_index_that_is_not_a_whole_number_is_a_clear_error_at_its_place() -> None:
+    with pytest.raises(RadrvError, match=r"p\.pctl:2:3: reward structure index 1\.5: give a number"):
+        parse_properties('P=? [F s=1]\nR{1.5}=? [F s=1]\n', file="p.pctl")

@@ -14,7 +14,7 @@ from importlib import resources
 from typing import Any
 
 from lark import Lark, Token, Transformer, Tree, v_args
-from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
+from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken, VisitError
 from lark.tree import Meta
 
 from radrv.errors import Pos, RadrvError
@@ -189,6 +189,9 @@ class _ToAst(Transformer):
         rest = ch[1:]
         if rest and isinstance(rest[0], Tree) and rest[0].data == "reward_index":
             tok = rest[0].children[0]
+            if tok.type != "ESCAPED_STRING" and not str(tok).isdigit():
+                raise RadrvError(f"reward structure index {tok}: give a number 1, 2, ... or a quoted name",
+                                 self._tpos(tok))
             reward = nodes.unquote(tok) if tok.type == "ESCAPED_STRING" else int(str(tok))
             rest = rest[1:]
         if rest and isinstance(rest[0], Tree) and rest[0].data == "minmax":
@@ -345,7 +348,12 @@ def parse(text: str, start: str, file: str | None) -> list[Any]:
         tree = lark_parser(start).parse(text)
     except UnexpectedInput as err:
         raise _syntax_error(err, file, start) from None
-    items = _ToAst(file).transform(tree)
+    try:
+        items = _ToAst(file).transform(tree)
+    except VisitError as err:  # a rule the transformer refuses, with its place
+        if isinstance(err.orig_exc, RadrvError):
+            raise err.orig_exc from None
+        raise
     if start == "model":
         return items
     spans = _spans(tree)
