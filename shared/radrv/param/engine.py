@@ -2,9 +2,9 @@
 
 Each query is reduced with the value-agnostic graph precomputations (Prob0/Prob1 on the support
 graph, targets made absorbing, states the initial state cannot reach dropped) and then solved by
-state elimination (unbounded) or exact unrolling (step-bounded). Arithmetic around queries
-(``C_S2 * P=? [F s=2]``) is ordinary rational-function arithmetic, and a top-level comparison
-(``... <= MAX_C2``) becomes the property's bound.
+lumping bisimilar states and state elimination (unbounded) or exact unrolling (step-bounded).
+Arithmetic around queries (``C_S2 * P=? [F s=2]``) is ordinary rational-function arithmetic, and
+a top-level comparison (``... <= MAX_C2``) becomes the property's bound.
 
 The graph analysis is valid for every parameter point where each transition of the support has
 a positive probability (the interior of a well-defined region), which is also Storm's premise.

@@ -3,16 +3,17 @@
 Two transient states with the same ``b`` whose probabilities into every block of a partition
 agree have the same value (ordinary lumpability, Kemeny & Snell; the strong probabilistic
 bisimulation of Larsen & Skou, which Storm applies with ``--bisimulation``). The coarsest such
-partition is found by signature refinement (Derisavi, Hermanns & Sanders 2003 in its simple
-form): start from the classes of ``b`` and split each block by every state's map "block ->
-probability into it" until nothing splits. Because ``b`` already holds what a property's labels
-and rewards contribute (one-step probability into the target, or the reward earned), the
-quotient preserves exactly what the query asks, and its solution is the original one.
+partition is found by signature-based partition refinement: start from the classes of ``b`` and
+split each block by its states' maps "block -> probability into it" until nothing splits.
+Because ``b`` already holds what a property's labels and rewards contribute (one-step
+probability into the target, or the reward earned), the quotient preserves exactly what the
+query asks, and its solution is the original one.
 
-Rings of identical processes (Herman's, Israeli-Jalfon's) are where it pays: states related by
-a rotation are bisimilar, so hermanP9's 513 states lump to 61 and elimination, cubic in the
-size of a dense component, becomes cheap. Values must be hashable and canonical (``RatFunc``,
-``Fraction``) so that equal probabilities are recognised as equal.
+Rings of identical processes with shared parameters (Herman's) are where it pays: states
+related by a rotation, and more, are bisimilar. hermanP9's 495 states left for its expected
+steps to stability lump to 54, and elimination, cubic in the size of a dense component, becomes
+cheap. Values must be hashable and canonical (``RatFunc``, ``Fraction``) so that equal
+probabilities are recognised as equal.
 """
 
 from __future__ import annotations
