@@ -3,8 +3,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
+import msgspec
 import pytest
 from mcap_rewrite import Record, rewrite
 from radrv.record.check import check_file
@@ -48,7 +50,7 @@ def test_a_file_written_out_of_order_is_checked_in_log_time_order(tmp_path: Path
 
     def spy(self: Recording, *args: object, in_log_time_order: bool = True, **kw: object) -> object:
         reads.append(in_log_time_order)
-        return messages(self, *args, in_log_time_order=in_log_time_order, **kw)  # type: ignore[arg-type]
+        return messages(self, *args, in_log_time_order=in_log_time_order, **kw)
 
     monkeypatch.setattr(Recording, "messages", spy)
     straight = check_file(SESSION, Pipeline.for_recording)
@@ -58,3 +60,35 @@ def test_a_file_written_out_of_order_is_checked_in_log_time_order(tmp_path: Path
     assert straight.difference is None and merged.difference is None
     counts = ("inputs", "compared", "ticks", "rejected", "ignored")
     assert [getattr(merged, c) for c in counts] == [getattr(straight, c) for c in counts]
+
+
+def recorded_before_its_cause(by_ns: int) -> Callable[[list[Record]], list[Record]]:
+    """The observer's first snag suspicion recorded ``by_ns`` before the force sample that made it
+    (the sample's log time, less ``by_ns``), written in log-time order."""
+    def edit(records: list[Record]) -> list[Record]:
+        i = next(k for k, r in enumerate(records)
+                 if r.topic.endswith("/observer/event") and b'"snag_suspected"' in r.data)
+        cause = max(k for k in range(i) if records[k].topic.endswith("/sensor/wrench"))
+        moved = records[i]._replace(log_time=records[cause].log_time - by_ns)
+        out = [r for k, r in enumerate(records) if k != i]
+        out.insert(next(k for k, r in enumerate(out) if r.log_time > moved.log_time), moved)
+        return out
+    return edit
+
+
+def test_an_output_recorded_just_before_its_cause_still_reproduces(tmp_path: Path) -> None:
+    """The recorder hears an input and the service's answer to it over different paths, and the
+    answer may come first; within EARLY_S it waits for the inputs after it. One recorded a second
+    before its cause is a difference, reported at its place."""
+    from radrv.record.check import EARLY_S
+
+    near, far = tmp_path / "near.mcap", tmp_path / "far.mcap"
+    rewrite(SESSION, near, recorded_before_its_cause(20_000))
+    rewrite(SESSION, far, recorded_before_its_cause(int(10 * EARLY_S * 1e9)))
+    exact = check_file(SESSION, Pipeline.for_recording)
+    swapped = check_file(near, Pipeline.for_recording)
+    assert swapped.difference is None, swapped.difference.describe()
+    assert (swapped.inputs, swapped.compared) == (exact.inputs, exact.compared)
+    late = check_file(far, Pipeline.for_recording).difference
+    assert late is not None and late.key.endswith("/observer/event") and late.reproduced is None
+    assert b'"snag_suspected"' in msgspec.json.encode(late.recorded)

@@ -84,8 +84,9 @@ def test_a_changed_threshold_fails_with_a_readable_diff(tmp_path: Path, override
     report = text.getvalue()
     assert report.startswith("first difference: message #") and where in report
     lines = report.splitlines()
-    if "event" in where:  # a higher threshold: the recorded snag suspicion is not made any more
-        assert '"kind":"snag_suspected"' in lines[1] and "published nothing" in lines[2]
+    if "event" in where:  # a higher threshold: the snag is suspected later, at a lower excess
+        assert lines[1].split() == ["stamp_ns:", "recorded", "6160000000,", "reproduced", "6220000000"]
+        assert lines[2].strip().startswith("value: recorded 6.30")
     else:  # field paths with the recorded and reproduced values, one per line
         assert any(line.strip().startswith("params.") and "reproduced" in line for line in lines)
 

@@ -1,7 +1,11 @@
 """``replay --check``: run the services' logic on a recording's inputs and compare with its outputs.
 
 The recording's log-time order is taken as the order in which each service received its messages
-(one router forwards everything, so the recorder and the services see the same order). Inputs
+(one router forwards everything, so the recorder and the services see the same order), with one
+allowance: an output the logic cannot have made yet (nothing published, every input so far handed
+over) may have overtaken its cause on the way to the recorder, which hears the input and the
+service's answer over different paths; it waits for the inputs recorded up to ``EARLY_S`` after it
+(in log time) before it counts as a difference. Inputs
 (sensor, chat, controller state) are queued for the processors that subscribe to them; each recorded
 output (observations, estimates, verdicts, commands) is then *pulled* from its producer: the queued
 inputs are handed over one at a time until it publishes on that key, and what it publishes must be
@@ -51,6 +55,21 @@ from radrv.runtime.processor import Job, Output, Processor, Topic
 from radrv.runtime.service import excerpt
 
 INPUT_TOPICS: tuple[Topic, ...] = (keys.WRENCH, keys.TRAJECTORY, keys.UTTERANCE, keys.CONTROLLER_STATE)
+# How long before the input that caused it an output may be recorded (observed: microseconds on a
+# loaded machine; a tenth of a second is far beyond any that happened, far below a service's period).
+EARLY_S = 0.1
+
+
+@dataclass
+class _Early:
+    """A recorded output its producer had not made yet when it was recorded: matched later."""
+
+    index: int
+    log_time_ns: int
+    key: str
+    topic: Topic
+    msg: Message
+    producer: _Service
 
 
 class Composer(Protocol):
@@ -255,6 +274,7 @@ class Checker:
         self._robots: dict[str, dict[str, _Service]] = {}
         self._lives: dict[tuple[str, str], int] = {}
         self._index = 0
+        self._early: dict[str, deque[_Early]] = {}  # by key, in recorded order
 
     def _services(self, robot: str) -> dict[str, _Service]:
         services = self._robots.get(robot)
@@ -306,6 +326,11 @@ class Checker:
 
     def feed(self, key: str, payload: bytes, log_time_ns: int) -> bool:
         """Take one recorded message; False once a difference is found."""
+        if not self._take(key, payload, log_time_ns):
+            return False
+        return not self._early or self._settle(log_time_ns)
+
+    def _take(self, key: str, payload: bytes, log_time_ns: int) -> bool:
         self._index += 1
         key = keys.current(key)
         try:
@@ -340,15 +365,49 @@ class Checker:
             self.outcome.carried += 1
             self._deliver(services, topic, msg, key)
             return True
-        produced, ticked = producer.pull(topic, msg)
         self.outcome.compared += 1
+        early = _Early(self._index, log_time_ns, key, topic, msg, producer)
+        waiting = self._early.get(key)
+        if waiting:  # behind an earlier output of the same key that waits for its input
+            waiting.append(early)
+            return True
+        return self._match(early, log_time_ns)
+
+    def _match(self, early: _Early, now_ns: int | None) -> bool:
+        """Pull the recorded output from its producer; one it has not made yet waits (``_settle``)
+        until ``EARLY_S`` after it (``now_ns`` None: no more inputs will come)."""
+        produced, ticked = early.producer.pull(early.topic, early.msg)
         self.outcome.ticks += ticked
-        if produced != msg:
+        if produced is None and now_ns is not None and now_ns - early.log_time_ns <= EARLY_S * 1e9:
+            waiting = self._early.setdefault(early.key, deque())
+            if not waiting or waiting[0] is not early:
+                waiting.appendleft(early)
+            return True
+        if produced != early.msg:
             self.outcome.difference = Difference(
-                self._index, (log_time_ns - self.origin_ns) / 1e9, key, msg, produced,
-                [] if produced is None else field_differences(msg, produced))
+                early.index, (early.log_time_ns - self.origin_ns) / 1e9, early.key, early.msg, produced,
+                [] if produced is None else field_differences(early.msg, produced))
             return False
-        self._deliver(services, topic, produced, key)
+        waiting = self._early.get(early.key)
+        if waiting and waiting[0] is early:
+            waiting.popleft()
+        robot = keys.parse(early.key)[0]
+        self._deliver(self._services(robot), early.topic, produced, early.key)
+        return True
+
+    def _settle(self, now_ns: int | None) -> bool:
+        """Match the outputs that wait, each key's in order, now that more inputs were handed over;
+        False at a difference."""
+        for key in list(self._early):
+            waiting = self._early[key]
+            while waiting:
+                head = waiting[0]
+                if not self._match(head, now_ns):
+                    return False
+                if waiting and waiting[0] is head:
+                    break  # still waiting for its input
+            if not waiting:
+                del self._early[key]
         return True
 
     def _dependency(self, robot: str, watcher: str, key: str, payload: bytes) -> None:
@@ -372,7 +431,7 @@ class Checker:
     def finish(self) -> Outcome:
         """Hand over the inputs after the last recorded output; what they make is counted as trailing.
         Then every processor is closed (a verifier's confidence child ends)."""
-        if self.outcome.difference is None:
+        if self.outcome.difference is None and self._settle(None):
             for services in self._robots.values():
                 for svc in services.values():
                     self.outcome.trailing += sum(1 for _ in svc.drain())
