@@ -7,8 +7,10 @@ each rational function. Both start cold and do the whole job, start-up included.
 
 Sizes: the paper's model at MAX_TIME_TRAJECTORY/MAX_TIME = 2/2, 3/4, 4/6, 5/10 (P=?[F s=2],
 P=?[F s=7], P=?[F s=8]; other constants as the paper's first configuration), then the public
-scaling families (zeroconf n, brp N/MAX, crowds, nand). Prints one row per size with the ratio
-radrv/Storm and ends with one summary line. ``--quick`` skips the large sizes.
+scaling families (zeroconf n, brp N/MAX, crowds, nand, Herman's and Israeli-Jalfon's rings).
+Prints one row per size with the ratio radrv/Storm and ends with one summary line. ``--quick``
+skips the large sizes. A case known to be out of radrv's reach gets the goal's budget (60 s)
+and the reason printed beside its row.
 
 Both run as installed packages run: with their modules' bytecode cached. An editable install under
 ``PYTHONDONTWRITEBYTECODE`` (this development machine) would compile radrv's sources in every
@@ -57,6 +59,10 @@ class Case:
     consts: str
     props: list[str]
     large: bool = False
+    out_of_reach: str = ""  # why radrv cannot finish it, if it cannot
+
+
+GOAL_S = 60.0  # the budget of a case out of reach (issue 15's goal for the largest benchmarks)
 
 
 def cases() -> list[Case]:
@@ -105,6 +111,21 @@ def cases() -> list[Case]:
         Case(f"nand N={n},K={k}", BENCH / "nand.pm", "perr,prob1", f"N={n},K={k}", nand, large=n > 5)
         for n, k in ((5, 1), (5, 2), (10, 1))
     ]
+    herman = ['R{"steps"}=? [F "stable"]']
+    out += [Case(f"hermanP{n} R", BENCH / f"hermanP{n}.pm", "p", "", herman, large=n > 7) for n in (7, 9)]
+    out += [
+        Case("ij5 P", BENCH / "ij5.pm", "x1,x2,x3,x4,x5", "", ['P=? [F "stable"]']),
+        Case(
+            "ij7 P",
+            BENCH / "ij7.pm",
+            "x1,x2,x3,x4,x5,x6,x7",
+            "",
+            ['P=? [F "stable"]'],
+            large=True,
+            out_of_reach="its closed form: an irreducible numerator of degree 100, 30 in each parameter, "
+            "dense (~1e10 terms)",
+        ),
+    ]
     return out
 
 
@@ -144,7 +165,7 @@ def radrv_time(case: Case, props_file: Path) -> float | None:
         case.consts,
         "--json",
     ]
-    return timed(command, timeout=3600)
+    return timed(command, timeout=GOAL_S if case.out_of_reach else 3600)
 
 
 def storm_time(case: Case, timeout: float) -> float | None:
@@ -163,7 +184,7 @@ def orders(quick: bool) -> None:
     kinds = ("fmpz", "fmpq")
     print(f"{'size':<22}" + "".join(f"{o + '/' + k:>18}" for o in ORDERS for k in kinds))
     for case in cases():
-        if (quick and case.large) or not case.model.exists():
+        if (quick and case.large) or case.out_of_reach or not case.model.exists():
             continue
         model = load_model(str(case.model))
         props = parse_properties("".join(p + ";\n" for p in case.props), None, model)
@@ -205,8 +226,9 @@ def main() -> None:
             props_file.write_text("".join(p + ";\n" for p in case.props))
             mine, storm = radrv_time(case, props_file), storm_time(case, args.storm_timeout)
             rows[case.name] = (mine, storm)
+            note = f"  (out of reach: {case.out_of_reach})" if case.out_of_reach else ""
             print(
-                f"{case.name:<22}{_s(mine)}{_s(storm)}{_ratio(mine, storm, args.storm_timeout):>13}",
+                f"{case.name:<22}{_s(mine)}{_s(storm)}{_ratio(mine, storm, args.storm_timeout):>13}{note}",
                 flush=True,
             )
     print(summary(rows, args.storm_timeout))
