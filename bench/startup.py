@@ -69,9 +69,11 @@ def time_to_token(session: Any, cmd: list[str], token: str, env: dict[str, str])
         proc.terminate()
         try:
             proc.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
+        except subprocess.TimeoutExpired:  # reported, not timed: the start-up was measured
             proc.kill()
-            raise SystemExit(f"bench: {' '.join(cmd)} did not stop within 10 s of SIGTERM") from None
+            proc.communicate()
+            print(f"bench: warning: {' '.join(cmd)} did not stop within 10 s of SIGTERM (killed)",
+                  file=sys.stderr, flush=True)
         sub.undeclare()
 
 
