@@ -52,7 +52,7 @@ def session(tmp_path_factory: pytest.TempPathFactory,
     tmp = tmp_path_factory.mktemp("e2e")
     config = tmp / "radrv.toml"
     config.write_text(f'[estimator]\nc0 = {C0}\nalpha = 1.0\n\n[verifier]\ncache_dir = "{tmp / "cache"}"\n')
-    opts = DemoOptions(episodes=10, speedup=15.0, scenario=str(SCENARIO), seed=7, config=str(config),
+    opts = DemoOptions(episodes=12, speedup=15.0, scenario=str(SCENARIO), seed=7, config=str(config),
                        timeout_s=50.0, keep_messages=True, ros=request.param)
     result = run_session(opts)
     assert result.dead == [] and result.finished, f"session failed; logs in {result.log_dir}"
