@@ -17,18 +17,21 @@ Both run as installed packages run: with their modules' bytecode cached. An edit
 process (about 50 ms); so both processes get a private bytecode cache (``PYTHONPYCACHEPREFIX``),
 filled by a first, untimed run of each.
 
-    python bench/compile.py [--quick] [--storm-timeout 300]
+    python bench/compile.py [--quick] [--runs 5] [--storm-timeout 300]
     python bench/compile.py --orders [--quick]   # in-process: elimination orders x coefficient kinds
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -129,6 +132,7 @@ def cases() -> list[Case]:
     return out
 
 
+REPEAT_UNDER_S = 10.0  # a timing under this is taken ``--runs`` times (the median counts)
 _ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
 _WARM: set[str] = set()  # the programs already run once (their bytecode cached)
 
@@ -206,6 +210,8 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--quick", action="store_true", help="skip the large sizes")
+    parser.add_argument("--runs", type=int, default=5,
+                        help="timings per size and tool, the median counts (sizes under 10 s; default 5)")
     parser.add_argument("--storm-timeout", type=float, default=300.0, help="seconds (default: %(default)s)")
     parser.add_argument("--orders", action="store_true", help="compare elimination orders and coefficients")
     args = parser.parse_args()
@@ -224,7 +230,8 @@ def main() -> None:
                 continue
             props_file = Path(tmp) / f"{i}.pctl"
             props_file.write_text("".join(p + ";\n" for p in case.props))
-            mine, storm = radrv_time(case, props_file), storm_time(case, args.storm_timeout)
+            mine = median_of(args.runs, functools.partial(radrv_time, case, props_file))
+            storm = median_of(args.runs, functools.partial(storm_time, case, args.storm_timeout))
             rows[case.name] = (mine, storm)
             note = f"  (out of reach: {case.out_of_reach})" if case.out_of_reach else ""
             print(
@@ -232,6 +239,16 @@ def main() -> None:
                 flush=True,
             )
     print(summary(rows, args.storm_timeout))
+
+
+def median_of(runs: int, run: Callable[[], float | None]) -> float | None:
+    """The median of ``runs`` timings; a run over ``REPEAT_UNDER_S`` (or timed out) is not repeated:
+    there one sample is enough, and a time-out would cost minutes each."""
+    first = run()
+    if runs <= 1 or first is None or first > REPEAT_UNDER_S:
+        return first
+    times = [first, *(run() for _ in range(runs - 1))]
+    return None if None in times else statistics.median(t for t in times if t is not None)
 
 
 def _s(t: float | None) -> str:
@@ -248,13 +265,11 @@ def summary(rows: dict[str, tuple[float | None, float | None]], timeout: float) 
     ratios = {k: m / s for k, (m, s) in rows.items() if m is not None and s is not None}
     worst = max(ratios, key=ratios.get) if ratios else "-"
     parts = [f"worst radrv/Storm {ratios.get(worst, float('nan')):.2f} ({worst})"]
-    for key in ("paper 4/6", "paper 5/10"):
-        if key in rows:
-            m, s = rows[key]
-            parts.append(
-                f"{key}: {m / s:.3f}" if m and s else f"{key}: Storm > {timeout:.0f} s, radrv {m:.2f} s"
-            )
-    return "compile: " + "; ".join(parts) + " (goal: <= 1 at every size, <= 0.5 at 4/6, far less at 5/10)"
+    paper = {k: r for k, r in ratios.items() if k.startswith("paper")}
+    if paper:
+        key = max(paper, key=paper.get)
+        parts.append(f"paper model worst {paper[key]:.3f} ({key})")
+    return "compile: " + "; ".join(parts) + " (goal: <= 0.5 at every size of the paper model)"
 
 
 if __name__ == "__main__":
