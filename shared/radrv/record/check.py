@@ -61,8 +61,8 @@ EARLY_S = 0.1
 
 
 @dataclass
-class _Early:
-    """A recorded output its producer had not made yet when it was recorded: matched later."""
+class _Pending:
+    """A recorded output still to be pulled from its producer (at once, or once its input came)."""
 
     index: int
     log_time_ns: int
@@ -192,7 +192,7 @@ class _Service:
             return False
         self.proc = probe
         self._take(outputs)
-        return True
+        return
 
     def _handle_next(self, topic: Topic, recorded: Message) -> bool:
         """Hand over one input; for a ticking processor whose output then differs, also try the history
@@ -274,7 +274,7 @@ class Checker:
         self._robots: dict[str, dict[str, _Service]] = {}
         self._lives: dict[tuple[str, str], int] = {}
         self._index = 0
-        self._early: dict[str, deque[_Early]] = {}  # by key, in recorded order
+        self._pending: dict[str, deque[_Pending]] = {}  # by key, in recorded order
 
     def _services(self, robot: str) -> dict[str, _Service]:
         services = self._robots.get(robot)
@@ -326,88 +326,71 @@ class Checker:
 
     def feed(self, key: str, payload: bytes, log_time_ns: int) -> bool:
         """Take one recorded message; False once a difference is found."""
-        if not self._take(key, payload, log_time_ns):
-            return False
-        return not self._early or self._settle(log_time_ns)
+        self._take(key, payload, log_time_ns)
+        return not self._pending or self._settle(log_time_ns)
 
-    def _take(self, key: str, payload: bytes, log_time_ns: int) -> bool:
+    def _take(self, key: str, payload: bytes, log_time_ns: int) -> None:
+        """An input queued for its subscribers; an output queued to be pulled from its producer."""
         self._index += 1
         key = keys.current(key)
         try:
             robot, topic = keys.parse(key)
         except ValueError:
             self.outcome.ignored += 1
-            return True
+            return
         if topic[0] == LIVELINESS_STAGE and topic[1] in self.names:
             self._liveliness(robot, topic[1], payload)
-            return True
+            return
         if topic[0] == keys.DEPENDENCY and topic[1] in self.names:
             self._dependency(robot, topic[1], key, payload)
-            return True
+            return
         cls = TOPIC_TYPES.get(topic)
         if cls is None or (topic not in INPUT_TOPICS and topic[0] not in self.names):
             self.outcome.ignored += 1
-            return True
+            return
         try:
             msg = decode(payload, cls)
         except (msgspec.ValidationError, msgspec.DecodeError):
             msg = None
         if msg is None or msg.robot != robot:
             self.outcome.rejected += 1  # a live service rejects it too, before its logic sees it
-            return True
+            return
         services = self._services(robot)
         if topic in INPUT_TOPICS:
             self.outcome.inputs += 1
             self._deliver(services, topic, msg, key)
-            return True
+            return
         producer = services[topic[0]]
         if self._index <= producer.published.get(key, 0):  # made before its recorded state was taken
             self.outcome.carried += 1
             self._deliver(services, topic, msg, key)
-            return True
+            return
         self.outcome.compared += 1
-        early = _Early(self._index, log_time_ns, key, topic, msg, producer)
-        waiting = self._early.get(key)
-        if waiting:  # behind an earlier output of the same key that waits for its input
-            waiting.append(early)
-            return True
-        return self._match(early, log_time_ns)
-
-    def _match(self, early: _Early, now_ns: int | None) -> bool:
-        """Pull the recorded output from its producer; one it has not made yet waits (``_settle``)
-        until ``EARLY_S`` after it (``now_ns`` None: no more inputs will come)."""
-        produced, ticked = early.producer.pull(early.topic, early.msg)
-        self.outcome.ticks += ticked
-        if produced is None and now_ns is not None and now_ns - early.log_time_ns <= EARLY_S * 1e9:
-            waiting = self._early.setdefault(early.key, deque())
-            if not waiting or waiting[0] is not early:
-                waiting.appendleft(early)
-            return True
-        if produced != early.msg:
-            self.outcome.difference = Difference(
-                early.index, (early.log_time_ns - self.origin_ns) / 1e9, early.key, early.msg, produced,
-                [] if produced is None else field_differences(early.msg, produced))
-            return False
-        waiting = self._early.get(early.key)
-        if waiting and waiting[0] is early:
-            waiting.popleft()
-        robot = keys.parse(early.key)[0]
-        self._deliver(self._services(robot), early.topic, produced, early.key)
-        return True
+        pending = _Pending(self._index, log_time_ns, key, topic, msg, producer)
+        self._pending.setdefault(key, deque()).append(pending)
 
     def _settle(self, now_ns: int | None) -> bool:
-        """Match the outputs that wait, each key's in order, now that more inputs were handed over;
-        False at a difference."""
-        for key in list(self._early):
-            waiting = self._early[key]
+        """Pull the recorded outputs from their producers, each key's in recorded order. One its
+        producer has not made yet (nothing published, every input so far handed over) waits for the
+        inputs recorded up to ``EARLY_S`` after it (``now_ns`` None: no more will come); anything
+        else but the recorded message is the difference (False)."""
+        for key in list(self._pending):
+            waiting = self._pending[key]
             while waiting:
                 head = waiting[0]
-                if not self._match(head, now_ns):
+                produced, ticked = head.producer.pull(head.topic, head.msg)
+                self.outcome.ticks += ticked
+                if produced is None and now_ns is not None and now_ns - head.log_time_ns <= EARLY_S * 1e9:
+                    break  # its input may still come
+                if produced != head.msg:
+                    self.outcome.difference = Difference(
+                        head.index, (head.log_time_ns - self.origin_ns) / 1e9, key, head.msg, produced,
+                        [] if produced is None else field_differences(head.msg, produced))
                     return False
-                if waiting and waiting[0] is head:
-                    break  # still waiting for its input
+                waiting.popleft()
+                self._deliver(self._services(keys.parse(key)[0]), head.topic, produced, key)
             if not waiting:
-                del self._early[key]
+                del self._pending[key]
         return True
 
     def _dependency(self, robot: str, watcher: str, key: str, payload: bytes) -> None:
