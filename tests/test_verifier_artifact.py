@@ -149,3 +149,23 @@ def test_the_shipped_verifier_is_checked_on_the_shipped_region_and_exact_outside
     for prop in load_properties(str(shipped(REQUIREMENTS)), model):
         got = {v.name: v.value for v in vs.verdicts}[prop.name]
         assert got == pytest.approx(float(checker.check(prop).value), rel=1e-12), prop.name
+
+
+def test_statistics_of_several_estimates_together_are_each_exactly_as_alone(
+        artifacts: tuple[Any, Any, Path]) -> None:
+    """The child computes the questions waiting together in one vectorised call; every bit of each
+    answer must be what that estimate alone gives (a replay compares them exactly)."""
+    from radrv.runtime.messages import BranchPosterior
+
+    main, _, _ = artifacts
+    logic = VerifierLogic(ArtifactEvaluator(main), VerifierSettings(samples=700))
+    posts = (BranchPosterior(state=0, targets=(1, 2, 3), params=("P2", "P3", ""), alpha=(3.0, 2.0, 9.0)),
+             BranchPosterior(state=4, targets=(5, 6, 9), params=("P5", "P6", ""), alpha=(5.0, 4.0, 1.5)))
+    ests = [Estimate(robot="r1", stamp_ns=s, seq=s, params=POINT, observations={},
+                     posteriors=() if s == 2 else posts) for s in (1, 2, 3, 4)]
+    items = [(e, logic.point(e.params)) for e in ests]
+    together = logic.statistics_many(items)
+    alone = [logic.statistics(e, p) for e, p in items]
+    assert together == alone
+    assert together[1][0] == {} and together[0][0] != together[2][0]  # no draws; each its own seed
+    assert set(together[0][0]) == {"H1"} and 0 < together[0][0]["H1"] < 1

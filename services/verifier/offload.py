@@ -36,7 +36,9 @@ class ConfidenceProcess:
     copy of a single-threaded process. It ends when the pipe closes, that is with its parent.
     Work ``submit``-ted is started at once and collected by the call with the same arguments, so
     a caller that knows its next jobs (``replay --check``) has them computed on another core while
-    it goes on; answers come back in the order the questions went.
+    it goes on; answers come back in the order the questions went. Questions waiting together
+    are computed together (``statistics_many``: one vectorised call for all their draws), so a
+    child that falls behind catches up.
     """
 
     def __init__(self, logic: Any) -> None:
@@ -114,10 +116,26 @@ def _serve(logic: Any, conn: Connection, parent_end: Connection) -> None:
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
     while True:
         try:
-            payload, point = conn.recv()
+            questions = [conn.recv()]
+            while len(questions) < AHEAD and conn.poll():  # those waiting are computed together
+                questions.append(conn.recv())
         except (EOFError, OSError):
             return
         try:
-            conn.send((True, logic.statistics(decode(payload, Estimate), dict(point))))
-        except Exception as err:  # reported to the parent, which logs and counts it
-            conn.send((False, f"{type(err).__name__}: {err}"))
+            answers = [(True, s) for s in logic.statistics_many([_item(q) for q in questions])]
+        except Exception:  # one at a time, so each question gets its own answer or error
+            answers = [_answer(logic, q) for q in questions]
+        for answer in answers:
+            conn.send(answer)
+
+
+def _item(question: Question) -> tuple[Estimate, dict[str, float]]:
+    payload, point = question
+    return decode(payload, Estimate), dict(point)
+
+
+def _answer(logic: Any, question: Question) -> tuple[bool, Any]:
+    try:
+        return True, logic.statistics(*_item(question))
+    except Exception as err:  # reported to the parent, which logs and counts it
+        return False, f"{type(err).__name__}: {err}"
