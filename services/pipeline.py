@@ -13,6 +13,7 @@ handed by a caller, from here. ``tests/test_layers.py`` holds that.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Callable, Mapping
@@ -60,7 +61,7 @@ class Options:
     abort: bool = True  # False: the adapter never aborts on a verdict ([adapter] abort_margins = {})
     artifact: str | None = None  # the verifier's requirements artifact instead of [verifier] artifact
     pinned: Mapping[str, Path] | None = None  # artifacts by role the verifier evaluates as they are
-    confidences: bool = True  # False: the verifier draws no Monte Carlo samples (nobody reads them)
+    confidences: bool = True  # False: the verifier computes no confidences nor gradients (nobody reads them)
     live: bool = False  # the verifier's statistics go to a forked child (the service runner; replay --check)
     conformance: bool = True  # the observer checks every step against the verified model
     scenario: str | Scenario | None = None  # the world's scenario instead of [simulation] scenario
@@ -192,15 +193,14 @@ class Pipeline:
     def verifier(self, robot: str) -> VerifierLogic:
         from radrv.services.verifier.logic import VerifierLogic, settings_from
 
-        section = self.cfg.verifier
-        if not self.options.confidences:
-            section = msgspec.structs.replace(section, confidence_samples=0)
         main, what_if, info = self._evaluators
         live = self.options.live
-        logic = VerifierLogic(main, settings_from(section, self.instance.decision), what_if=what_if,
-                              artifact_info=info, offloaded=live)
+        settings = settings_from(self.cfg.verifier, self.instance.decision)
+        if not self.options.confidences:
+            settings = dataclasses.replace(settings, statistics=False)
+        logic = VerifierLogic(main, settings, what_if=what_if, artifact_info=info, offloaded=live)
         logic.warm_up()
-        if live and logic.settings.defer_confidence:
+        if live and logic.settings.defer_confidence and logic.settings.statistics:
             from radrv.services.verifier.offload import ConfidenceProcess
 
             # forked once, warmed up and before the runner opens its Zenoh session; its statistics
@@ -267,7 +267,8 @@ class ClosedLoop:
         cap_s = episodes * (world.segments * world.scenario.segment_s / world.cfg.compliant_speed * 3
                             + 10 * world.cfg.max_mitigation_s)
         max_steps = math.ceil(cap_s * 1e9 / self.period_ns)
-        done = lambda: len(self.finished()) >= episodes  # noqa: E731
+        records = world.records  # attempts end in order: the ``episodes``-th is the last to end
+        done = lambda: len(records) >= episodes and records[episodes - 1].end_s is not None  # noqa: E731
         self.steps = self.bus.run(self.period_ns, done, max_steps, on_step)
         return self.finished()[:episodes]
 

@@ -79,6 +79,9 @@ class SimulatedController(Processor):
         self.tick_period_s = 1.0 / config.force_rate_hz
         self.records: list[EpisodeRecord] = []
         self.command: Command | None = None  # in force, within the envelope
+        self._in_force: tuple[ControllerMode, float, float] | None = None  # its set point, while valid
+        self._compliant: tuple[ControllerMode, float, float] = (
+            "compliant", config.compliant_speed, config.compliant_force_limit_n)
         self.envelope = ""  # what of it was clamped
         self._expiry_ns = 0
         self._t0: int | None = None
@@ -124,9 +127,10 @@ class SimulatedController(Processor):
         return self.now_ns + round(delay_s * 1e9)
 
     def _step(self, dt: float) -> None:
-        for item in [p for p in self._pending if p[0] <= self.now_ns]:
-            self._pending.remove(item)
-            self._on_pending(item[1])
+        if self._pending:
+            for item in [p for p in self._pending if p[0] <= self.now_ns]:
+                self._pending.remove(item)
+                self._on_pending(item[1])
         due = self._deadline is not None and self.now_ns >= self._deadline
         if self.phase == "dressing":
             self._dress(dt)
@@ -140,12 +144,17 @@ class SimulatedController(Processor):
 
     # -- dressing --------------------------------------------------------------------------------
     def _set_point(self) -> tuple[ControllerMode, float, float]:
-        """(mode label, speed scale, force limit) from the command in force, or compliant if stale."""
+        """(mode label, speed scale, force limit) from the command in force, or compliant if stale.
+        Asked several times a sample, it changes only with a command and when that expires: kept
+        in ``_in_force`` until then (a new command or a lost adapter clears it)."""
+        if self._in_force is not None and self.now_ns <= self._expiry_ns:
+            return self._in_force
         cmd = self.command
         if cmd is None or self.now_ns > self._expiry_ns:
-            return "compliant", self.cfg.compliant_speed, self.cfg.compliant_force_limit_n
+            return self._compliant
         nominal = cmd.action != "compliant" and cmd.speed_scale >= 1
-        return ("nominal" if nominal else "compliant"), cmd.speed_scale, cmd.force_limit_n
+        self._in_force = ("nominal" if nominal else "compliant"), cmd.speed_scale, cmd.force_limit_n
+        return self._in_force
 
     def _stopped(self) -> bool:
         """A valid ``abort`` in force: the adapter holds the robot at home (a controlled stop)."""
@@ -352,16 +361,14 @@ class SimulatedController(Processor):
     # -- sensing and state -----------------------------------------------------------------------
     def _sample(self, dt: float) -> None:
         magnitude = self.world.step(dt)
-        d = _DIRECTION
+        dx, dy, dz = _DIRECTION
         self._out.append((keys.WRENCH, Wrench(
             robot=self.robot, stamp_ns=self.now_ns, frame_id="ft_sensor",
-            force=Vector3(magnitude * d[0], magnitude * d[1], magnitude * d[2]),
-            torque=Vector3(0.02 * magnitude * d[1], -0.02 * magnitude * d[0], 0.0))))
-        if self.phase in ("dressing", "complete"):
-            limit = self._set_point()[2]
-            if magnitude - self.cfg.baseline_n > limit:
-                self._abort("force_limit")
-                return
+            force=Vector3(magnitude * dx, magnitude * dy, magnitude * dz),
+            torque=Vector3(0.02 * magnitude * dy, -0.02 * magnitude * dx, 0.0))))
+        if self.phase in ("dressing", "complete") and magnitude - self.cfg.baseline_n > self._set_point()[2]:
+            self._abort("force_limit")
+            return
         self._publish_state()
 
     def _mode(self) -> ControllerMode:
@@ -375,9 +382,9 @@ class SimulatedController(Processor):
         if self._t0 is None:  # no time before the first tick: the first tick says the state
             return
         mode = self._mode()
-        moving = self.phase == "dressing"
-        limit = self._set_point()[2] if self.phase != "home" else self.cfg.compliant_force_limit_n
-        speed = round(self._speed(), 6) if moving else 0.0
+        phase, set_point = self.phase, self._set_point()
+        limit = set_point[2] if phase != "home" else self.cfg.compliant_force_limit_n
+        speed = round(set_point[1] * self._pain_factor, 6) if phase == "dressing" else 0.0
         seq = self.command.seq if self.command is not None and self.now_ns <= self._expiry_ns else -1
         envelope = self.envelope if seq >= 0 else ""
         key = (mode, self.episode, self.attempt, self.reactive, speed, limit, envelope)
@@ -395,6 +402,7 @@ class SimulatedController(Processor):
             raise ValueError(f"controller: unexpected message on {'/'.join(topic)}")
         self._out = []
         self.command, self.envelope = self._within_envelope(msg)
+        self._in_force = None
         self._expiry_ns = self.now_ns + round(self.command.valid_for_s * 1e9)  # own clock, from arrival
         if msg.action == "abort" and self.phase in ("dressing", "mitigation", "hri", "autonomous"):
             self._abort("")
@@ -422,6 +430,7 @@ class SimulatedController(Processor):
             return []
         self._out = []
         self._expiry_ns = min(self._expiry_ns, self.now_ns - 1)
+        self._in_force = None
         self._publish_state()
         return self._out
 

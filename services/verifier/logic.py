@@ -128,6 +128,9 @@ class VerifierSettings:
     defer_confidence: bool = True  # publish at once, confidences in a second set from the next tick
     # the parameters of "HRI now" and "autonomous now" at the decision (the instance's); () no what-if
     decision: tuple[str, ...] = ()
+    # False: neither confidences nor gradients, only the verdicts at the point (``radrv evaluate``:
+    # decisions read neither, and the gradient costs five times the verdicts)
+    statistics: bool = True
 
 
 class VerifierLogic(Processor):
@@ -159,7 +162,9 @@ class VerifierLogic(Processor):
                                  f"has {sorted(names)}")
             if set(what_if.parameters) - set(evaluator.parameters):
                 raise ValueError("the what-if artifact has parameters the main artifact lacks")
-        self.tick_period_s = DEFERRED_TICK_S if settings.defer_confidence and not offloaded else None
+        # confidences come in a second set, later (by a tick, or through ``offload``)
+        self.deferring = settings.defer_confidence and settings.statistics and settings.samples > 0
+        self.tick_period_s = DEFERRED_TICK_S if self.deferring and not offloaded else None
         # where the deferred statistics are computed: here (None), or a child process
         # (``verifier.offload.ConfidenceProcess``)
         self.statistics_backend: StatisticsBackend | None = None
@@ -182,20 +187,22 @@ class VerifierLogic(Processor):
         if missing:
             self.skipped[str(msg.seq)] = f"no value for {', '.join(missing)}"
             return []
-        defer = self.settings.defer_confidence and self.settings.samples > 0 and bool(msg.posteriors)
+        defer = self.deferring and bool(msg.posteriors)
         outside = tuple(p for p, (low, high) in self.evaluator.region.items() if not low <= point[p] <= high)
         verdicts = VerdictSet(robot=msg.robot, stamp_ns=msg.stamp_ns, estimate_seq=msg.seq,
                               verdicts=tuple(self._verdicts(point)), what_if=self.what_if(point),
                               confidence_pending=defer, outside_region=outside)
         if defer:
             self.pending.append((msg, point, verdicts))
-        else:
+        elif self.settings.statistics:
             verdicts = self.with_confidence(verdicts, *self.statistics(msg, point))
         self.last = verdicts
         return [(keys.VERDICT, verdicts)]
 
     def tick(self, now_ns: int) -> list[Output]:
         """The pending sets completed, in order (their statistics computed together)."""
+        if not self.pending:
+            return []
         if self.statistics_backend is not None:
             for msg, point, _fast in self.pending:
                 self.statistics_backend.submit(msg, point)

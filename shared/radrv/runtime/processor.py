@@ -146,25 +146,43 @@ class LocalBus:
         # each processor's next tick (ns), by identity: drivers may add processors as they go, and
         # one added later ticks at its first step, as a service that starts late
         self._due: dict[int, float] = {}
+        self._wired: tuple[Processor, ...] = ()  # the processors ``_subscribers`` was built for
+        self._subscribers: dict[Topic, list[Processor]] = {}
+
+    def _wire(self) -> None:
+        """Each topic's subscribers in registration order, again whenever ``processors`` changed
+        (drivers and tests add and swap them between steps)."""
+        procs = tuple(self.processors)
+        if procs != self._wired:
+            self._wired = procs
+            self._subscribers = {}
+            for proc in procs:
+                for topic in proc.inputs:
+                    self._subscribers.setdefault(topic, []).append(proc)
 
     def publish(self, outputs: Iterable[Output]) -> None:
-        self._queue.extend(outputs)
-        while self._queue:
-            topic, msg = self._queue.popleft()
+        self._wire()
+        self._deliver(outputs)
+
+    def _deliver(self, outputs: Iterable[Output]) -> None:
+        queue, subscribers = self._queue, self._subscribers
+        queue.extend(outputs)
+        while queue:
+            topic, msg = queue.popleft()
             if self._record:
                 self.log.append((topic, msg))
-            for proc in self.processors:
-                if topic in proc.inputs:
-                    self._queue.extend(proc.handle(topic, msg))
+            for proc in subscribers.get(topic, ()):
+                queue.extend(proc.handle(topic, msg))
 
     def tick(self, now_ns: int) -> None:
+        self._wire()
         planned = self._due
-        for proc in self.processors:
+        for proc in self._wired:
             if due(now_ns, planned.get(id(proc), 0.0)):
                 planned[id(proc)] = next_tick_ns(now_ns, proc.tick_period_s)
                 outputs = proc.tick(now_ns)
                 if outputs:
-                    self.publish(outputs)
+                    self._deliver(outputs)
 
     def run(self, period_ns: float, done: Callable[[], bool], max_steps: int,
             on_step: Callable[[int], None] | None = None) -> int:
