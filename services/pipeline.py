@@ -107,6 +107,12 @@ class Pipeline:
             raise ValueError(f"no service {name!r} (known: {', '.join((*SERVICES, BRIDGE))})")
         return build(robot)
 
+    def prepare(self) -> None:
+        """Build once what every robot's processors share and would otherwise build on first use
+        (artifacts loaded, evaluators compiled, the model instance): before forking workers, so
+        each inherits it instead of spending a third of a second on it."""
+        self.closed_loop("prepare").bus.close()
+
     def closed_loop(self, robot: str, seed: int | None = None, record: bool = False) -> ClosedLoop:
         """The whole loop of one robot in-process; ``seed`` overrides the world's."""
         world, estimator = self.controller(robot, seed), self.estimator(robot)

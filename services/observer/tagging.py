@@ -54,6 +54,8 @@ class ForceTagger:
         self._suspect = _Dwell(cfg.suspicion_dwell_s)
         self._detect = _Dwell(cfg.mitigation_dwell_s)
         self._clear = _Dwell(cfg.clear_dwell_s)
+        # below every threshold that fires, with nothing fired, a sample can only re-arm the dwells
+        self._quiet_below = min(cfg.suspicion_n, cfg.mitigation_n, cfg.hard_limit_n)
         self._gains_dt_ns = -1  # the step the filters' gains were computed for
         self._gains = (0.0, 0.0)
 
@@ -101,6 +103,9 @@ class ForceTagger:
         self.filtered, self.baseline, self.last_ns = filtered, baseline, t_ns
         excess = filtered - baseline
         fired = self.fired
+        if not fired and excess < self._quiet_below:  # most samples: no condition holds, all re-arm
+            self._suspect.since = self._detect.since = self._clear.since = None
+            return []
         events: list[ForceEvent] = []
         for kind, cond in (("snag_suspected", self._suspect.holds(excess >= cfg.suspicion_n, t_ns)),
                            ("snag_detected", self._detect.holds(excess >= cfg.mitigation_n, t_ns)),
