@@ -81,6 +81,8 @@ def evaluate(pipeline: Pipeline, sessions: int, seed: int, episodes: int, worker
     per_session: dict[str, list[float]] = {"completion": [], "abort": [], "escalation": []}
     durations: list[float] = []
     unfinished = 0
+    if workers > 1:
+        pipeline.prepare()
     runs = map_sessions(lambda s: pipeline.closed_loop("eval", s).run(episodes),
                         range(seed, seed + sessions), workers)
     for records in runs:
