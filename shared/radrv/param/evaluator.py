@@ -30,6 +30,7 @@ from typing import Any
 from radrv.errors import RadrvError
 
 Terms = Mapping[tuple[int, ...], Fraction]
+Powers = set[tuple[str, int]]  # (variable, exponent >= 2) a function uses
 
 
 @dataclass(frozen=True)
@@ -46,11 +47,11 @@ def point_function(
 ) -> Callable[[Mapping[str, Any]], dict[str, Any]]:
     """``f(point) -> {key: value}``; a None product is an infinite value. ``point`` maps each of
     ``names`` to a float (or a numpy array)."""
-    loads = _load_point(names)
-    body = _factor_values(factors, products, names)
+    powers: Powers = set()
+    body = _factor_values(factors, products, names, powers)
     values = [_const(float("inf")) if p is None else _product(p) for p in products]
     body.append(ast.Return(_dict(keys, values), **_AT))
-    return _function(loads + _hoist_powers(body, [f"x{i}" for i in range(len(names))]))
+    return _function(_load_point(names) + _powers_first(powers) + body)
 
 
 def straight_line(
@@ -61,38 +62,20 @@ def straight_line(
     names = [f"x{i}" for i in range(nvars)]
     body: list[ast.stmt] = []
     results: list[ast.expr] = []
+    powers: Powers = set()
     for num, den in outputs:
-        top = _horner(dict(num), names, body)
-        results.append(top if den is None else _bin(top, ast.Div(), _horner(dict(den), names, body)))
+        top = _horner(dict(num), names, body, powers)
+        results.append(top if den is None else _bin(top, ast.Div(), _horner(dict(den), names, body, powers)))
     body.append(ast.Return(ast.Tuple(results, ast.Load(), **_AT), **_AT))
-    return _function(_hoist_powers(body, names), names)
+    return _function(_powers_first(powers) + body, names)
 
 
-class _Powers(ast.NodeTransformer):
-    """Replaces ``x ** k`` (``x`` a point variable, ``k >= 2``) by a name bound once per call."""
-
-    def __init__(self, variables: Sequence[str]) -> None:
-        self.variables = frozenset(variables)
-        self.used: set[tuple[str, int]] = set()
-
-    def visit_BinOp(self, node: ast.BinOp) -> ast.expr:
-        self.generic_visit(node)
-        left, right = node.left, node.right
-        if isinstance(node.op, ast.Pow) and isinstance(left, ast.Name) and left.id in self.variables \
-                and isinstance(right, ast.Constant) and isinstance(right.value, int) and right.value >= 2:
-            self.used.add((left.id, right.value))
-            return _name(f"{left.id}_{right.value}")
-        return node
-
-
-def _hoist_powers(body: list[ast.stmt], variables: Sequence[str]) -> list[ast.stmt]:
-    """``body`` with each power of a variable computed once, first, by repeated squaring
+def _powers_first(powers: Powers) -> list[ast.stmt]:
+    """The assignments computing each power of a variable once, by repeated squaring
     (``x_5 = x_3 * x_2``): a closed form raises the same few variables to the same few powers
     hundreds of times, and numpy's ``power`` for an exponent other than 2 costs as much as ~15
     multiplications per element (Python's, for a float, several)."""
-    powers = _Powers(variables)
-    body = [powers.visit(stmt) for stmt in body]
-    defined: set[tuple[str, int]] = set()
+    defined: Powers = set()
     first: list[ast.stmt] = []
 
     def name(x: str, k: int) -> str:
@@ -105,9 +88,9 @@ def _hoist_powers(body: list[ast.stmt], variables: Sequence[str]) -> list[ast.st
             defined.add((x, k))
         return f"{x}_{k}"
 
-    for x, k in sorted(powers.used):
+    for x, k in sorted(powers):
         name(x, k)
-    return first + body
+    return first
 
 
 # --- building the syntax tree ---------------------------------------------------------------------
@@ -162,13 +145,14 @@ def _load_point(names: Sequence[str]) -> list[ast.stmt]:
 
 
 def _factor_values(
-    factors: Sequence[Terms], products: Sequence[Product | None], names: Sequence[str]
+    factors: Sequence[Terms], products: Sequence[Product | None], names: Sequence[str],
+    powers: Powers
 ) -> list[ast.stmt]:
     variables = [f"x{i}" for i in range(len(names))]
     used = sorted({i for p in products if p for i, _ in (*p.numerator, *p.denominator)})
     body: list[ast.stmt] = []
     for i in used:
-        body.append(_assign(f"f{i}", _horner(dict(factors[i]), variables, body)))
+        body.append(_assign(f"f{i}", _horner(dict(factors[i]), variables, body, powers)))
     return body
 
 
@@ -190,15 +174,16 @@ def _product(p: Product) -> ast.expr:
 CHAIN = 32  # Horner steps per expression; longer chains go through temporaries (bounded depth)
 
 
-def _horner(terms: Terms, names: Sequence[str], body: list[ast.stmt]) -> ast.expr:
+def _horner(terms: Terms, names: Sequence[str], body: list[ast.stmt], powers: Powers) -> ast.expr:
     """``Σ c·x^e`` as nested Horner form, splitting on the variable of highest degree first.
     Long chains (high degrees) are cut into assignments to temporaries appended to ``body``, so
-    expression nesting, and the compiler's recursion, stays bounded."""
+    expression nesting, and the compiler's recursion, stays bounded. The powers of variables it
+    uses are added to ``powers`` (``_powers_first`` computes them)."""
     terms = {m: c for m, c in terms.items() if c}
     if not terms:
         return _const(0.0)
     if len(terms) == 1:
-        return _monomial(*next(iter(terms.items())), names)
+        return _monomial(*next(iter(terms.items())), names, powers)
     degrees = [max(column) for column in zip(*terms, strict=True)]
     if not any(degrees):
         return _const(_float(sum(terms.values())))
@@ -207,17 +192,18 @@ def _horner(terms: Terms, names: Sequence[str], body: list[ast.stmt]) -> ast.exp
     for m, c in terms.items():
         groups.setdefault(m[v], {})[(*m[:v], 0, *m[v + 1 :])] = c
     exps = sorted(groups, reverse=True)
-    acc = _horner(groups[exps[0]], names, body)
+    acc = _horner(groups[exps[0]], names, body, powers)
     for k, (prev, e) in enumerate(itertools.pairwise(exps), start=1):
-        acc = _bin(_times_power(acc, names[v], prev - e), ast.Add(), _horner(groups[e], names, body))
+        acc = _bin(_times_power(acc, names[v], prev - e, powers), ast.Add(),
+                   _horner(groups[e], names, body, powers))
         if k % CHAIN == 0:
             temp = f"t{len(body)}"
             body.append(_assign(temp, acc))
             acc = _name(temp)
-    return _times_power(acc, names[v], exps[-1])
+    return _times_power(acc, names[v], exps[-1], powers)
 
 
-def _monomial(m: tuple[int, ...], c: Fraction, names: Sequence[str]) -> ast.expr:
+def _monomial(m: tuple[int, ...], c: Fraction, names: Sequence[str], powers: Powers) -> ast.expr:
     """``c·x^m``, the tree ``_horner`` makes of one term (the same splits in the same order, so the
     same rounding), without its recursion: most of its calls are single terms."""
     degrees = list(m)
@@ -228,7 +214,7 @@ def _monomial(m: tuple[int, ...], c: Fraction, names: Sequence[str]) -> ast.expr
         degrees[v] = 0
     acc: ast.expr = _const(_float(c))
     for v in reversed(order):
-        acc = _times_power(acc, names[v], m[v])
+        acc = _times_power(acc, names[v], m[v], powers)
     return acc
 
 
@@ -241,12 +227,14 @@ def _float(c: Fraction | int) -> float:
                          "evaluate exactly instead (Artifact.exact)") from None
 
 
-def _times_power(expr: ast.expr, name: str, k: int) -> ast.expr:
+def _times_power(expr: ast.expr, name: str, k: int, powers: Powers) -> ast.expr:
+    """``expr · name^k``, the power a name bound once per call (``_powers_first``)."""
     if k == 0:
         return expr
     power: ast.expr = _name(name)
     if k > 1:
-        power = _bin(power, ast.Pow(), _const(k))
+        powers.add((name, k))
+        power = _name(f"{name}_{k}")
     if isinstance(expr, ast.Constant) and expr.value == 1.0:
         return power
     return _bin(expr, ast.Mult(), power)
