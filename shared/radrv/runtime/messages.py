@@ -33,16 +33,26 @@ MAX_WRENCH = 1e6
 WrenchComponent = Annotated[float, msgspec.Meta(ge=-MAX_WRENCH, le=MAX_WRENCH)]
 
 
+def _shared(value: Any, memo: dict[int, Any]) -> Any:
+    """``__deepcopy__`` of a frozen message or part of one: a value, so a deep copy of the state
+    holding it (``replay --check`` tries histories on copies of processors) shares it."""
+    return value
+
+
 class Message(msgspec.Struct, kw_only=True, frozen=True):
     robot: RobotId
     stamp_ns: Stamp
     v: Version = SCHEMA_VERSION
+
+    __deepcopy__ = _shared
 
 
 class Vector3(msgspec.Struct, frozen=True):
     x: WrenchComponent
     y: WrenchComponent
     z: WrenchComponent
+
+    __deepcopy__ = _shared
 
 
 class Wrench(Message, kw_only=True, frozen=True):
@@ -68,12 +78,16 @@ class Intent(msgspec.Struct, frozen=True):
     name: Name
     confidence: Probability
 
+    __deepcopy__ = _shared
+
 
 class Entity(msgspec.Struct, frozen=True):
     entity: Name
     value: Text
     start: int | None = None
     end: int | None = None
+
+    __deepcopy__ = _shared
 
 
 class Utterance(Message, kw_only=True, frozen=True):
@@ -144,6 +158,8 @@ class BranchPosterior(msgspec.Struct, frozen=True):
     params: tuple[str, ...]  # parameter name of each branch ("" for the complement branch)
     alpha: tuple[NonNeg, ...]
 
+    __deepcopy__ = _shared
+
 
 class Estimate(Message, kw_only=True, frozen=True):
     """Current estimates of every parameter, with the posteriors the verifier uses for confidence."""
@@ -165,6 +181,8 @@ class Verdict(msgspec.Struct, frozen=True):
     confidence: float | None = None  # posterior probability that the requirement holds
     sensitive_to: Name = ""  # the parameter with the largest |d value / d p|
     gradient: dict[str, float] = {}
+
+    __deepcopy__ = _shared
 
 
 class VerdictSet(Message, kw_only=True, frozen=True):
