@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import time
+from collections import deque
 from collections.abc import Mapping
 from typing import ClassVar
 
@@ -209,3 +211,41 @@ def test_an_estimate_outside_the_checked_region_is_marked_and_still_evaluated() 
     outside = logic.handle(keys.ESTIMATE, outside_msg)[0][1]
     assert inside.outside_region == () and outside.outside_region == ("P2",)
     assert verdicts([(keys.VERDICT, outside)])["Q"].value == pytest.approx(0.7)
+
+
+def test_work_never_collected_ends_quietly_with_the_child(capfd: pytest.CaptureFixture[str]) -> None:
+    """``replay --check`` submits estimates it reads ahead; the check may stop before collecting
+    them (a difference, the end of the file): the child then goes without a word."""
+    from radrv.services.verifier.offload import ConfidenceProcess
+
+    logic = VerifierLogic(HandEvaluator(), VerifierSettings(samples=400_000))  # still drawing at close
+    point = logic.point(estimate().params)
+    child = ConfidenceProcess(logic)
+    for s in (1, 2, 3):
+        child.submit(estimate(seq=s, posteriors=(POST,)), point)
+    time.sleep(0.05)  # the child has taken them and is drawing
+    proc = child._proc
+    child.close()
+    proc.join(5.0)
+    assert not proc.is_alive() and proc.exitcode == 0
+    assert "Error" not in capfd.readouterr().err
+
+
+def test_an_estimate_prefetched_is_submitted_to_the_child_only_when_it_has_draws() -> None:
+    submitted: list[int] = []
+
+    class Backend:
+        def __call__(self, msg: Estimate, point: dict[str, float]) -> tuple[dict, dict]:
+            raise AssertionError("prefetch only submits")
+
+        def submit(self, msg: Estimate, point: dict[str, float]) -> None:
+            submitted.append(msg.seq)
+
+        def close(self) -> None:
+            pass
+
+    logic = VerifierLogic(HandEvaluator(), VerifierSettings(samples=100), offloaded=True)
+    logic.statistics_backend = Backend()
+    logic.prefetch(keys.ESTIMATE, estimate(seq=1, posteriors=(POST,)))
+    logic.prefetch(keys.ESTIMATE, estimate(seq=2))  # nothing to draw: no statistics to begin
+    assert submitted == [1] and logic.pending == deque() and logic.last is None

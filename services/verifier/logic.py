@@ -145,6 +145,7 @@ class VerifierLogic(Processor):
 
     name = "verifier"
     inputs: tuple[Topic, ...] = (keys.ESTIMATE,)
+    prefetches: tuple[Topic, ...] = (keys.ESTIMATE,)
 
     def __init__(self, evaluator: Evaluator, settings: VerifierSettings = VerifierSettings(), *,
                  what_if: Evaluator | None = None, artifact_info: Mapping[str, Any] | None = None,
@@ -198,6 +199,15 @@ class VerifierLogic(Processor):
             verdicts = self.with_confidence(verdicts, *self.statistics(msg, point))
         self.last = verdicts
         return [(keys.VERDICT, verdicts)]
+
+    def prefetch(self, topic: Topic, msg: Message) -> None:
+        """An estimate read ahead: its statistics begun in the child, for the set that will need them."""
+        if self.statistics_backend is None or not self.deferring or not isinstance(msg, Estimate) \
+                or not msg.posteriors:
+            return
+        point = self.point(msg.params)
+        if len(point) == len(self.evaluator.parameters):
+            self.statistics_backend.submit(msg, point)
 
     def tick(self, now_ns: int) -> list[Output]:
         """The pending sets completed, in order (their statistics computed together)."""

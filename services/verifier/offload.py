@@ -125,8 +125,11 @@ def _serve(logic: Any, conn: Connection, parent_end: Connection) -> None:
             answers = [(True, s) for s in logic.statistics_many([_item(q) for q in questions])]
         except Exception:  # one at a time, so each question gets its own answer or error
             answers = [_answer(logic, q) for q in questions]
-        for answer in answers:
-            conn.send(answer)
+        try:
+            for answer in answers:
+                conn.send(answer)
+        except (EOFError, OSError):  # the parent is gone, or closed with questions it no longer needs
+            return
 
 
 def _item(question: Question) -> tuple[Estimate, dict[str, float]]:

@@ -58,6 +58,11 @@ INPUT_TOPICS: tuple[Topic, ...] = (keys.WRENCH, keys.TRAJECTORY, keys.UTTERANCE,
 # How long before the input that caused it an output may be recorded (observed: microseconds on a
 # loaded machine; a tenth of a second is far beyond any that happened, far below a service's period).
 EARLY_S = 0.1
+# How far the check reads ahead of the message it is at, showing what it reads to the processors
+# that prefetch (the verifier begins its Monte Carlo work in its child, on the other core): a few
+# estimates' worth, in log time and at most this many messages.
+LOOKAHEAD_S = 10.0
+LOOKAHEAD_MESSAGES = 16384
 
 
 @dataclass
@@ -275,6 +280,7 @@ class Checker:
         self._lives: dict[tuple[str, str], int] = {}
         self._index = 0
         self._pending: dict[str, deque[_Pending]] = {}  # by key, in recorded order
+        self._prefetched: dict[str, tuple[str, Topic] | None] = {}  # by recorded key: robot, topic
 
     def _services(self, robot: str) -> dict[str, _Service]:
         services = self._robots.get(robot)
@@ -323,6 +329,29 @@ class Checker:
             return None
         self.outcome.restored.append(f"{service}[{robot}]")
         return _Service(proc, start)
+
+    def lookahead(self, key: str, payload: bytes) -> None:
+        """A message read ahead of its ``feed``: shown to the processors that prefetch its topic."""
+        where = self._prefetched.get(key, ())
+        if where == ():
+            try:
+                robot, topic = keys.parse(keys.current(key))
+            except ValueError:
+                robot, topic = "", ("", "")
+            wanted = any(topic in svc.proc.prefetches for svc in self._services(robot).values()) \
+                if robot and topic in TOPIC_TYPES else False
+            where = self._prefetched[key] = (robot, topic) if wanted else None
+        if where is None:
+            return
+        robot, topic = where
+        try:
+            msg = decode(payload, TOPIC_TYPES[topic])
+        except (msgspec.ValidationError, msgspec.DecodeError):
+            return
+        if msg.robot == robot:
+            for svc in self._services(robot).values():
+                if topic in svc.proc.prefetches:
+                    svc.proc.prefetch(topic, msg)
 
     def feed(self, key: str, payload: bytes, log_time_ns: int) -> bool:
         """Take one recorded message; False once a difference is found."""
@@ -494,8 +523,8 @@ def check_file(path: str | Path, compose: Compose, override: str | Path | None =
 
         def run(messages: Iterator[tuple[Any, Channel, McapMessage]], straight: bool) -> Outcome:
             checker = Checker(compose(cfg, pinned, recorded_topics(rec)), origin, tracked, starts)
-            for _schema, channel, message in messages:
-                if not checker.feed(channel.topic, message.data, message.log_time):
+            for key, payload, log_time in _read_ahead(messages, checker):
+                if not checker.feed(key, payload, log_time):
                     break
             if straight:  # a difference stands only if the rest is in order too (else OutOfOrder)
                 for _ in messages:
@@ -506,6 +535,20 @@ def check_file(path: str | Path, compose: Compose, override: str | Path | None =
             return run(sorted_file_order(rec), True)  # read straight through: a fraction of the merge's cost
         except OutOfOrder:
             return run(rec.messages(), False)  # written out of order: again, merged into log-time order
+
+
+def _read_ahead(messages: Iterator[tuple[Any, Channel, McapMessage]], checker: Checker
+                ) -> Iterator[tuple[str, bytes, int]]:
+    """``(key, payload, log time)`` of each message in order, each shown to ``checker.lookahead``
+    when read, up to ``LOOKAHEAD_S`` of log time (and ``LOOKAHEAD_MESSAGES``) earlier."""
+    ahead: deque[tuple[str, bytes, int]] = deque()
+    for _schema, channel, message in messages:
+        checker.lookahead(channel.topic, message.data)
+        ahead.append((channel.topic, message.data, message.log_time))
+        while ahead and (len(ahead) > LOOKAHEAD_MESSAGES
+                         or message.log_time - ahead[0][2] > LOOKAHEAD_S * 1e9):
+            yield ahead.popleft()
+    yield from ahead
 
 
 def check_recording(path: str | Path, compose: Compose, override: str | Path | None = None) -> int:

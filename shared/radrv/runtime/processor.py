@@ -44,6 +44,10 @@ class Processor:
     - ``offload()``: work taken out of ``handle``/``tick`` (the verifier's Monte Carlo) that the
       service runner runs on a helper thread, publishing the results in hand-over order; what it
       takes, ``tick`` no longer does. ``LocalBus`` never calls it, so ``tick`` does that work inline.
+    - ``prefetches``/``prefetch()``: inputs a processor is glad to see ahead of time, and what it
+      starts for one (``replay --check`` reads ahead in the recording: the verifier has its Monte
+      Carlo work begun in its child). It may only start work: what ``handle`` returns for that
+      input, or any other, stays the same.
     - ``snapshot()``/``restore()``: the state the service's queryable answers, and (for a processor
       whose state is worth keeping across a restart, the estimator) the way back from it.
     - ``close()``: called once when the driver stops, after the last input; e.g. the verifier
@@ -70,6 +74,7 @@ class Processor:
     watches: tuple[str, ...] = ()  # services (same robot) whose liveliness it depends on
     stale_after_s: float | None = None  # a watched service is lost after this long without a heartbeat
     raw_inputs: tuple[str, ...] = ()  # key expressions outside radrv's own, subscribed as they are
+    prefetches: tuple[Topic, ...] = ()  # inputs it can start work on ahead of time (``prefetch``)
 
     def handle(self, topic: Topic, msg: Message) -> list[Output]:
         """React to one input message; return what to publish, in order."""
@@ -94,6 +99,9 @@ class Processor:
     def notices(self) -> list[str]:
         """What the logic found worth a warning since the last call (a driver logs them)."""
         return []
+
+    def prefetch(self, topic: Topic, msg: Message) -> None:
+        """An input of ``prefetches`` it will probably be handed later: start slow work for it."""
 
     def offload(self) -> list[Job]:
         """Pending slow work, as jobs a driver may run off its input path, in this order."""
