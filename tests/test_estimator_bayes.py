@@ -176,3 +176,19 @@ def test_published_estimates_pass_the_wire_range_checks() -> None:
         published += est.handle(keys.TRANSITION, transition(4, rng.choice([5, 6])))
     for _, msg in published:
         assert msgspec.json.decode(msgspec.json.encode(msg), type=Estimate) == msg
+
+
+def test_a_deep_copy_of_a_belief_holds_the_same_state_and_goes_its_own_way() -> None:
+    """``replay --check`` tries histories on deep copies of the estimator; a belief copies itself
+    (every attribute, so one added later must be added there too)."""
+    import copy
+
+    from radrv.services.estimator.bayes import StateBelief
+
+    belief = StateBelief((0.7, 0.2, 0.1))
+    for branch, t in ((0, 1.0), (2, 2.5), (0, 4.0)):
+        belief.observe(branch, t, 1.01)
+    twin = copy.deepcopy(belief)
+    assert vars(twin) == vars(belief) and twin.sums is not belief.sums
+    twin.observe(1, 5.0, 1.01)
+    assert belief.count == 3 and belief.sums[1] == 0.0 and twin.count == 4

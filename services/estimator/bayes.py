@@ -32,6 +32,13 @@ class StateBelief:
         self.count = 0  # k
         self.last_t: float | None = None  # t_k
 
+    def __deepcopy__(self, memo: dict[int, Any]) -> StateBelief:
+        """Floats, a tuple and one list: copied directly (``replay --check`` copies the estimator to
+        try histories, and the generic copy rebuilds each belief through ``__reduce__``)."""
+        new = StateBelief(self.priors)
+        new.sums, new.weight, new.count, new.last_t = list(self.sums), self.weight, self.count, self.last_t
+        return new
+
     def observe(self, branch: int, t: float, alpha: float) -> None:
         if self.last_t is not None:
             if t < self.last_t:

@@ -358,11 +358,15 @@ def _validate(data: ArtifactFile, source: str) -> None:
 
 
 def _check_terms(terms: Sequence[Term], n: int, where: str) -> None:
-    """Each term: ``n`` exponents in [0, MAX_EXPONENT] and an exact rational coefficient."""
+    """Each term: ``n`` exponents in [0, MAX_EXPONENT] and a non-zero exact rational coefficient
+    (checked on its text: thousands of them, each made a Fraction again by ``_terms``)."""
     for j, term in enumerate(terms):
-        if len(term.exponents) != n or any(not 0 <= e <= MAX_EXPONENT for e in term.exponents):
+        exponents, text = term.exponents, term.coefficient
+        if len(exponents) != n or min(exponents, default=0) < 0 or max(exponents, default=0) > MAX_EXPONENT:
             raise RadrvError(f"{where}[{j}]: needs {n} non-negative exponents, at most {MAX_EXPONENT}")
-        if _rational(term.coefficient, f"{where}[{j}]") == 0:
+        if len(text) > MAX_DIGITS or not _RATIONAL.fullmatch(text):
+            _rational(text, f"{where}[{j}]")  # says which
+        if not text.lstrip("-").partition("/")[0].strip("0"):
             raise RadrvError(f"{where}[{j}]: coefficient 0 (a compiled polynomial has no zero terms; "
                              "a denominator of them would be zero)")
 

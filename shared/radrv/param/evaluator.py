@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import ast
 import itertools
+import math
 import types
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -258,15 +259,17 @@ def substitute(terms: Terms, fixed: Mapping[int, Fraction]) -> dict[tuple[int, .
 
 
 def exact_value(terms: Terms, values: Sequence[Fraction | int]) -> Fraction:
-    """A polynomial's exact value at a rational (or integer: faster) point."""
-    total = Fraction(0)
+    """A polynomial's exact value at a rational (or integer: far faster) point: the terms summed
+    over one common denominator, so at an integer point in integers, with no gcd per term."""
+    den = math.lcm(*(c.denominator for c in terms.values()))
+    total: Fraction | int = 0
     for exps, c in terms.items():
-        monomial: Fraction | int = 1
+        term: Fraction | int = c.numerator * (den // c.denominator)
         for v, e in zip(values, exps, strict=True):
             if e:
-                monomial *= v**e
-        total += c * monomial
-    return total
+                term *= v**e
+        total += term
+    return Fraction(total, den) if isinstance(total, int) else total / den
 
 
 def exact_product(p: Product, factors: Sequence[Terms], values: Sequence[Fraction | int]) -> Fraction:
