@@ -1,7 +1,8 @@
 """Replay throughput: ``--fast`` replay over Zenoh and ``--check`` in-process, against the raw reader.
 
-All three read the same recording in the same run: the raw ``mcap`` reader iterating its messages
-(the floor: nothing is decoded or sent), ``radrv replay --fast``'s path (read, select, publish
+All read the same recording in the same run: the raw ``mcap`` reader iterating its messages (the
+baseline: nothing is decoded or sent), radrv's own straight-through parse that ``--check`` reads
+with (for comparison), ``radrv replay --fast``'s path (read, select, publish
 reliably to a loopback router; the time runs until a subscriber has received every message), and
 ``radrv replay --check``'s (read, decode, run observer, estimator, verifier and adapter, compare).
 The recording is a simulated session at 100 Hz force (``--episodes`` dressing attempts), or FILE.
@@ -35,6 +36,14 @@ def raw_read(path: Path) -> int:
 
     with path.open("rb") as f:
         return sum(1 for _ in make_reader(f).iter_messages())
+
+
+def scanned(path: Path) -> int:
+    """radrv's own straight-through parse (``Recording.scan``, what ``--check`` reads with)."""
+    from radrv.record.reader import Recording
+
+    with Recording(path) as rec:
+        return sum(1 for _ in rec.scan())
 
 
 def fast_replay(path: Path, endpoint: str) -> float:
@@ -98,11 +107,13 @@ def main() -> int:
             print(f"simulated session: snag_prone, {args.episodes} attempts, {summary.seconds:.0f} s, "
                   f"{summary.messages} messages, {path.stat().st_size / 1024:.0f} KiB")
         raw_s, n = best_of(args.repeat, lambda: raw_read(path))
+        scan_s, _ = best_of(args.repeat, lambda: scanned(path))
         endpoint = free_tcp_endpoint()
         with Router([endpoint]):
             fast = min(fast_replay(path, endpoint) for _ in range(args.repeat))
         check_s, _ = best_of(args.repeat, lambda: check(path))
-    rows = [("raw mcap reader (iter_messages)", raw_s), ("replay --fast (published and received)", fast),
+    rows = [("raw mcap reader (iter_messages)", raw_s), ("radrv's reader (Recording.scan)", scan_s),
+            ("replay --fast (published and received)", fast),
             ("replay --check (logic in-process)", check_s)]
     print(f"{n} messages, best of {args.repeat}")
     for name, seconds in rows:

@@ -30,7 +30,7 @@ def swap_two_estimates(records: list[Record]) -> list[Record]:
 def test_file_order_is_taken_only_while_it_is_log_time_order(tmp_path: Path) -> None:
     with Recording(SESSION) as rec:
         merged = [(c.topic, m.log_time, m.data) for _s, c, m in rec.messages()]
-        straight = [(c.topic, m.log_time, m.data) for _s, c, m in sorted_file_order(rec)]
+        straight = list(sorted_file_order(rec))
     assert straight == merged  # a recorder's file: the same messages in the same order
     shuffled = tmp_path / "shuffled.mcap"
     rewrite(SESSION, shuffled, swap_two_estimates)
@@ -45,18 +45,23 @@ def test_a_file_written_out_of_order_is_checked_in_log_time_order(tmp_path: Path
                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
     shuffled = tmp_path / "shuffled.mcap"
     rewrite(SESSION, shuffled, swap_two_estimates)
-    reads: list[bool] = []
-    messages = Recording.messages
+    reads: list[str] = []
+    messages, scan = Recording.messages, Recording.scan
 
-    def spy(self: Recording, *args: object, in_log_time_order: bool = True, **kw: object) -> object:
-        reads.append(in_log_time_order)
+    def spy_messages(self: Recording, *args: object, in_log_time_order: bool = True, **kw: object) -> object:
+        reads.append("merged" if in_log_time_order else "file order")
         return messages(self, *args, in_log_time_order=in_log_time_order, **kw)
 
-    monkeypatch.setattr(Recording, "messages", spy)
+    def spy_scan(self: Recording) -> object:
+        reads.append("scan")
+        return scan(self)
+
+    monkeypatch.setattr(Recording, "messages", spy_messages)
+    monkeypatch.setattr(Recording, "scan", spy_scan)
     straight = check_file(SESSION, Pipeline.for_recording)
-    assert reads == [False]  # straight through, once
+    assert reads == ["scan"]  # straight through, once
     merged = check_file(shuffled, Pipeline.for_recording)
-    assert reads == [False, False, True]  # started straight, then again merged by time
+    assert reads == ["scan", "scan", "merged"]  # started straight, then again merged by time
     assert straight.difference is None and merged.difference is None
     counts = ("inputs", "compared", "ticks", "rejected", "ignored")
     assert [getattr(merged, c) for c in counts] == [getattr(straight, c) for c in counts]

@@ -41,12 +41,11 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import msgspec
-from mcap.records import Channel
-from mcap.records import Message as McapMessage
 
 from radrv.record.joined import Life, Start, recorded_starts
 from radrv.record.metadata import override_file, recorded_config
 from radrv.record.reader import OutOfOrder, Recording, sorted_file_order
+from radrv.record.scan import Item
 from radrv.record.writer import LIVELINESS_STAGE, Liveliness
 from radrv.runtime import keys
 from radrv.runtime.config import Config
@@ -521,9 +520,9 @@ def check_file(path: str | Path, compose: Compose, override: str | Path | None =
         origin = stats.message_start_time if stats else 0
         starts = recorded_starts(rec)
 
-        def run(messages: Iterator[tuple[Any, Channel, McapMessage]], straight: bool) -> Outcome:
+        def run(messages: Iterator[Item], straight: bool) -> Outcome:
             checker = Checker(compose(cfg, pinned, recorded_topics(rec)), origin, tracked, starts)
-            for key, payload, log_time in _read_ahead(messages, checker):
+            for key, log_time, payload in _read_ahead(messages, checker):
                 if not checker.feed(key, payload, log_time):
                     break
             if straight:  # a difference stands only if the rest is in order too (else OutOfOrder)
@@ -534,19 +533,19 @@ def check_file(path: str | Path, compose: Compose, override: str | Path | None =
         try:
             return run(sorted_file_order(rec), True)  # read straight through: a fraction of the merge's cost
         except OutOfOrder:
-            return run(rec.messages(), False)  # written out of order: again, merged into log-time order
+            merged = ((channel.topic, message.log_time, message.data)
+                      for _s, channel, message in rec.messages())
+            return run(merged, False)  # written out of order: again, merged into log-time order
 
 
-def _read_ahead(messages: Iterator[tuple[Any, Channel, McapMessage]], checker: Checker
-                ) -> Iterator[tuple[str, bytes, int]]:
-    """``(key, payload, log time)`` of each message in order, each shown to ``checker.lookahead``
-    when read, up to ``LOOKAHEAD_S`` of log time (and ``LOOKAHEAD_MESSAGES``) earlier."""
-    ahead: deque[tuple[str, bytes, int]] = deque()
-    for _schema, channel, message in messages:
-        checker.lookahead(channel.topic, message.data)
-        ahead.append((channel.topic, message.data, message.log_time))
-        while ahead and (len(ahead) > LOOKAHEAD_MESSAGES
-                         or message.log_time - ahead[0][2] > LOOKAHEAD_S * 1e9):
+def _read_ahead(messages: Iterator[Item], checker: Checker) -> Iterator[Item]:
+    """The messages in order, each shown to ``checker.lookahead`` when read, up to
+    ``LOOKAHEAD_S`` of log time (and ``LOOKAHEAD_MESSAGES``) before its turn."""
+    ahead: deque[Item] = deque()
+    for item in messages:
+        checker.lookahead(item[0], item[2])
+        ahead.append(item)
+        while ahead and (len(ahead) > LOOKAHEAD_MESSAGES or item[1] - ahead[0][1] > LOOKAHEAD_S * 1e9):
             yield ahead.popleft()
     yield from ahead
 

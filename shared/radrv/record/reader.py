@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import mmap
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import IO
@@ -12,6 +13,7 @@ from mcap.records import Attachment, Channel, Message, Schema
 from mcap.summary import Summary
 
 from radrv.errors import RadrvError
+from radrv.record.scan import Item, scan
 
 MAGIC = b"\x89MCAP0\r\n"  # starts and ends every complete MCAP file
 
@@ -82,6 +84,12 @@ class Recording:
         with self._reading():
             return {m.name: dict(m.metadata) for m in self._reader.iter_metadata()}
 
+    def scan(self) -> Iterator[Item]:
+        """``(topic, log time, data)`` of every message in file order, parsed from the file mapped
+        into memory (``radrv.record.scan``): the fast way through a whole recording."""
+        with self._reading(), mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ) as mapped:
+            yield from scan(mapped)
+
     def messages(
         self, topics: Iterable[str] | None = None, start_ns: int | None = None, end_ns: int | None = None,
         in_log_time_order: bool = True,
@@ -106,16 +114,17 @@ class Recording:
             )
 
 
-def sorted_file_order(rec: Recording) -> Iterator[tuple[Schema | None, Channel, Message]]:
-    """The messages in log-time order, read straight through: a recorder writes them as they come,
-    so file order is log-time order, and then the same order ``messages()`` merges the chunks into
-    (ties in file order). Raises ``OutOfOrder`` at the first message logged before the one before
-    it: a caller that must see log-time order starts again with ``messages()``."""
+def sorted_file_order(rec: Recording) -> Iterator[Item]:
+    """``(topic, log time, data)`` of the messages in log-time order, read straight through
+    (``Recording.scan``): a recorder writes them as they come, so file order is log-time order,
+    and then the same order ``messages()`` merges the chunks into (ties in file order). Raises
+    ``OutOfOrder`` at the first message logged before the one before it: a caller that must see
+    log-time order starts again with ``messages()``."""
     last = -1
-    for item in rec.messages(in_log_time_order=False):
-        if item[2].log_time < last:
-            raise OutOfOrder(f"{rec.path}: message at {item[2].log_time} ns after one at {last} ns")
-        last = item[2].log_time
+    for item in rec.scan():
+        if item[1] < last:
+            raise OutOfOrder(f"{rec.path}: message at {item[1]} ns after one at {last} ns")
+        last = item[1]
         yield item
 
 
