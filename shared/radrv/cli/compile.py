@@ -12,6 +12,9 @@ Compute each property's exact value as a rational function of the parameters (un
 constants named by --param), by graph reduction and state elimination (P=? [F/U/G]), elimination
 with rewards (R=? [F φ]; inf when the target is missed with positive probability) and exact
 unrolling (F<=k, U<=k, G<=k, C<=k). Bounds (P<=0.1 [...], ... <= MAX) are kept for the verifier.
+Where a closed form is too large to expand (Israeli-Jalfon's ring of 7), --form program keeps
+each eliminated property as the straight-line program of its elimination: the same function,
+exact at rational points, evaluated like any other.
 """
 
 EPILOG = """\
@@ -30,6 +33,7 @@ exit status: 0 on success; 2 on a usage, parse or semantic error.
 def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     from radrv.cli.prism_args import add_inputs, add_outputs
     from radrv.param.eliminate import DEFAULT_ORDER, ORDERS
+    from radrv.param.program import FORMS
 
     add_inputs(parser, DESCRIPTION, EPILOG, "values of the other undefined constants")
     parser.add_argument(
@@ -45,6 +49,13 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
         choices=ORDERS,
         default=DEFAULT_ORDER,
         help="state elimination order (default: %(default)s; see docs/parametric.md)",
+    )
+    parser.add_argument(
+        "--form",
+        choices=FORMS,
+        default=FORMS[0],
+        help="closed: expanded rational functions (default); program: the elimination as a "
+        "straight-line program, for closed forms too large to expand",
     )
     add_outputs(parser, "compile")
 
@@ -62,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
         select=args.property,
         order=args.order,
         max_states=args.max_states,
+        form=args.form,
     )
     for warning in artifact.data.warnings:
         print(f"radrv compile: warning: {warning}", file=sys.stderr)

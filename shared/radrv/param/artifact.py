@@ -3,8 +3,10 @@ runtime object that evaluates them.
 
 The file (JSON via msgspec) holds the model's hash, the parameters with their declared region,
 the fixed constants and, per property, numerator and denominator as explicit terms (exponent
-vectors and exact rational coefficients written ``"p/q"``). Loading parses and validates data;
-nothing in the file is ever evaluated as code. Python expressions are stored for people to read.
+vectors and exact rational coefficients written ``"p/q"``), or, compiled in program form, the
+straight-line program that computes it (``radrv.param.program``: instructions over registers,
+constants exact). Loading parses and validates data; nothing in the file is ever evaluated as
+code. Python expressions are stored for people to read.
 
 Runtime API (``from radrv import load_artifact``)::
 
@@ -37,6 +39,7 @@ from radrv.param.evaluator import (
     point_function,
     substitute,
 )
+from radrv.param.program import OPS, Program, run
 
 FORMAT = "radrv-artifact"
 VERSION = 1
@@ -46,6 +49,7 @@ STEP = 1e-20  # the gradient's complex step: far below any parameter's ulp, far 
 PointFunction = Callable[[Mapping[str, Any]], dict[str, Any]]
 Fixed = tuple[tuple[int, float], ...]  # (parameter index, value) of parameters fixed over a grid
 MAX_EXPONENT = 100_000  # far above any compiled degree; a larger one in a file costs minutes to verify
+MAX_INSTRUCTIONS = 2_000_000  # of one program (ij7's is 23 824); beyond, building its evaluator takes minutes
 _RATIONAL = re.compile(r"-?[0-9]+(/0*[1-9][0-9]*)?")  # p or p/q with q != 0
 # characters of one rational in a file (compiled ones have at most 14 here; Python parses at most
 # 4300 digits into an int by default)
@@ -71,6 +75,20 @@ class Factored(msgspec.Struct, forbid_unknown_fields=True):
     denominator: list[FactorRef]
 
 
+class Instruction(msgspec.Struct, array_like=True, forbid_unknown_fields=True):
+    op: str  # "+", "-", "*", "/"
+    a: int  # registers: the parameters, then the program's constants, then one per instruction
+    b: int
+
+
+class ProgramSpec(msgspec.Struct, forbid_unknown_fields=True):
+    """A property as the straight-line program that computes it (its expanded form is too large)."""
+
+    constants: list[str]  # exact rationals, registers after the parameters
+    instructions: list[Instruction]  # each reads earlier registers only
+    output: int
+
+
 class BoundSpec(msgspec.Struct, forbid_unknown_fields=True):
     op: str  # "<", "<=", ">", ">="
     value: str  # exact rational "p/q"
@@ -92,6 +110,7 @@ class PropertySpec(msgspec.Struct, forbid_unknown_fields=True):
     numerator: list[Term] = msgspec.field(default_factory=list)
     denominator: list[Term] = msgspec.field(default_factory=list)
     factored: Factored | None = None
+    program: ProgramSpec | None = None  # program form: no terms, no factored form
 
 
 class ArtifactFile(msgspec.Struct, forbid_unknown_fields=True):
@@ -161,6 +180,8 @@ class Artifact:
         self._terms = [(_terms(p.numerator), _terms(p.denominator)) for p in data.properties]
         self._factors = [_terms(f) for f in data.factors]
         self._products = [_product(p.factored) if p.factored else None for p in data.properties]
+        self._programs = [_program(p.program, len(self.parameters)) if p.program else None
+                          for p in data.properties]
         if verify:
             _check_factored(self, source)
         self._specialised: dict[Fixed, PointFunction] = {}
@@ -168,7 +189,7 @@ class Artifact:
     @functools.cached_property
     def _fast(self) -> Callable[[Mapping[str, Any]], dict[str, Any]]:
         """The compiled evaluator, built on first use (compiling only to save needs none)."""
-        return point_function(self._keys, self._products, self._factors, self.parameters)
+        return point_function(self._keys, self._products, self._factors, self.parameters, self._programs)
 
     # --- evaluation -------------------------------------------------------------------------------
 
@@ -218,7 +239,7 @@ class Artifact:
         if fn is None:
             values = {i: Fraction(v) for i, v in fixed}
             factors = [substitute(f, values) for f in self._factors]
-            fn = point_function(self._keys, self._products, factors, self.parameters)
+            fn = point_function(self._keys, self._products, factors, self.parameters, self._programs)
             if len(self._specialised) >= SPECIALISED_KEPT:
                 self._specialised.pop(next(iter(self._specialised)))
             self._specialised[fixed] = fn
@@ -247,10 +268,10 @@ class Artifact:
                 with np.errstate(divide="ignore", invalid="ignore"):
                     arrays = self._fast({n: np.array([v]) for n, v in shifted.items()})
                 values = {k: complex(np.asarray(v).reshape(-1)[0]) for k, v in arrays.items()}
-            for key, product in zip(self._keys, self._products, strict=True):
-                value = complex(values[key])
-                finite = product is not None and math.isfinite(value.real)
-                out[key][name] = value.imag / STEP if finite else math.nan
+            for info in self.properties:
+                value = complex(values[info.key])
+                finite = not info.infinite and math.isfinite(value.real)
+                out[info.key][name] = value.imag / STEP if finite else math.nan
         return out
 
     def check(self, point: Mapping[str, float]) -> dict[str, Verdict]:
@@ -275,6 +296,9 @@ class Artifact:
         from radrv.param.ratfunc import Ring
 
         i = self._keys.index(key)
+        if self._programs[i] is not None:
+            raise RadrvError(f"{key} was compiled in program form: it has no expanded rational function "
+                             "(evaluate it, or take its exact value at a point with exact())")
         ring = Ring(self.parameters)
         num, den = self._terms[i]
         return ring.from_terms(num, den)
@@ -289,6 +313,10 @@ class Artifact:
         for i, key in enumerate(self._keys):
             if self.data.properties[i].infinite:
                 out[key] = math.inf
+                continue
+            program = self._programs[i]
+            if program is not None:
+                out[key] = run(program, values)
                 continue
             num, den = self._terms[i]
             out[key] = exact_value(num, values) / exact_value(den, values)
@@ -344,6 +372,11 @@ def _validate(data: ArtifactFile, source: str) -> None:
             _rational(prop.bound.value, f"{where}.bound.value", as_float=True)
         if prop.infinite:
             continue
+        if prop.program is not None:
+            if prop.numerator or prop.denominator or prop.factored is not None:
+                raise RadrvError(f"{where}: a program and terms both (a property is one or the other)")
+            _check_program(prop.program, n, f"{where}.program")
+            continue
         if not prop.denominator:
             raise RadrvError(f"{where}.denominator: empty (a denominator is never zero)")
         if prop.factored is None:
@@ -369,6 +402,32 @@ def _check_terms(terms: Sequence[Term], n: int, where: str) -> None:
         if not text.lstrip("-").partition("/")[0].strip("0"):
             raise RadrvError(f"{where}[{j}]: coefficient 0 (a compiled polynomial has no zero terms; "
                              "a denominator of them would be zero)")
+
+
+def _check_program(program: ProgramSpec, n: int, where: str) -> None:
+    """Known operations, each on registers before its own; constants exact; the output a register."""
+    if len(program.instructions) > MAX_INSTRUCTIONS:
+        raise RadrvError(f"{where}.instructions: {len(program.instructions)} (at most {MAX_INSTRUCTIONS})")
+    for j, c in enumerate(program.constants):
+        _rational(c, f"{where}.constants[{j}]", as_float=True)
+    first = n + len(program.constants)
+    for k, ins in enumerate(program.instructions):
+        if ins.op not in OPS or len(ins.op) != 1:
+            raise RadrvError(f"{where}.instructions[{k}].op: {ins.op[:10]!r} is not one of + - * /")
+        if not (0 <= ins.a < first + k and 0 <= ins.b < first + k):
+            raise RadrvError(f"{where}.instructions[{k}]: reads a register not yet computed")
+    if not 0 <= program.output < first + len(program.instructions):
+        raise RadrvError(f"{where}.output: no register {program.output}")
+
+
+def _program(spec: ProgramSpec, n: int) -> Program:
+    return Program(n, tuple(Fraction(c) for c in spec.constants),
+                   tuple((i.op, i.a, i.b) for i in spec.instructions), spec.output)
+
+
+def encode_program(program: Program) -> ProgramSpec:
+    return ProgramSpec([rational_text(c) for c in program.constants],
+                       [Instruction(op, a, b) for op, a, b in program.instructions], program.output)
 
 
 def _rational(text: str, where: str, as_float: bool = False) -> Fraction:

@@ -1,5 +1,6 @@
 """Compile a model's properties into an artifact: build the parametric chain, check it is well
-defined on the declared region, compute each property's closed form, record it as data."""
+defined on the declared region, compute each property's closed form (or, in program form, the
+straight-line program of its elimination), record it as data."""
 
 from __future__ import annotations
 
@@ -22,11 +23,13 @@ from radrv.param.artifact import (
     FactorRef,
     ParameterSpec,
     PropertySpec,
+    encode_program,
     encode_terms,
     rational_text,
 )
 from radrv.param.eliminate import DEFAULT_ORDER
 from radrv.param.engine import Engine, Infinite, Result
+from radrv.param.program import Node
 from radrv.prism import ast
 from radrv.prism.select import select_properties
 
@@ -48,11 +51,14 @@ def compile_properties(
     kind: str = "fmpz",
     progress: Callable[..., None] | None = None,
     max_states: int | None = None,
+    form: str = "closed",
 ) -> Artifact:
     """The artifact of ``properties_path``'s properties (all, or those named/numbered in
     ``select``) on ``model_path`` with ``parameters`` left open (a name list, or name -> (low,
     high) region / None) and every other undefined constant fixed by ``constants``; more than
-    ``max_states`` reachable states (default the builder's) is an error."""
+    ``max_states`` reachable states (default the builder's) is an error. ``form="program"``:
+    every property solved by elimination is kept as its straight-line program (for chains whose
+    closed form is too large to expand)."""
     from radrv.prism.builder import MAX_STATES, build_dtmc
     from radrv.prism.parser import load_model, load_properties
 
@@ -72,6 +78,7 @@ def compile_properties(
         build=functools.partial(build_dtmc, max_states=max_states or MAX_STATES),
         warnings=warnings,
         model_name=str(model_path),
+        form=form,
     )
     return artifact
 
@@ -88,6 +95,7 @@ def compile_model(
     progress: Callable[..., None] | None = None,
     warnings: Sequence[str] = (),
     model_name: str = "",
+    form: str = "closed",
 ) -> tuple[Artifact, list[Result]]:
     """The artifact and the exact results for already parsed inputs (``build`` is the builder)."""
     from radrv.param.ratfunc import Ring
@@ -97,7 +105,7 @@ def compile_model(
     with warnings_module.catch_warnings(record=True) as caught:  # the builder's notes (deadlocks)
         warnings_module.simplefilter("always")
         dtmc = build(model, dict(constants), parameters=ring.gens(), progress=progress)
-    engine = Engine(dtmc, ring, order)
+    engine = Engine(dtmc, ring, order, form)
     declared = {n: r for n, r in region.items() if r is not None}
     notes = list(warnings) + [str(w.message) for w in caught]
     notes += well_definedness(engine.rows, ring, declared, lambda s: _describe(dtmc, s))
@@ -113,7 +121,7 @@ def compile_model(
             for n, r in region.items()
         ],
         constants={k: _constant_text(v) for k, v in constants.items()},
-        properties=[_spec(p, r, table) for p, r in zip(props, results, strict=True)],
+        properties=[_spec(p, r, table, engine) for p, r in zip(props, results, strict=True)],
         factors=[encode_terms(t) for t in table.values()],
         warnings=notes,
     )
@@ -155,13 +163,18 @@ def _check_names(model: ast.Model, parameters: list[str], constants: Constants) 
 
 
 def _spec(
-    prop: ast.Property, result: Result, table: dict[tuple, dict[tuple[int, ...], Fraction]]
+    prop: ast.Property, result: Result, table: dict[tuple, dict[tuple[int, ...], Fraction]], engine: Engine
 ) -> PropertySpec:
     bound = BoundSpec(result.bound[0], rational_text(result.bound[1])) if result.bound else None
     base = {"text": prop.text, "kind": result.kind, "name": prop.name, "bound": bound}
     if isinstance(result.value, Infinite):
         return PropertySpec(**base, infinite=True, expression="inf")
     value = result.value
+    if isinstance(value, Node):
+        assert engine.program is not None
+        program = engine.program.program(value)
+        text = f"a straight-line program of {len(program.instructions)} operations (not expanded)"
+        return PropertySpec(**base, expression=text, program=encode_program(program))
     return PropertySpec(
         **base,
         expression=value.python(),

@@ -4,7 +4,9 @@ Each query is reduced with the value-agnostic graph precomputations (Prob0/Prob1
 graph, targets made absorbing, states the initial state cannot reach dropped) and then solved by
 lumping bisimilar states and state elimination (unbounded) or exact unrolling (step-bounded).
 Arithmetic around queries (``C_S2 * P=? [F s=2]``) is ordinary rational-function arithmetic, and
-a top-level comparison (``... <= MAX_C2``) becomes the property's bound.
+a top-level comparison (``... <= MAX_C2``) becomes the property's bound. In program form
+(``form="program"``) the elimination is recorded as a straight-line program instead of expanded
+(``radrv.param.program``): for chains whose closed form is too large to write down.
 
 The graph analysis is valid for every parameter point where each transition of the support has
 a positive probability (the interior of a well-defined region), which is also Storm's premise.
@@ -21,6 +23,7 @@ from radrv.check import graph
 from radrv.errors import RadrvError
 from radrv.param.eliminate import DEFAULT_ORDER, eliminate
 from radrv.param.lump import lump
+from radrv.param.program import FORMS, Builder, Node
 from radrv.param.ratfunc import RatFunc, Ring
 from radrv.param.unroll import unroll
 from radrv.prism import ast
@@ -41,7 +44,7 @@ class Infinite:
 
 
 INF = Infinite()
-Value = RatFunc | Infinite
+Value = RatFunc | Node | Infinite
 
 
 @dataclass(frozen=True)
@@ -56,7 +59,10 @@ class Result:
 class Engine:
     """Answers the queries of one parametric DTMC (values already over ``ring``)."""
 
-    def __init__(self, dtmc: ExplicitDTMC, ring: Ring, order: str = DEFAULT_ORDER) -> None:
+    def __init__(self, dtmc: ExplicitDTMC, ring: Ring, order: str = DEFAULT_ORDER,
+                 form: str = "closed") -> None:
+        if form not in FORMS:
+            raise ValueError(f"unknown form {form!r} (choose from {', '.join(FORMS)})")
         if len(dtmc.initial) != 1:
             found = len(dtmc.initial)
             raise RadrvError(f"the parametric engine needs exactly one initial state, found {found}")
@@ -67,6 +73,8 @@ class Engine:
         self.rows = [{t: ring.coerce(v) for t, v in row.items() if v != 0} for row in dtmc.rows]
         self.preds = graph.predecessors(self.rows)
         self.kinds: set[str] = set()
+        # program form: what the eliminations record (None: they expand rational functions)
+        self.program = Builder(len(ring.names)) if form == "program" else None
 
     # --- properties ---------------------------------------------------------------------------
 
@@ -178,12 +186,19 @@ class Engine:
         fixed = dict.fromkeys(right, self.ring.one) | dict.fromkeys(no, self.ring.zero)
         return unroll(self.rows, self.initial, k, fixed, {}, self.ring.zero)
 
-    def _solve(self, transient: frozenset[int], b: dict[int, RatFunc]) -> RatFunc:
-        """``x[initial]`` of ``x = b + P x`` on ``transient``: lumped, then eliminated."""
+    def _solve(self, transient: frozenset[int], b: dict[int, RatFunc]) -> RatFunc | Node:
+        """``x[initial]`` of ``x = b + P x`` on ``transient``: lumped (exactly, on the rational
+        functions), then eliminated: expanding them, or recording a program."""
         zero, one = self.ring.zero, self.ring.one
         quotient = lump(self.rows, transient, b, self.initial, zero)
         blocks = range(len(quotient.rows))
-        return eliminate(quotient.rows, blocks, quotient.b, quotient.initial, zero, one, self.order)
+        rows, rhs = quotient.rows, quotient.b
+        if self.program is not None:
+            of = self.program.of
+            rows = [{t: of(v) for t, v in row.items()} for row in rows]
+            rhs = {k: of(v) for k, v in rhs.items()}
+            zero, one = of(0), of(1)
+        return eliminate(rows, blocks, rhs, quotient.initial, zero, one, self.order)
 
     def _reachable_within(self, keep: Callable[[int], bool]) -> frozenset[int]:
         """States kept by ``keep`` that the initial state reaches through kept states only."""

@@ -29,6 +29,7 @@ from fractions import Fraction
 from typing import Any
 
 from radrv.errors import RadrvError
+from radrv.param.program import Program
 
 Terms = Mapping[tuple[int, ...], Fraction]
 Powers = set[tuple[str, int]]  # (variable, exponent >= 2) a function uses
@@ -44,15 +45,36 @@ class Product:
 
 
 def point_function(
-    keys: Sequence[str], products: Sequence[Product | None], factors: Sequence[Terms], names: Sequence[str]
+    keys: Sequence[str], products: Sequence[Product | None], factors: Sequence[Terms], names: Sequence[str],
+    programs: Sequence[Program | None] = (),
 ) -> Callable[[Mapping[str, Any]], dict[str, Any]]:
-    """``f(point) -> {key: value}``; a None product is an infinite value. ``point`` maps each of
-    ``names`` to a float (or a numpy array)."""
+    """``f(point) -> {key: value}``: a property's value is its product of factors, or its program
+    (``programs[i]``, when given), or infinite (neither). ``point`` maps each of ``names`` to a
+    float (or a numpy array)."""
     powers: Powers = set()
     body = _factor_values(factors, products, names, powers)
-    values = [_const(float("inf")) if p is None else _product(p) for p in products]
+    values = []
+    for i, product in enumerate(products):
+        program = programs[i] if programs else None
+        if program is not None:
+            values.append(_program_steps(program, f"r{i}_", body))
+        else:
+            values.append(_const(float("inf")) if product is None else _product(product))
     body.append(ast.Return(_dict(keys, values), **_AT))
     return _function(_load_point(names) + _powers_first(powers) + body)
+
+
+def _program_steps(program: Program, prefix: str, body: list[ast.stmt]) -> ast.expr:
+    """The program's instructions as assignments appended to ``body`` (its registers named
+    ``prefix`` + number); the expression of its output."""
+    regs: list[ast.expr] = [_name(f"x{i}") for i in range(program.nvars)]
+    regs += [_const(_float(c)) for c in program.constants]
+    ops = {"+": ast.Add(), "-": ast.Sub(), "*": ast.Mult(), "/": ast.Div()}
+    for op, a, b in program.instructions:
+        name = f"{prefix}{len(regs)}"
+        body.append(_assign(name, _bin(regs[a], ops[op], regs[b])))
+        regs.append(_name(name))
+    return regs[program.output]
 
 
 def straight_line(
