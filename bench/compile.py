@@ -9,15 +9,15 @@ Sizes: the paper's model at MAX_TIME_TRAJECTORY/MAX_TIME = 2/2, 3/4, 4/6, 5/10 (
 P=?[F s=7], P=?[F s=8]; other constants as the paper's first configuration), then the public
 scaling families (zeroconf n, brp N/MAX, crowds, nand, Herman's and Israeli-Jalfon's rings).
 Prints one row per size with the ratio radrv/Storm and ends with one summary line. ``--quick``
-skips the large sizes. A case known to be out of radrv's reach gets the goal's budget (60 s)
-and the reason printed beside its row.
+skips the large sizes. ij7, whose closed form is too large to expand, is compiled in program form
+(``--form program``), said beside its row.
 
 Both run as installed packages run: with their modules' bytecode cached. An editable install under
 ``PYTHONDONTWRITEBYTECODE`` (this development machine) would compile radrv's sources in every
 process (about 50 ms); so both processes get a private bytecode cache (``PYTHONPYCACHEPREFIX``),
 filled by a first, untimed run of each.
 
-    python bench/compile.py [--quick] [--runs 5] [--storm-timeout 300]
+    python bench/compile.py [--quick] [--runs 5] [--storm-timeout 300] [--cases ij7]
     python bench/compile.py --orders [--quick]   # in-process: elimination orders x coefficient kinds
 """
 
@@ -62,10 +62,7 @@ class Case:
     consts: str
     props: list[str]
     large: bool = False
-    out_of_reach: str = ""  # why radrv cannot finish it, if it cannot
-
-
-GOAL_S = 60.0  # the budget of a case out of reach (issue 15's goal for the largest benchmarks)
+    form: str = "closed"  # radrv compile --form: "program" where the closed form is too large to expand
 
 
 def cases() -> list[Case]:
@@ -118,16 +115,10 @@ def cases() -> list[Case]:
     out += [Case(f"hermanP{n} R", BENCH / f"hermanP{n}.pm", "p", "", herman, large=n > 7) for n in (7, 9)]
     out += [
         Case("ij5 P", BENCH / "ij5.pm", "x1,x2,x3,x4,x5", "", ['P=? [F "stable"]']),
-        Case(
-            "ij7 P",
-            BENCH / "ij7.pm",
-            "x1,x2,x3,x4,x5,x6,x7",
-            "",
-            ['P=? [F "stable"]'],
-            large=True,
-            out_of_reach="its closed form: an irreducible numerator of degree 100, 30 in each parameter, "
-            "dense (~1e10 terms)",
-        ),
+        # its closed form is a dense irreducible numerator of degree 30 in each of 7 parameters
+        # (~1e10 terms): compiled as the straight-line program of its elimination
+        Case("ij7 P (program)", BENCH / "ij7.pm", "x1,x2,x3,x4,x5,x6,x7", "", ['P=? [F "stable"]'],
+             form="program"),
     ]
     return out
 
@@ -169,7 +160,7 @@ def radrv_time(case: Case, props_file: Path) -> float | None:
         case.consts,
         "--json",
     ]
-    return timed(command, timeout=GOAL_S if case.out_of_reach else 3600)
+    return timed([*command, "--form", case.form], timeout=3600)
 
 
 def storm_time(case: Case, timeout: float) -> float | None:
@@ -188,7 +179,7 @@ def orders(quick: bool) -> None:
     kinds = ("fmpz", "fmpq")
     print(f"{'size':<22}" + "".join(f"{o + '/' + k:>18}" for o in ORDERS for k in kinds))
     for case in cases():
-        if (quick and case.large) or case.out_of_reach or not case.model.exists():
+        if (quick and case.large) or case.form != "closed" or not case.model.exists():
             continue
         model = load_model(str(case.model))
         props = parse_properties("".join(p + ";\n" for p in case.props), None, model)
@@ -214,6 +205,7 @@ def main() -> None:
                         help="timings per size and tool, the median counts (sizes under 10 s; default 5)")
     parser.add_argument("--storm-timeout", type=float, default=300.0, help="seconds (default: %(default)s)")
     parser.add_argument("--orders", action="store_true", help="compare elimination orders and coefficients")
+    parser.add_argument("--cases", metavar="TEXT", default="", help="only the sizes whose name contains TEXT")
     args = parser.parse_args()
     if args.orders:
         orders(args.quick)
@@ -223,7 +215,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         _ENV["PYTHONPYCACHEPREFIX"] = str(Path(tmp) / "pycache")
         for i, case in enumerate(cases()):
-            if args.quick and case.large:
+            if (args.quick and case.large) or args.cases not in case.name:
                 continue
             if not case.model.exists():
                 print(f"{case.name:<22}  (model not available)")
@@ -233,7 +225,7 @@ def main() -> None:
             mine = median_of(args.runs, functools.partial(radrv_time, case, props_file))
             storm = median_of(args.runs, functools.partial(storm_time, case, args.storm_timeout))
             rows[case.name] = (mine, storm)
-            note = f"  (out of reach: {case.out_of_reach})" if case.out_of_reach else ""
+            note = "  (radrv: --form program)" if case.form != "closed" else ""
             print(
                 f"{case.name:<22}{_s(mine)}{_s(storm)}{_ratio(mine, storm, args.storm_timeout):>13}{note}",
                 flush=True,
