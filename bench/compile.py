@@ -118,7 +118,7 @@ def cases() -> list[Case]:
         # its closed form is a dense irreducible numerator of degree 30 in each of 7 parameters
         # (~1e10 terms): compiled as the straight-line program of its elimination
         Case("ij7 P (program)", BENCH / "ij7.pm", "x1,x2,x3,x4,x5,x6,x7", "", ['P=? [F "stable"]'],
-             form="program"),
+             large=True, form="program"),
     ]
     return out
 
@@ -256,7 +256,7 @@ def _ratio(mine: float | None, storm: float | None, timeout: float) -> str:
 def summary(rows: dict[str, tuple[float | None, float | None]], timeout: float) -> str:
     ratios = {k: m / s for k, (m, s) in rows.items() if m is not None and s is not None}
     worst = max(ratios, key=ratios.get) if ratios else "-"
-    parts = [f"worst radrv/Storm {ratios.get(worst, float('nan')):.2f} ({worst})"]
+    parts = [f"worst radrv/Storm {ratios[worst]:.2f} ({worst})" if ratios else "Storm finished no size"]
     paper = {k: r for k, r in ratios.items() if k.startswith("paper")}
     if paper:
         key = max(paper, key=paper.get)
