@@ -327,3 +327,34 @@ def test_the_fixed_policy_depends_on_nothing() -> None:
     a = adapter(policy="fixed")
     a.handle(keys.CONTROLLER_STATE, state(0.0, "nominal"))
     assert a.dependency("verifier", False, S) == []
+
+
+def test_a_deep_copy_shares_only_values_and_goes_its_own_way() -> None:
+    """``replay --check`` tries histories on deep copies: the adapter copies each of its containers
+    once and shares their contents, which is right only while every attribute is a value or a
+    dict or list of values (an attribute added later that is not fails here)."""
+    import copy
+
+    a = adapter()
+    for t, h1 in ((1.0, 0.05), (2.0, 0.5), (3.0, 0.05)):
+        a.handle(keys.VERDICT, verdicts(t, h1, what_if={"mitigation_success_hri": 0.8}))
+    a.handle(keys.CONTROLLER_STATE, state(3.5, "mitigation"))
+    a.dependency("estimator", False, 4_000_000_000)
+    twin = copy.deepcopy(a)
+    def value(x: object) -> bool:
+        """Frozen (a message, the configuration), or atoms and tuples of them."""
+        if isinstance(x, msgspec.Struct):
+            return bool(type(x).__struct_config__.frozen)
+        return isinstance(x, (int, float, str, bool, type(None), tuple)) and hash(x) is not None
+
+    for name, attr in vars(a).items():
+        if isinstance(attr, dict):
+            assert getattr(twin, name) is not attr, name
+            assert all(value(k) and value(v) for k, v in attr.items()), name
+        elif isinstance(attr, list):
+            assert getattr(twin, name) is not attr and all(value(v) for v in attr), name
+        else:
+            assert value(attr), name
+    assert vars(twin) == vars(a) and a.history and a.verdicts and a.lost
+    twin.handle(keys.VERDICT, verdicts(9.0, 0.9))
+    assert a.verdicts["H1"].value == 0.05 and twin.verdicts["H1"].value == 0.9

@@ -21,6 +21,7 @@ recovery, never compliant: the baseline), ``none`` (no commands: the controller 
 
 from __future__ import annotations
 
+import copy
 from typing import Any, NamedTuple
 
 import msgspec
@@ -119,6 +120,16 @@ class AdapterLogic(Processor):
         self.lost: dict[str, int] = {}  # watched services lost, since when
         self.lost_why: dict[str, str] = {}  # and how: their liveliness, or stale
         self.note = ""  # said in the reasons while the dwell after a dependency's return lasts
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> AdapterLogic:
+        """Its state is values (numbers, strings, frozen messages, decisions) and dicts and lists of
+        them: a copy copies each container once (``replay --check`` copies the adapter before every
+        input it hands over; the generic deep copy, element by element, took five times as long)."""
+        new = copy.copy(self)
+        for name, value in vars(self).items():
+            if isinstance(value, (dict, list)):
+                setattr(new, name, copy.copy(value))
+        return new
 
     # -- inputs ------------------------------------------------------------------------------------
     def handle(self, topic: Topic, msg: Message) -> list[Output]:
