@@ -279,7 +279,8 @@ class Checker:
         self._lives: dict[tuple[str, str], int] = {}
         self._index = 0
         self._pending: dict[str, deque[_Pending]] = {}  # by key, in recorded order
-        self._prefetched: dict[str, tuple[str, Topic] | None] = {}  # by recorded key: robot, topic
+        self._routes: dict[str, tuple[str, str, Topic] | None] = {}  # by recorded key (``_route``)
+        self._prefetched: dict[str, bool] = {}  # by recorded key: some processor prefetches its topic
 
     def _services(self, robot: str) -> dict[str, _Service]:
         services = self._robots.get(robot)
@@ -329,20 +330,33 @@ class Checker:
         self.outcome.restored.append(f"{service}[{robot}]")
         return _Service(proc, start)
 
+    def _route(self, recorded_key: str) -> tuple[str, str, Topic] | None:
+        """The key under its current name, its robot and topic (None: not a radrv key), worked out
+        once per recorded key."""
+        route = self._routes.get(recorded_key, ())
+        if route == ():
+            key = keys.current(recorded_key)
+            try:
+                robot, topic = keys.parse(key)
+            except ValueError:
+                route = None
+            else:
+                route = key, robot, topic
+            self._routes[recorded_key] = route
+        return route
+
     def lookahead(self, key: str, payload: bytes) -> None:
         """A message read ahead of its ``feed``: shown to the processors that prefetch its topic."""
-        where = self._prefetched.get(key, ())
-        if where == ():
-            try:
-                robot, topic = keys.parse(keys.current(key))
-            except ValueError:
-                robot, topic = "", ("", "")
-            wanted = any(topic in svc.proc.prefetches for svc in self._services(robot).values()) \
-                if robot and topic in TOPIC_TYPES else False
-            where = self._prefetched[key] = (robot, topic) if wanted else None
-        if where is None:
+        wanted = self._prefetched.get(key)
+        if wanted is None:
+            route = self._route(key)
+            wanted = self._prefetched[key] = route is not None and route[2] in TOPIC_TYPES and any(
+                route[2] in svc.proc.prefetches for svc in self._services(route[1]).values())
+        if not wanted:
             return
-        robot, topic = where
+        route = self._route(key)
+        assert route is not None
+        _, robot, topic = route
         try:
             msg = decode(payload, TOPIC_TYPES[topic])
         except (msgspec.ValidationError, msgspec.DecodeError):
@@ -360,12 +374,11 @@ class Checker:
     def _take(self, key: str, payload: bytes, log_time_ns: int) -> None:
         """An input queued for its subscribers; an output queued to be pulled from its producer."""
         self._index += 1
-        key = keys.current(key)
-        try:
-            robot, topic = keys.parse(key)
-        except ValueError:
+        route = self._route(key)
+        if route is None:
             self.outcome.ignored += 1
             return
+        key, robot, topic = route
         if topic[0] == LIVELINESS_STAGE and topic[1] in self.names:
             self._liveliness(robot, topic[1], payload)
             return
