@@ -11,10 +11,11 @@ stays "parse data only".
 
 Properties are products of shared irreducible factors (``scale · Π f^e / Π g^e``): the factors
 common to several properties (denominators of the same chain, mostly) are evaluated once per
-update. The same function accepts numpy arrays, which gives the vectorised path, and complex
-numbers, which gives gradients (``Artifact.gradient``). Horner's rule keeps rounding error small
-(Higham, *Accuracy and Stability of Numerical Algorithms*, 2002, §5.1); the tests hold every path
-to 1e-12 relative against exact values.
+update. A property compiled in program form (``radrv.param.program``) becomes its instructions,
+one assignment each, in the same function. The same function accepts numpy arrays, which gives
+the vectorised path, and complex numbers, which gives gradients (``Artifact.gradient``).
+Horner's rule keeps rounding error small (Higham, *Accuracy and Stability of Numerical
+Algorithms*, 2002, §5.1); the tests hold every path to 1e-12 relative against exact values.
 """
 
 from __future__ import annotations
