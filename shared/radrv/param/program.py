@@ -176,9 +176,7 @@ class Node:
         return self._with("-", 0, True)
 
     def __eq__(self, other: object) -> bool:
-        if isinstance(other, Node):
-            return other.index == self.index
-        return isinstance(other, (int, Fraction)) and self.constant_value() == other
+        return isinstance(other, Node) and other.index == self.index
 
     def __hash__(self) -> int:
         return hash(self.index)
