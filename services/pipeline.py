@@ -211,7 +211,7 @@ class Pipeline:
 
             # forked once, warmed up and before the runner opens its Zenoh session; its statistics
             # depend on the estimate only, so every robot of the process shares it
-            if self._confidence is None:
+            if self._confidence is None or self._confidence.closed:
                 self._confidence = ConfidenceProcess(logic)
             else:
                 self._confidence.share()

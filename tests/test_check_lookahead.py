@@ -10,6 +10,8 @@ from typing import Any
 import pytest
 from radrv.record import check
 from radrv.record.check import check_file
+from radrv.runtime import keys
+from radrv.runtime.messages import BranchPosterior, Estimate
 from radrv.services.pipeline import Pipeline
 from radrv.services.verifier.logic import VerifierLogic
 
@@ -48,3 +50,29 @@ def test_reading_ahead_changes_nothing_the_check_finds(monkeypatch: pytest.Monke
     step = check_file(SESSION, Pipeline.for_recording)
     assert ahead.difference is None and step.difference is None
     assert [getattr(ahead, c) for c in COUNTS] == [getattr(step, c) for c in COUNTS]
+
+
+def test_a_verifier_restarted_in_the_check_gets_a_working_confidence_child() -> None:
+    """The check closes a restarted service's old processor; the verifiers' shared child must not
+    go with it while a new verifier needs one (it did: every later question raised)."""
+    from radrv.runtime.config import load_config
+
+    pipeline = Pipeline.for_recording(load_config(None), {}, frozenset())
+    first = pipeline.processor("verifier", "r1")
+    first.close()
+    second = pipeline.processor("verifier", "r1")
+    try:
+        assert second.statistics_backend is not None and not second.statistics_backend.closed
+        msg = _estimate()
+        second.prefetch(keys.ESTIMATE, msg)
+        point = second.point(msg.params)
+        assert second.statistics_backend(msg, point) == second.statistics(msg, point)
+    finally:
+        second.close()
+
+
+def _estimate() -> Estimate:
+    post = BranchPosterior(state=0, targets=(1, 2, 3), params=("P2", "P3", ""), alpha=(3.0, 2.0, 9.0))
+    params = {"P2": 0.2, "P3": 0.3, "P4": 0.6, "P5": 0.5, "P6": 0.4, "P7": 0.6, "P8": 0.3, "P9": 0.7,
+              "p10": 0.5}
+    return Estimate(robot="r1", stamp_ns=5, seq=4, params=params, observations={}, posteriors=(post,))

@@ -63,6 +63,7 @@ def test_a_file_written_out_of_order_is_checked_in_log_time_order(tmp_path: Path
     merged = check_file(shuffled, Pipeline.for_recording)
     assert reads == ["scan", "scan", "merged"]  # started straight, then again merged by time
     assert straight.difference is None and merged.difference is None
+    assert straight.ticks > 0  # the adapter's re-issued commands: outputs a tick explains
     counts = ("inputs", "compared", "ticks", "rejected", "ignored")
     assert [getattr(merged, c) for c in counts] == [getattr(straight, c) for c in counts]
 

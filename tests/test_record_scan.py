@@ -4,13 +4,14 @@ reads, in the same order, for every way a file can be written, and refuse damage
 from __future__ import annotations
 
 import random
+import struct
 from pathlib import Path
 
 import pytest
 from mcap.writer import CompressionType, Writer
 from radrv.errors import RadrvError
 from radrv.record.reader import Recording
-from radrv.record.scan import ScanError, scan
+from radrv.record.scan import MAGIC, ScanError, scan
 
 SESSIONS = sorted((Path(__file__).parent / "data" / "sessions").glob("*.mcap"))
 
@@ -73,7 +74,7 @@ def test_damaged_bytes_end_in_one_error_naming_the_file(tmp_path: Path) -> None:
             with Recording(damaged) as rec:
                 list(rec.scan())
         except RadrvError as err:
-            assert str(damaged) in str(err)
+            assert str(damaged) in str(err) and "BufferError" not in str(err), err  # the parse error itself
             failures += 1
     assert failures > 0
 
@@ -83,3 +84,7 @@ def test_what_is_not_mcap_says_so() -> None:
         list(scan(b"PK\x03\x04 not a recording"))
     with pytest.raises(ScanError, match=r"cut short|runs past"):
         list(scan(b"\x89MCAP0\r\n\x01\xff\xff"))
+    channel = struct.pack("<HHI", 1, 0, 1) + b"a" + struct.pack("<II", 0, 0)  # id 1, topic "a"
+    short_message = struct.pack("<BQ", 0x04, len(channel)) + channel + struct.pack("<BQ", 0x05, 0)
+    with pytest.raises(ScanError, match="too short"):  # not a message made up of the next bytes
+        list(scan(MAGIC + short_message + struct.pack("<BQI", 0x0F, 4, 0)))

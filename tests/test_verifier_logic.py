@@ -249,3 +249,26 @@ def test_an_estimate_prefetched_is_submitted_to_the_child_only_when_it_has_draws
     logic.prefetch(keys.ESTIMATE, estimate(seq=1, posteriors=(POST,)))
     logic.prefetch(keys.ESTIMATE, estimate(seq=2))  # nothing to draw: no statistics to begin
     assert submitted == [1] and logic.pending == deque() and logic.last is None
+
+
+def test_answers_nobody_collects_give_their_places_to_new_questions() -> None:
+    """``replay --check`` submits estimates it reads ahead that a verifier may never ask for (a
+    service not alive then, a state restored past them); their answers must not keep later
+    questions out for the rest of the run."""
+    from radrv.services.verifier.offload import AHEAD, ConfidenceProcess, _question
+
+    logic = VerifierLogic(HandEvaluator(), VerifierSettings(samples=200))
+    msgs = [estimate(seq=s, posteriors=(POST,)) for s in range(1, AHEAD + 3)]
+    point = logic.point(msgs[0].params)
+    child = ConfidenceProcess(logic)
+    try:
+        for m in msgs[:AHEAD]:
+            child.submit(m, point)
+        assert child(msgs[AHEAD - 1], point) == logic.statistics(msgs[AHEAD - 1], point)  # the rest kept
+        child.submit(msgs[AHEAD], point)  # the last free place
+        child.submit(msgs[AHEAD + 1], point)
+        assert _question(msgs[AHEAD + 1], point) in child._asked  # sent: the oldest answer gave its place
+        assert child(msgs[0], point) == logic.statistics(msgs[0], point)  # asked again, the same answer
+        assert child(msgs[AHEAD + 1], point) == logic.statistics(msgs[AHEAD + 1], point)
+    finally:
+        child.close()

@@ -59,12 +59,25 @@ class ConfidenceProcess:
         self._users += 1
         return self
 
+    @property
+    def closed(self) -> bool:
+        """Its last verifier closed it: the child is gone."""
+        return self._conn.closed
+
     def submit(self, msg: Estimate, point: dict[str, float]) -> None:
         """Start on it now; a call with the same arguments collects it. Never waits for the child
         (beyond ``AHEAD`` questions in flight it does nothing: the call will ask)."""
         question = _question(msg, point)
         with self._sending:
-            if len(self._asked) + len(self._answers) < AHEAD and question not in self._asked:
+            if question in self._asked or question in self._answers:
+                return
+            full = len(self._asked) + len(self._answers) >= AHEAD
+            if full and self._answers and self._receiving.acquire(blocking=False):  # no call reading
+                try:  # the oldest answer nobody collected gives its place (a call for it asks again)
+                    self._answers.pop(next(iter(self._answers)))
+                finally:
+                    self._receiving.release()
+            if len(self._asked) + len(self._answers) < AHEAD:
                 self._ask(question)
 
     def __call__(self, msg: Estimate, point: dict[str, float]) -> Statistics:

@@ -196,7 +196,7 @@ class _Service:
             return False
         self.proc = probe
         self._take(outputs)
-        return
+        return True
 
     def _handle_next(self, topic: Topic, recorded: Message) -> bool:
         """Hand over one input; for a ticking processor whose output then differs, also try the history
@@ -310,8 +310,9 @@ class Checker:
             elif token.before and not svc.was_alive and (robot, service, life) not in self.starts:
                 self.outcome.joined.append(f"{service}[{robot}]")
             elif not svc.alive and svc.was_alive:  # a restart: a new process, fresh state
-                svc.proc.close()
-                svc = services[service] = _Service(self.composer.processor(service, robot))
+                fresh = _Service(self.composer.processor(service, robot))  # before the old one closes
+                svc.proc.close()  # (what they share, the verifier's child, lives on)
+                svc = services[service] = fresh
         svc.was_alive = svc.was_alive or alive
         svc.alive = alive
 
@@ -326,6 +327,7 @@ class Checker:
         except (KeyError, ValueError, TypeError) as err:
             why = f"no {err}" if isinstance(err, KeyError) else str(err)
             self.outcome.unrestored.append(f"{service}[{robot}] ({excerpt(why)})")
+            proc.close()
             return None
         self.outcome.restored.append(f"{service}[{robot}]")
         return _Service(proc, start)
@@ -363,8 +365,11 @@ class Checker:
             return
         if msg.robot == robot:
             for svc in self._services(robot).values():
-                if topic in svc.proc.prefetches:
-                    svc.proc.prefetch(topic, msg)
+                if svc.alive and topic in svc.proc.prefetches:
+                    try:
+                        svc.proc.prefetch(topic, msg)
+                    except Exception:  # a hint that did not work: the turn of the message asks anew
+                        continue
 
     def feed(self, key: str, payload: bytes, log_time_ns: int) -> bool:
         """Take one recorded message; False once a difference is found."""

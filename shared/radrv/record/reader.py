@@ -13,7 +13,7 @@ from mcap.records import Attachment, Channel, Message, Schema
 from mcap.summary import Summary
 
 from radrv.errors import RadrvError
-from radrv.record.scan import Item, scan
+from radrv.record.scan import Item, ScanError, scan
 
 MAGIC = b"\x89MCAP0\r\n"  # starts and ends every complete MCAP file
 
@@ -88,7 +88,13 @@ class Recording:
         """``(topic, log time, data)`` of every message in file order, parsed from the file mapped
         into memory (``radrv.record.scan``): the fast way through a whole recording."""
         with self._reading(), mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ) as mapped:
-            yield from scan(mapped)
+            failure = ""
+            try:
+                yield from scan(mapped)
+            except Exception as err:  # its traceback holds views of the map, which would keep it open
+                failure = f"{type(err).__name__}: {err}"
+            if failure:
+                raise ScanError(failure)
 
     def messages(
         self, topics: Iterable[str] | None = None, start_ns: int | None = None, end_ns: int | None = None,

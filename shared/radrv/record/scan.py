@@ -68,6 +68,8 @@ def _records(view: memoryview, pos: int, stop: int) -> Iterator[tuple[int, int, 
 
 def _take(opcode: int, view: memoryview, start: int, end: int, topics: dict[int, str]) -> Item | None:
     """A message as an item, or a channel remembered (None)."""
+    if end - start < (_MESSAGE.size if opcode == MESSAGE else _CHANNEL.size):
+        raise ScanError(f"record 0x{opcode:02x} at byte {start}: {end - start} bytes, too short")
     if opcode == MESSAGE:
         channel, _seq, log_time, _publish = _MESSAGE.unpack_from(view, start)
         topic = topics.get(channel)
@@ -84,8 +86,12 @@ def _take(opcode: int, view: memoryview, start: int, end: int, topics: dict[int,
 
 def _chunk_records(view: memoryview, start: int, end: int) -> memoryview:
     """A chunk's records, uncompressed."""
+    if end - start < _CHUNK.size:
+        raise ScanError(f"the chunk at byte {start}: {end - start} bytes, too short")
     _first, _last, size, _crc, length = _CHUNK.unpack_from(view, start)
     pos = start + _CHUNK.size
+    if pos + length + _U64.size > end:
+        raise ScanError(f"the chunk at byte {start}: its compression name runs past it")
     compression = str(view[pos : pos + length], "utf-8")
     pos += length
     (stored,) = _U64.unpack_from(view, pos)
