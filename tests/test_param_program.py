@@ -17,7 +17,7 @@ import pytest
 from radrv import load_artifact
 from radrv.errors import RadrvError
 from radrv.param.compile import compile_properties
-from radrv.param.program import Builder, run
+from radrv.param.program import Builder, Node, run
 from radrv.param.settings import shipped_settings
 
 DATA = Path(__file__).parent / "data"
@@ -64,6 +64,11 @@ def test_a_program_survives_the_file_and_a_broken_one_is_refused(paper: tuple, t
     doc = json.loads(good)
     i = next(i for i, p in enumerate(doc["properties"]) if p.get("program"))
     nregs = len(doc["parameters"]) + len(doc["properties"][i]["program"]["constants"])
+    infinite = json.loads(good)
+    infinite["properties"][i]["infinite"] = True  # and its program still there, unchecked
+    path.write_bytes(msgspec.json.encode(infinite))
+    with pytest.raises(RadrvError, match="infinite, and yet a function"):
+        load_artifact(path)
     for edit, message in [
         (lambda prog: prog["instructions"][0].__setitem__(1, nregs + 5), "not yet computed"),
         (lambda prog: prog["instructions"][0].__setitem__(0, "**"), "not one of"),
@@ -79,10 +84,12 @@ def test_a_program_survives_the_file_and_a_broken_one_is_refused(paper: tuple, t
 
 def test_the_builder_shares_what_is_the_same_and_folds_what_is_free() -> None:
     b = Builder(2)
-    x, y = b.of(0), b.of(1)
-    x, y = type(x)(b, 0), type(y)(b, 1)
+    x, y = Node(b, 0), Node(b, 1)
     assert (x * y) == (y * x) and (x + y) == (y + x) and (x - y) != (y - x)
     assert (x * 1) == x and (0 + y) == y and (x * 0).is_zero() and (b.const(2) * 3).constant_value() == 6
+    assert ((x + y) - (y + x)).is_zero() and ((x * y) / (y * x)).constant_value() == 1
+    zero = b.const(0)
+    assert not (zero / zero).is_constant()  # 0/0 is not folded into anything
     f = (x + 1) / (y - x)
     prog = b.program(f * f - 2)
     value = run(prog, [Fraction(1, 3), Fraction(1, 2)])
@@ -121,3 +128,12 @@ def test_compile_form_program_from_the_command_line(tmp_path: Path) -> None:
     (prop,) = json.loads(done.stdout)["properties"]
     assert prop["expression"].startswith("a straight-line program of")
     assert load_artifact(out).data.properties[0].program is not None
+
+
+def test_a_divisor_that_is_zero_everywhere_is_refused_in_program_form_too(tmp_path: Path) -> None:
+    props = tmp_path / "p.pctl"
+    props.write_text(f"{STABLE} / ({STABLE} - {STABLE});\n")
+    params = [f"x{i}" for i in range(1, 6)]
+    for form in ("closed", "program"):
+        with pytest.raises(RadrvError, match="division by zero"):
+            compile_properties(DATA / "ij5.pm", props, params, form=form)

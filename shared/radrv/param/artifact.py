@@ -49,7 +49,7 @@ STEP = 1e-20  # the gradient's complex step: far below any parameter's ulp, far 
 PointFunction = Callable[[Mapping[str, Any]], dict[str, Any]]
 Fixed = tuple[tuple[int, float], ...]  # (parameter index, value) of parameters fixed over a grid
 MAX_EXPONENT = 100_000  # far above any compiled degree; a larger one in a file costs minutes to verify
-MAX_INSTRUCTIONS = 2_000_000  # of one program (ij7's is 23 824); beyond, building its evaluator takes minutes
+MAX_INSTRUCTIONS = 500_000  # of one program (ij7's: 23 824); its evaluator takes ~9 s and ~1 GB to build
 _RATIONAL = re.compile(r"-?[0-9]+(/0*[1-9][0-9]*)?")  # p or p/q with q != 0
 # characters of one rational in a file (compiled ones have at most 14 here; Python parses at most
 # 4300 digits into an int by default)
@@ -235,6 +235,8 @@ class Artifact:
     def _specialise(self, fixed: Fixed) -> PointFunction:
         """The evaluator with the parameters that are one value at every point substituted exactly
         (a heatmap varies two of five): far fewer array operations, each coefficient rounded once."""
+        if not self._factors:  # programs only: nothing to substitute into
+            return self._fast
         fn = self._specialised.get(fixed)
         if fn is None:
             values = {i: Fraction(v) for i, v in fixed}
@@ -371,6 +373,8 @@ def _validate(data: ArtifactFile, source: str) -> None:
                 raise RadrvError(f"{where}.bound.op: unknown comparison {prop.bound.op!r}")
             _rational(prop.bound.value, f"{where}.bound.value", as_float=True)
         if prop.infinite:
+            if prop.program is not None or prop.numerator or prop.denominator or prop.factored is not None:
+                raise RadrvError(f"{where}: infinite, and yet a function (an infinite value has none)")
             continue
         if prop.program is not None:
             if prop.numerator or prop.denominator or prop.factored is not None:

@@ -9,7 +9,13 @@ elimination's work, not the expanded form's.
 
 Registers: the parameters (``0 .. n-1``), then the program's constants, then one per instruction.
 Instructions are hash-consed (one register per distinct operation), and the obvious identities
-(``x·1``, ``x+0``, ``0·x``, constants with constants) are applied as they are made.
+(``x·1``, ``x+0``, ``0·x``, ``x−x``, ``x/x``, constants with constants) are applied as they are
+made: as rational functions they are exact, so a divisor that is identically zero is still
+found out (``P / (P − P)`` is an error, as in the closed form).
+
+Unlike a closed form, a program keeps every division of the elimination: at a point where a
+self-loop's probability is 1 (a region's edge) it is 0/0 (nan, and ``run`` divides by zero)
+although the reduced function is finite there.
 """
 
 from __future__ import annotations
@@ -79,6 +85,8 @@ class Builder:
             return Node(self, a)
         if op == "*" and (x == 0 or y == 0):
             return self.const(0)
+        if a == b and (op == "-" or (op == "/" and x != 0)):  # x - x, x / x: as rational functions
+            return self.const(0 if op == "-" else 1)
         if op in "+*" and a > b:  # commutative: one register for both orders
             a, b = b, a
         return self.node((op, a, b))
