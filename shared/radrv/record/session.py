@@ -166,8 +166,8 @@ def read_session(path: str | Path, progress: Progress | None = None, every: int 
         stats = rec.summary.statistics
         total = stats.message_count if stats else 0
         fold = _Fold()
-        for _schema, channel, message in rec.messages(in_log_time_order=False):  # per key, as written
-            fold.take(channel.id, channel.topic, message.data, message.log_time)
+        for topic, log_time, data in rec.scan():  # in file order: per key, as written
+            fold.take(topic, data, log_time)
             if progress is not None and fold.read % every == 0:
                 progress(fold.read, total)
         if progress is not None and fold.read >= every:
@@ -190,7 +190,7 @@ class _Fold:
         self.counters: dict[tuple[str, str], dict[str, Any]] = {}
         self.read = 0
         self.first_log_ns: int | None = None
-        self._routes: dict[int, Route | None] = {}
+        self._routes: dict[str, Route | None] = {}  # by recorded key
         self._state = msgspec.json.Decoder(ServiceState)
 
     def _route(self, topic_name: str) -> Route | None:
@@ -201,13 +201,13 @@ class _Fold:
             return None  # liveliness, fleet tokens, a ROS robot's own keys: not the session's story
         return key, robot, topic, TOPIC_TYPES.get(topic)
 
-    def take(self, channel_id: int, topic_name: str, data: bytes, log_time_ns: int) -> None:
+    def take(self, topic_name: str, data: bytes, log_time_ns: int) -> None:
         self.read += 1
         if self.first_log_ns is None:
             self.first_log_ns = log_time_ns
-        if channel_id not in self._routes:
-            self._routes[channel_id] = self._route(topic_name)
-        route = self._routes[channel_id]
+        if topic_name not in self._routes:
+            self._routes[topic_name] = self._route(topic_name)
+        route = self._routes[topic_name]
         if route is None:
             return
         key, robot, topic, cls = route
