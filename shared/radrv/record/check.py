@@ -25,6 +25,10 @@ recorded snapshot, and the recorded messages the snapshot already holds are not 
 What a watching service's runner told it of the services it watches (a ``DependencyChange``, with
 the time and the reason) is handed to its ``dependency()`` hook in recorded order, with its inputs.
 
+The file is read straight through with radrv's own parser (``Recording.scan``) while its order is
+log-time order, and read ahead by up to ``LOOKAHEAD_S``: what is read is shown to processors that
+prefetch (the verifier begins its statistics in its child), which changes nothing they publish.
+
 The processors come from a ``Composer`` the caller hands over (the services' ``pipeline`` module):
 this library re-runs the services' logic without knowing the services.
 """
