@@ -214,12 +214,10 @@ class VerifierLogic(Processor):
         if not self.pending:
             return []
         if self.statistics_backend is not None:
-            for msg, point, _fast in self.pending:
-                self.statistics_backend.submit(msg, point)
-            stats = [self.statistics_backend(msg, point) for msg, point, _fast in self.pending]
+            out = [o for entry in self.pending for o in self._complete(*entry)]
         else:
             stats = self.statistics_many([(msg, point) for msg, point, _fast in self.pending])
-        out = [self._finish(fast, s) for (_msg, _point, fast), s in zip(self.pending, stats, strict=True)]
+            out = [self._finish(fast, s) for (_msg, _point, fast), s in zip(self.pending, stats, strict=True)]
         self.pending.clear()
         return out
 

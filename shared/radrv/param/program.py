@@ -44,9 +44,12 @@ def run(program: Program, values: Sequence[Any], constant: Callable[[Fraction], 
     (Fractions: the exact value at a rational point; ``float``: the floating-point one)."""
     regs = [*values, *(constant(c) for c in program.constants)]
     for op, a, b in program.instructions:
-        x, y = regs[a], regs[b]
-        regs.append(x + y if op == "+" else x - y if op == "-" else x * y if op == "*" else x / y)
+        regs.append(_apply(op, regs[a], regs[b]))
     return regs[program.output]
+
+
+def _apply(op: str, x: Any, y: Any) -> Any:
+    return x + y if op == "+" else x - y if op == "-" else x * y if op == "*" else x / y
 
 
 class Builder:
@@ -78,7 +81,7 @@ class Builder:
         """``a op b``, simplified where that is exact and free."""
         x, y = self.constant_of(a), self.constant_of(b)
         if x is not None and y is not None and not (op == "/" and y == 0):
-            return self.const(x + y if op == "+" else x - y if op == "-" else x * y if op == "*" else x / y)
+            return self.const(_apply(op, x, y))
         if (op == "+" and x == 0) or (op == "*" and x == 1):
             return Node(self, b)
         if (op in "+-" and y == 0) or (op in "*/" and y == 1):
