@@ -146,11 +146,15 @@ def timed(command: list[str], timeout: float) -> float | None:
     return time.perf_counter() - start
 
 
+# the ``radrv`` command installed beside this interpreter, as a user runs it (``-m radrv.cli`` would
+# add runpy's imports, about 5 ms, that the installed command does not pay)
+_SCRIPT = Path(sys.executable).with_name("radrv")
+RADRV = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "radrv.cli"]
+
+
 def radrv_time(case: Case, props_file: Path) -> float | None:
     command = [
-        sys.executable,
-        "-m",
-        "radrv.cli",
+        *RADRV,
         "compile",
         str(case.model),
         str(props_file),

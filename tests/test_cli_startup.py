@@ -6,6 +6,7 @@ it (they time nothing).
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -14,12 +15,16 @@ from radrv.cli import COMMANDS
 
 MODELS = Path(__file__).resolve().parents[1] / "shared" / "radrv" / "data" / "models"
 HEAVY = ("lark", "matplotlib", "zenoh", "numpy", "mcap", "stormpy")
+# standard modules that cost milliseconds each and compile does without (pathlib pulls urllib.parse)
+STDLIB = ("pathlib", "dataclasses", "json")
 
 
-def loaded_after(argv: list[str]) -> tuple[set[str], str]:
-    """The heavy packages a fresh process has imported after ``radrv ARGV``, and its output."""
-    probe = ("import sys\nfrom radrv.cli import main\ntry:\n    main(sys.argv[1:])\nfinally:\n"
-             f"    print('loaded:', *sorted(m for m in {HEAVY!r} if m in sys.modules), file=sys.stderr)")
+def loaded_after(argv: list[str], watched: tuple[str, ...] = HEAVY) -> tuple[set[str], str]:
+    """The ``watched`` modules ``radrv ARGV`` imports in a fresh process (not those the interpreter's
+    start-up already had: an editable install's finder imports pathlib), and its output."""
+    probe = ("import sys\nstart = set(sys.modules)\nfrom radrv.cli import main\ntry:\n    main(sys.argv[1:])\n"
+             f"finally:\n    new = [m for m in {watched!r} if m in sys.modules and m not in start]\n"
+             "    print('loaded:', *sorted(new), file=sys.stderr)")
     done = subprocess.run([sys.executable, "-c", probe, *argv], capture_output=True, text=True, check=False)
     (line,) = [line for line in done.stderr.splitlines() if line.startswith("loaded:")]
     return set(line.split()[1:]), done.stdout
@@ -29,9 +34,9 @@ def test_compile_imports_no_parser_generator_plot_or_bus() -> None:
     argv = ["compile", str(MODELS / "rad_snag.pm"), str(MODELS / "rad_snag.pctl"),
             "--param", "P2,P4,P5,P7,P8", "--json", "--const",
             "P3=0.1,P6=0.05,P9=0.1,p10=0.8,C_S2=10,C_S8=5,R_S7=10,BASE_REWARD_S3=20,MAX_TIME_TRAJECTORY=2,MAX_TIME=2"]
-    heavy, out = loaded_after(argv)
-    assert '"parameters": ["P2", "P4", "P5", "P7", "P8"]' in out
-    assert heavy == set()
+    loaded, out = loaded_after(argv, HEAVY + STDLIB)
+    assert json.loads(out)["parameters"] == ["P2", "P4", "P5", "P7", "P8"]
+    assert loaded == set()
 
 
 def test_the_help_lists_every_command_and_imports_none() -> None:

@@ -7,8 +7,9 @@ parametric engine's rational functions when parameters are left open.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Generic, TypeVar
+
+import msgspec
 
 from radrv.errors import Pos, RadrvError
 
@@ -18,19 +19,26 @@ if TYPE_CHECKING:  # a runtime import would be circular: radrv.prism's builder i
 V = TypeVar("V")
 
 
-@dataclass
-class ExplicitDTMC(Generic[V]):
+def _nothing_sat(e: Expr) -> frozenset[int]:
+    return frozenset()
+
+
+def _no_value(e: Expr) -> object:
+    return None
+
+
+class ExplicitDTMC(msgspec.Struct, Generic[V]):
     variables: tuple[str, ...]
     states: list[tuple[int, ...]]  # valuations in variable order (bools as 0/1), index = state id
     initial: list[int]
     rows: list[dict[int, V]]  # rows[s][t] = P(s, t); each row sums to 1
     # reward structures in declaration order (the first is the default for R=?); per state:
-    state_rewards: dict[str, list[V]] = field(default_factory=dict)
-    transition_rewards: dict[str, list[V]] = field(default_factory=dict)  # expected one-step value
-    deadlocks: list[int] = field(default_factory=list)  # states given a self-loop by the builder
-    sat: Callable[[Expr], frozenset[int]] = field(default=lambda e: frozenset(), repr=False)
+    state_rewards: dict[str, list[V]] = msgspec.field(default_factory=dict)
+    transition_rewards: dict[str, list[V]] = msgspec.field(default_factory=dict)  # expected one-step value
+    deadlocks: list[int] = msgspec.field(default_factory=list)  # states given a self-loop by the builder
+    sat: Callable[[Expr], frozenset[int]] = _nothing_sat
     # evaluates a closed expression (constants only), e.g. a bound or a step count in a property:
-    value_of: Callable[[Expr], object] = field(default=lambda e: None, repr=False)
+    value_of: Callable[[Expr], object] = _no_value
 
     @property
     def num_states(self) -> int:

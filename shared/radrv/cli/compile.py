@@ -80,9 +80,9 @@ def run(args: argparse.Namespace) -> int:
     if args.output:
         artifact.save(args.output)
     if args.json:
-        import json
+        import msgspec
 
-        print(json.dumps(summary(artifact)))
+        print(msgspec.json.encode(summary(artifact)).decode())
         return 0
     print(f"parameters: {', '.join(artifact.parameters) or '(none)'}")
     for p in artifact.properties:

@@ -22,11 +22,10 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 import re
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
 from fractions import Fraction
-from pathlib import Path
 from typing import Any
 
 import msgspec
@@ -125,8 +124,7 @@ class ArtifactFile(msgspec.Struct, forbid_unknown_fields=True):
     warnings: list[str] = msgspec.field(default_factory=list)
 
 
-@dataclass(frozen=True)
-class Verdict:
+class Verdict(msgspec.Struct, frozen=True):
     """A property at a point: its value, the bound, whether it holds and by how much (margin > 0
     means satisfied with room to spare; None without a bound)."""
 
@@ -137,8 +135,7 @@ class Verdict:
     margin: float | None
 
 
-@dataclass(frozen=True)
-class PropertyInfo:
+class PropertyInfo(msgspec.Struct, frozen=True):
     key: str  # name, or the text when unnamed: the key of every result dict
     name: str | None
     text: str
@@ -324,14 +321,16 @@ class Artifact:
             out[key] = exact_value(num, values) / exact_value(den, values)
         return out
 
-    def save(self, path: str | Path) -> None:
-        Path(path).write_bytes(msgspec.json.format(msgspec.json.encode(self.data), indent=1))
+    def save(self, path: str | os.PathLike[str]) -> None:
+        with open(path, "wb") as f:
+            f.write(msgspec.json.format(msgspec.json.encode(self.data), indent=1))
 
 
-def load_artifact(path: str | Path) -> Artifact:
+def load_artifact(path: str | os.PathLike[str]) -> Artifact:
     """Read and validate an artifact file (one clear error naming the file and field if broken)."""
     try:
-        raw = Path(path).read_bytes()
+        with open(path, "rb") as f:
+            raw = f.read()
     except OSError as err:
         raise RadrvError(f"cannot read artifact {path}: {err.strerror}") from None
     try:

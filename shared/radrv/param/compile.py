@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import os
 import warnings as warnings_module
 from collections.abc import Callable, Mapping, Sequence
 from fractions import Fraction
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from radrv.errors import RadrvError
@@ -41,8 +41,8 @@ Constants = Mapping[str, bool | int | Fraction]
 
 
 def compile_properties(
-    model_path: str | Path,
-    properties_path: str | Path,
+    model_path: str | os.PathLike[str],
+    properties_path: str | os.PathLike[str],
     parameters: Sequence[str] | Region,
     constants: Constants | None = None,
     *,
@@ -114,7 +114,7 @@ def compile_model(
     data = ArtifactFile(
         format=FORMAT,
         version=VERSION,
-        model=Path(model_name).name if model_name else (model.file or ""),
+        model=os.path.basename(model_name) if model_name else (model.file or ""),
         model_hash=model_hash(model.source, constants),
         parameters=[
             ParameterSpec(n, rational_text(r[0]), rational_text(r[1])) if r else ParameterSpec(n)

@@ -15,9 +15,10 @@ a positive probability (the interior of a well-defined region), which is also St
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from fractions import Fraction
 from typing import TYPE_CHECKING
+
+import msgspec
 
 from radrv.check import graph
 from radrv.errors import RadrvError
@@ -47,8 +48,7 @@ INF = Infinite()
 Value = RatFunc | Node | Infinite
 
 
-@dataclass(frozen=True)
-class Result:
+class Result(msgspec.Struct, frozen=True):
     """One property's closed form: ``value`` (``INF`` when infinite), its kind and bound."""
 
     value: Value

@@ -25,9 +25,10 @@ import itertools
 import math
 import types
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
 from fractions import Fraction
 from typing import Any
+
+import msgspec
 
 from radrv.errors import RadrvError
 from radrv.param.program import Program
@@ -36,8 +37,7 @@ Terms = Mapping[tuple[int, ...], Fraction]
 Powers = set[tuple[str, int]]  # (variable, exponent >= 2) a function uses
 
 
-@dataclass(frozen=True)
-class Product:
+class Product(msgspec.Struct, frozen=True):
     """``scale · Π factors[i]^e (numerator) / Π factors[j]^e (denominator)``."""
 
     scale: Fraction

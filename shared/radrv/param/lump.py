@@ -20,12 +20,12 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Collection, Hashable, Mapping, Sequence
-from dataclasses import dataclass
 from typing import Any
 
+import msgspec
 
-@dataclass(frozen=True)
-class Quotient:
+
+class Quotient(msgspec.Struct, frozen=True):
     """The lumped system: blocks numbered ``0..len(rows)-1``, each with its row and ``b``."""
 
     rows: list[dict[int, Any]]

@@ -10,7 +10,7 @@ same items, assembled here; semantic checks live in radrv.prism.semantics and ru
 from __future__ import annotations
 
 import functools
-from pathlib import Path
+import os
 from typing import Any
 
 from radrv.errors import Pos, RadrvError
@@ -123,20 +123,21 @@ def parse_properties(
     return check_properties(props, definitions, model, file)
 
 
-def _read(path: Path, what: str) -> str:
+def _read(path: str | os.PathLike[str], what: str) -> str:
     try:
-        return path.read_text(encoding="utf-8")
+        with open(path, encoding="utf-8") as f:
+            return f.read()
     except OSError as err:
         raise RadrvError(f"cannot read {what} file {path}: {err.strerror}") from None
     except UnicodeDecodeError:
         raise RadrvError(f"cannot read {what} file {path}: it is not UTF-8 text") from None
 
 
-def load_model(path: str | Path) -> ast.Model:
+def load_model(path: str | os.PathLike[str]) -> ast.Model:
     """Read and parse a model file; errors name the file."""
-    return parse_model(_read(Path(path), "model"), str(path))
+    return parse_model(_read(path, "model"), str(path))
 
 
-def load_properties(path: str | Path, model: ast.Model | None = None) -> list[ast.Property]:
+def load_properties(path: str | os.PathLike[str], model: ast.Model | None = None) -> list[ast.Property]:
     """Read and parse a property file against ``model``."""
-    return parse_properties(_read(Path(path), "property"), str(path), model)
+    return parse_properties(_read(path, "property"), str(path), model)
