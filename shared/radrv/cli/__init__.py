@@ -7,6 +7,7 @@ import importlib
 import os
 import sys
 
+from radrv.cli.formatters import HelpFormatter
 from radrv.errors import RadrvError
 
 # name -> (module under radrv.cli, one-line help). Modules define add_arguments(parser) and run(args) -> int.
@@ -40,6 +41,7 @@ def build_parser(selected: str | None, alone: bool = False) -> argparse.Argument
     subparser costs argparse's gettext look-ups, about 0.5 ms each, for nothing the command uses)."""
     parser = argparse.ArgumentParser(
         prog="radrv",
+        formatter_class=HelpFormatter,
         description="Symbolic runtime verification and adaptive decision-making for robot-assisted "
         "dressing, as distributed services over Eclipse Zenoh.",
     )
@@ -47,7 +49,7 @@ def build_parser(selected: str | None, alone: bool = False) -> argparse.Argument
     for name, (module, help_text) in COMMANDS.items():
         if alone and name != selected:
             continue
-        cmd = sub.add_parser(name, help=help_text, description=help_text)
+        cmd = sub.add_parser(name, help=help_text, description=help_text, formatter_class=HelpFormatter)
         if name == selected:
             importlib.import_module(f"radrv.cli.{module}").add_arguments(cmd, name)
     return parser

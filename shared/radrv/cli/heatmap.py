@@ -8,6 +8,8 @@ import re
 import sys
 from typing import TYPE_CHECKING, Any
 
+from radrv.cli.formatters import RawDescriptionHelpFormatter
+
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping
 
@@ -37,7 +39,7 @@ exit status: 0 when the picture was written; 2 on a usage error or a broken arti
 def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     parser.description = DESCRIPTION
     parser.epilog = EPILOG
-    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.formatter_class = RawDescriptionHelpFormatter
     parser.add_argument("artifact", help="artifact written by radrv compile -o")
     parser.add_argument("--x", required=True, metavar="PARAM", help="parameter along the horizontal axis")
     parser.add_argument("--y", required=True, metavar="PARAM", help="parameter along the vertical axis")

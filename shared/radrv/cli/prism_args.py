@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import argparse
 
+from radrv.cli.formatters import RawDescriptionHelpFormatter
+
 
 def add_inputs(parser: argparse.ArgumentParser, description: str, epilog: str, const_help: str) -> None:
     """The help texts, MODEL, PROPERTIES and ``--const`` (also PRISM's spelling ``-const``)."""
     parser.description = description
     parser.epilog = epilog
-    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.formatter_class = RawDescriptionHelpFormatter
     parser.add_argument("model", help="PRISM model file (.pm, .prism)")
     parser.add_argument("properties", help="PRISM property file (.pctl, .props)")
     parser.add_argument("--const", "-const", default="", metavar="'A=1,B=0.5'", help=const_help)
