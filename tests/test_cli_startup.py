@@ -7,6 +7,7 @@ it (they time nothing).
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -15,14 +16,16 @@ from radrv.cli import COMMANDS
 
 MODELS = Path(__file__).resolve().parents[1] / "shared" / "radrv" / "data" / "models"
 HEAVY = ("lark", "matplotlib", "zenoh", "numpy", "mcap", "stormpy")
-# standard modules that cost milliseconds each and compile does without (pathlib pulls urllib.parse)
-STDLIB = ("pathlib", "dataclasses", "json")
+# standard modules that cost milliseconds each and compile does without (pathlib pulls urllib.parse,
+# shutil bz2 and lzma)
+STDLIB = ("pathlib", "dataclasses", "json", "shutil")
 
 
 def loaded_after(argv: list[str], watched: tuple[str, ...] = HEAVY) -> tuple[set[str], str]:
     """The ``watched`` modules ``radrv ARGV`` imports in a fresh process (not those the interpreter's
     start-up already had: an editable install's finder imports pathlib), and its output."""
-    probe = ("import sys\nstart = set(sys.modules)\nfrom radrv.cli import main\ntry:\n    main(sys.argv[1:])\n"
+    probe = ("import sys\nstart = set(sys.modules)\nfrom radrv.cli import main\n"
+             "try:\n    main(sys.argv[1:])\n"
              f"finally:\n    new = [m for m in {watched!r} if m in sys.modules and m not in start]\n"
              "    print('loaded:', *sorted(new), file=sys.stderr)")
     done = subprocess.run([sys.executable, "-c", probe, *argv], capture_output=True, text=True, check=False)
@@ -49,3 +52,10 @@ def test_the_help_lists_every_command_and_imports_none() -> None:
 def test_a_command_s_help_is_its_own() -> None:
     _, out = loaded_after(["compile", "--help"])
     assert out.startswith("usage: radrv compile ") and "--param" in out
+
+
+def test_help_wraps_to_the_columns_asked_for() -> None:
+    done = subprocess.run([sys.executable, "-m", "radrv.cli", "--help"], capture_output=True, text=True,
+                          check=True, env={**os.environ, "COLUMNS": "50"})
+    lines = done.stdout.splitlines()
+    assert max(map(len, lines)) <= 50 and len(lines) > 10
