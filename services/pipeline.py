@@ -63,6 +63,7 @@ class Options:
     pinned: Mapping[str, Path] | None = None  # artifacts by role the verifier evaluates as they are
     confidences: bool = True  # False: the verifier computes no confidences nor gradients (nobody reads them)
     live: bool = False  # the verifier's statistics go to a forked child (the service runner; replay --check)
+    steal: bool = False  # a verifier waiting on its child computes the child's last queued work itself
     conformance: bool = True  # the observer checks every step against the verified model
     scenario: str | Scenario | None = None  # the world's scenario instead of [simulation] scenario
     seed: int | None = None  # the world's seed instead of [simulation] seed
@@ -92,8 +93,10 @@ class Pipeline:
         """The pipeline of a recording: its configuration, its own artifacts (by role) if it has any,
         and a conformance monitor if the recording has conformance violations (one made before
         there was a monitor has none, and its transitions all say they conform). The verifier's
-        confidences are computed in a child, on another core, as soon as they are known."""
-        return cls(cfg, Options(pinned=pinned or None, conformance=keys.CONFORMANCE in topics, live=True))
+        confidences are computed in a child, on another core, as soon as they are known (and here,
+        when the check would otherwise wait for them)."""
+        return cls(cfg, Options(pinned=pinned or None, conformance=keys.CONFORMANCE in topics, live=True,
+                                steal=True))
 
     def processor(self, name: str, robot: str, index: int = 0) -> Processor:
         """Service ``name``'s processor for ``robot``; ``index``: the robot's place in its process
@@ -212,7 +215,7 @@ class Pipeline:
             # forked once, warmed up and before the runner opens its Zenoh session; its statistics
             # depend on the estimate only, so every robot of the process shares it
             if self._confidence is None or self._confidence.closed:
-                self._confidence = ConfidenceProcess(logic)
+                self._confidence = ConfidenceProcess(logic, steal=self.options.steal)
             else:
                 self._confidence.share()
             logic.statistics_backend = self._confidence

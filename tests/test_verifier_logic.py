@@ -251,24 +251,51 @@ def test_an_estimate_prefetched_is_submitted_to_the_child_only_when_it_has_draws
     assert submitted == [1] and logic.pending == deque() and logic.last is None
 
 
-def test_answers_nobody_collects_give_their_places_to_new_questions() -> None:
+def test_answers_nobody_collects_give_way_and_later_questions_still_go() -> None:
     """``replay --check`` submits estimates it reads ahead that a verifier may never ask for (a
     service not alive then, a state restored past them); their answers must not keep later
-    questions out for the rest of the run."""
-    from radrv.services.verifier.offload import AHEAD, ConfidenceProcess, _question
+    questions out, nor pile up for the rest of the run."""
+    from radrv.services.verifier.offload import AHEAD, KEPT, ConfidenceProcess, _question
 
     logic = VerifierLogic(HandEvaluator(), VerifierSettings(samples=200))
-    msgs = [estimate(seq=s, posteriors=(POST,)) for s in range(1, AHEAD + 3)]
+    msgs = [estimate(seq=s, posteriors=(POST,)) for s in range(1, KEPT + AHEAD + 3)]
     point = logic.point(msgs[0].params)
     child = ConfidenceProcess(logic)
     try:
-        for m in msgs[:AHEAD]:
-            child.submit(m, point)
-        assert child(msgs[AHEAD - 1], point) == logic.statistics(msgs[AHEAD - 1], point)  # the rest kept
-        child.submit(msgs[AHEAD], point)  # the last free place
-        child.submit(msgs[AHEAD + 1], point)
-        assert _question(msgs[AHEAD + 1], point) in child._asked  # sent: the oldest answer gave its place
-        assert child(msgs[0], point) == logic.statistics(msgs[0], point)  # asked again, the same answer
-        assert child(msgs[AHEAD + 1], point) == logic.statistics(msgs[AHEAD + 1], point)
+        for m in msgs:
+            child.submit(m, point)  # also takes in the answers that have come back
+            assert len(child._asked) <= AHEAD  # the rest wait their turn, unsent
+            time.sleep(0.01)  # the child answers
+        assert len(child._answers) <= KEPT
+        assert _question(msgs[0], point) not in child._answers  # the oldest gave way ...
+        assert child(msgs[0], point) == logic.statistics(msgs[0], point)  # ... and is asked again
+        assert child(msgs[-1], point) == logic.statistics(msgs[-1], point)  # the last: never shut out
     finally:
         child.close()
+
+
+class SlowLogic(VerifierLogic):
+    """Each batch of statistics takes 0.2 s, wherever it is computed."""
+
+    def statistics_many(self, items: list) -> list:
+        time.sleep(0.2)
+        return super().statistics_many(items)
+
+
+def test_a_call_that_would_wait_computes_the_child_s_last_queued_question_itself() -> None:
+    from radrv.services.verifier.offload import AHEAD, ConfidenceProcess, _question
+
+    logic = SlowLogic(HandEvaluator(), VerifierSettings(samples=200))
+    msgs = [estimate(seq=s, posteriors=(POST,)) for s in range(1, AHEAD + 4)]
+    point = logic.point(msgs[0].params)
+    for steal in (False, True):
+        child = ConfidenceProcess(logic, steal=steal)
+        try:
+            for m in msgs:
+                child.submit(m, point)
+            assert child(msgs[0], point) == logic.statistics(msgs[0], point)
+            # waiting for the first, the parent took the last (the child had not been sent it)
+            assert (_question(msgs[-1], point) in child._answers) is steal
+            assert all(child(m, point) == logic.statistics(m, point) for m in msgs[1:])
+        finally:
+            child.close()

@@ -23,9 +23,14 @@ from radrv.services.verifier.logic import Statistics
 
 # Below the services' priority: on a busy machine the statistics wait, not the next verdicts.
 CHILD_NICENESS = 19
-# Questions submitted ahead of their call and not yet collected, at most: a few in flight keep the
-# child busy; more would only fill the pipes (and a probe's copy that never collects its own).
+# Questions sent to the child and not yet read back, at most: a few in flight keep the child busy
+# (it computes those waiting together) and the pipes never fill both ways.
 AHEAD = 8
+# Questions submitted and not yet sent, at most (``replay --check`` submits what it reads ahead).
+BACKLOG = 4096
+# Answers read back and not yet collected, at most: the oldest gives way (a probe's copy, or a
+# service not alive then, may never collect its own; a call for it asks again).
+KEPT = 64
 Question = tuple[bytes, tuple[tuple[str, float], ...]]  # an encoded estimate and its point
 
 
@@ -34,14 +39,18 @@ class ConfidenceProcess:
 
     Fork before any Zenoh session is opened (the service wiring does): the child is then a plain
     copy of a single-threaded process. It ends when the pipe closes, that is with its parent.
-    Work ``submit``-ted is started at once and collected by the call with the same arguments, so
-    a caller that knows its next jobs (``replay --check``) has them computed on another core while
-    it goes on; answers come back in the order the questions went. Questions waiting together
-    are computed together (``statistics_many``: one vectorised call for all their draws), so a
-    child that falls behind catches up.
+    Work ``submit``-ted is queued and sent as the child has room, and collected by the call with
+    the same arguments, so a caller that knows its next jobs (``replay --check``) has them computed
+    on another core while it goes on; answers come back in the order the questions went.
+    Questions waiting together are computed together (``statistics_many``: one vectorised call
+    for all their draws), so a child that falls behind catches up.
     """
 
-    def __init__(self, logic: Any) -> None:
+    def __init__(self, logic: Any, steal: bool = False) -> None:
+        """``steal``: a call that would wait for the child computes the question the child would
+        come to last here instead (``replay --check``, whose own core would otherwise idle; a live
+        service keeps its statistics off its process, for the GIL's sake)."""
+        self._logic = logic if steal else None
         ctx = multiprocessing.get_context("fork")
         self._conn, child_end = ctx.Pipe()
         self._proc = ctx.Process(target=_serve, args=(logic, child_end, self._conn), daemon=True,
@@ -50,8 +59,9 @@ class ConfidenceProcess:
         child_end.close()
         self._sending = threading.Lock()  # a question and its place in ``_asked`` go together
         self._receiving = threading.Lock()  # one reader of the answers
-        self._asked: deque[Question] = deque()  # sent, not yet answered, in the order sent
-        self._answers: dict[Question, Any] = {}  # answered, not yet collected
+        self._backlog: dict[Question, None] = {}  # submitted, not yet sent, in the order submitted
+        self._asked: deque[Question] = deque()  # sent, not yet read back, in the order sent
+        self._answers: dict[Question, Any] = {}  # read back, not yet collected, oldest first
         self._users = 1  # the verifiers sharing it (``share``); it ends when the last one closes
 
     def share(self) -> ConfidenceProcess:
@@ -65,38 +75,59 @@ class ConfidenceProcess:
         return self._conn.closed
 
     def submit(self, msg: Estimate, point: dict[str, float]) -> None:
-        """Start on it now; a call with the same arguments collects it. Never waits for the child
-        (beyond ``AHEAD`` questions in flight it does nothing: the call will ask)."""
+        """Start on it as soon as the child has room; a call with the same arguments collects it.
+        Never waits for the child."""
         question = _question(msg, point)
         with self._sending:
-            if question in self._asked or question in self._answers:
+            if self._known(question) or len(self._backlog) >= BACKLOG:
                 return
-            full = len(self._asked) + len(self._answers) >= AHEAD
-            if full and self._answers and self._receiving.acquire(blocking=False):  # no call reading
-                try:  # the oldest answer nobody collected gives its place (a call for it asks again)
-                    self._answers.pop(next(iter(self._answers)))
+            self._backlog[question] = None
+            if self._receiving.acquire(blocking=False):  # no call reading: take what has come back
+                try:
+                    while self._asked and self._conn.poll():
+                        self._read()
                 finally:
                     self._receiving.release()
-            if len(self._asked) + len(self._answers) < AHEAD:
-                self._ask(question)
+            self._send_backlog()
 
     def __call__(self, msg: Estimate, point: dict[str, float]) -> Statistics:
         question = _question(msg, point)
         with self._sending:
+            if question in self._backlog:  # wanted now: sent ahead of the rest
+                del self._backlog[question]
             if question not in self._asked and question not in self._answers:
                 self._ask(question)
         with self._receiving:
-            try:
-                while question not in self._answers:  # answers to earlier questions are kept
-                    self._answers[self._asked[0]] = self._conn.recv()
-                    self._asked.popleft()
-            except (EOFError, OSError) as err:
-                raise RuntimeError(f"the confidence process is gone ({type(err).__name__})") from err
+            while question not in self._answers:  # answers to other questions are kept
+                if self._logic is not None and not self._conn.poll() and self._steal():
+                    continue
+                self._read()
+                with self._sending:
+                    self._send_backlog()
             ok, reply = self._answers.pop(question)
         if not ok:
             raise RuntimeError(f"in the confidence process: {reply}")
         statistics: Statistics = reply
         return statistics
+
+    def _steal(self) -> bool:
+        """The last question not yet sent, answered here (holding ``_receiving``); False: none."""
+        with self._sending:
+            if not self._backlog:
+                return False
+            question = next(reversed(self._backlog))
+            del self._backlog[question]
+        self._answers[question] = _answer(self._logic, question)
+        return True
+
+    def _known(self, question: Question) -> bool:
+        return question in self._backlog or question in self._asked or question in self._answers
+
+    def _send_backlog(self) -> None:
+        while self._backlog and len(self._asked) < AHEAD:
+            question = next(iter(self._backlog))
+            del self._backlog[question]
+            self._ask(question)
 
     def _ask(self, question: Question) -> None:
         self._asked.append(question)
@@ -104,6 +135,16 @@ class ConfidenceProcess:
             self._conn.send(question)
         except (EOFError, OSError) as err:
             raise RuntimeError(f"the confidence process is gone ({type(err).__name__})") from err
+
+    def _read(self) -> None:
+        """One answer back, kept for its call (holding ``_receiving``)."""
+        try:
+            answer = self._conn.recv()
+        except (EOFError, OSError) as err:
+            raise RuntimeError(f"the confidence process is gone ({type(err).__name__})") from err
+        self._answers[self._asked.popleft()] = answer
+        if len(self._answers) > KEPT:
+            self._answers.pop(next(iter(self._answers)))
 
     def close(self) -> None:
         """One verifier is done with it: the last one ends the child (a robot retired from a process

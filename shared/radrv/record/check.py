@@ -64,8 +64,27 @@ EARLY_S = 0.1
 # How far the check reads ahead of the message it is at, showing what it reads to the processors
 # that prefetch (the verifier begins its Monte Carlo work in its child, on the other core): a few
 # estimates' worth, in log time and at most this many messages.
-LOOKAHEAD_S = 10.0
+LOOKAHEAD_S = 120.0
 LOOKAHEAD_MESSAGES = 16384
+
+
+class _Route:
+    """What the check does with one recorded key, worked out the first time it is seen."""
+
+    __slots__ = ("cls", "key", "kind", "prefetched", "robot", "subscribers", "topic")
+
+    def __init__(self, key: str, robot: str, topic: Topic, kind: str, cls: type | None,
+                 subscribers: tuple[str, ...], prefetched: bool) -> None:
+        self.key = key  # under its current name
+        self.robot = robot
+        self.topic = topic
+        self.kind = kind  # "input", "output", "liveliness", "dependency", or "ignored"
+        self.cls = cls  # the message type (input and output)
+        self.subscribers = subscribers  # the services that take it as an input
+        self.prefetched = prefetched  # some service prefetches it
+
+
+_IGNORED = _Route("", "", ("", ""), "ignored", None, (), False)  # not a key the pipeline knows
 
 
 @dataclass
@@ -74,8 +93,7 @@ class _Pending:
 
     index: int
     log_time_ns: int
-    key: str
-    topic: Topic
+    route: _Route
     msg: Message
     producer: _Service
 
@@ -192,6 +210,26 @@ class _Service:
             self.pending.setdefault(topic, deque()).append(msg)
         self.jobs.extend(self.proc.offload())
 
+    def _hand_until_output(self) -> None:
+        """Queued inputs to a processor that does not tick, until one publishes or offloads work: what
+        ``_handle_next`` does one at a time, in one loop (most force samples publish nothing)."""
+        proc, queued = self.proc, self.queued
+        while queued:
+            topic, msg = queued.popleft()
+            if isinstance(msg, DependencyChange):
+                outputs = self.hand(topic, msg)
+            else:
+                try:
+                    outputs = proc.handle(topic, msg)
+                except Exception:  # as the live runner: logged there, publishes nothing
+                    outputs = []
+            jobs = proc.offload()
+            if outputs or jobs:
+                for out_topic, out in outputs:
+                    self.pending.setdefault(out_topic, deque()).append(out)
+                self.jobs.extend(jobs)
+                return
+
     def _tick_makes(self, topic: Topic, recorded: Message) -> bool:
         """A tick at the recorded stamp publishes exactly the recorded message: adopt that history."""
         probe = _copy(self.proc)
@@ -238,6 +276,8 @@ class _Service:
                 return self.pending[topic].popleft(), ticked
             elif self.ticks and self._tick_makes(topic, recorded):
                 ticked = True
+            elif self.queued and not self.ticks:
+                self._hand_until_output()
             elif self.queued:
                 ticked = self._handle_next(topic, recorded)
             elif done is not None:  # offloaded work published something else here
@@ -283,8 +323,7 @@ class Checker:
         self._lives: dict[tuple[str, str], int] = {}
         self._index = 0
         self._pending: dict[str, deque[_Pending]] = {}  # by key, in recorded order
-        self._routes: dict[str, tuple[str, str, Topic] | None] = {}  # by recorded key (``_route``)
-        self._prefetched: dict[str, bool] = {}  # by recorded key: some processor prefetches its topic
+        self._routes: dict[str, _Route] = {}  # by recorded key (``_route``)
 
     def _services(self, robot: str) -> dict[str, _Service]:
         services = self._robots.get(robot)
@@ -336,42 +375,47 @@ class Checker:
         self.outcome.restored.append(f"{service}[{robot}]")
         return _Service(proc, start)
 
-    def _route(self, recorded_key: str) -> tuple[str, str, Topic] | None:
-        """The key under its current name, its robot and topic (None: not a radrv key), worked out
-        once per recorded key."""
-        route = self._routes.get(recorded_key, ())
-        if route == ():
-            key = keys.current(recorded_key)
-            try:
-                robot, topic = keys.parse(key)
-            except ValueError:
-                route = None
-            else:
-                route = key, robot, topic
-            self._routes[recorded_key] = route
+    def _route(self, recorded_key: str) -> _Route:
+        """What to do with a recorded key, worked out once per key."""
+        route = self._routes.get(recorded_key)
+        if route is None:
+            route = self._routes[recorded_key] = self._new_route(recorded_key)
         return route
+
+    def _new_route(self, recorded_key: str) -> _Route:
+        key = keys.current(recorded_key)
+        try:
+            robot, topic = keys.parse(key)
+        except ValueError:
+            return _IGNORED
+        stage = topic[0]
+        if stage == LIVELINESS_STAGE and topic[1] in self.names:
+            return _Route(key, robot, topic, "liveliness", None, (), False)
+        if stage == keys.DEPENDENCY and topic[1] in self.names:
+            return _Route(key, robot, topic, "dependency", None, (), False)
+        cls = TOPIC_TYPES.get(topic)
+        if cls is None or (topic not in INPUT_TOPICS and stage not in self.names):
+            return _IGNORED
+        services = self._services(robot)  # a service's inputs are its kind's: the same after a restart
+        subscribers = tuple(name for name, svc in services.items() if topic in svc.proc.inputs)
+        prefetched = any(topic in svc.proc.prefetches for svc in services.values())
+        return _Route(key, robot, topic, "input" if topic in INPUT_TOPICS else "output", cls, subscribers,
+                      prefetched)
 
     def lookahead(self, key: str, payload: bytes) -> None:
         """A message read ahead of its ``feed``: shown to the processors that prefetch its topic."""
-        wanted = self._prefetched.get(key)
-        if wanted is None:
-            route = self._route(key)
-            wanted = self._prefetched[key] = route is not None and route[2] in TOPIC_TYPES and any(
-                route[2] in svc.proc.prefetches for svc in self._services(route[1]).values())
-        if not wanted:
-            return
         route = self._route(key)
-        assert route is not None
-        _, robot, topic = route
+        if not route.prefetched:
+            return
         try:
-            msg = decode(payload, TOPIC_TYPES[topic])
+            msg = decode(payload, route.cls)
         except (msgspec.ValidationError, msgspec.DecodeError):
             return
-        if msg.robot == robot:
-            for svc in self._services(robot).values():
-                if svc.alive and topic in svc.proc.prefetches:
+        if msg.robot == route.robot:
+            for svc in self._services(route.robot).values():
+                if svc.alive and route.topic in svc.proc.prefetches:
                     try:
-                        svc.proc.prefetch(topic, msg)
+                        svc.proc.prefetch(route.topic, msg)
                     except Exception:  # a hint that did not work: the turn of the message asks anew
                         continue
 
@@ -384,40 +428,35 @@ class Checker:
         """An input queued for its subscribers; an output queued to be pulled from its producer."""
         self._index += 1
         route = self._route(key)
-        if route is None:
+        kind = route.kind
+        if kind == "ignored":
             self.outcome.ignored += 1
             return
-        key, robot, topic = route
-        if topic[0] == LIVELINESS_STAGE and topic[1] in self.names:
-            self._liveliness(robot, topic[1], payload)
+        if kind == "liveliness":
+            self._liveliness(route.robot, route.topic[1], payload)
             return
-        if topic[0] == keys.DEPENDENCY and topic[1] in self.names:
-            self._dependency(robot, topic[1], key, payload)
-            return
-        cls = TOPIC_TYPES.get(topic)
-        if cls is None or (topic not in INPUT_TOPICS and topic[0] not in self.names):
-            self.outcome.ignored += 1
+        if kind == "dependency":
+            self._dependency(route, payload)
             return
         try:
-            msg = decode(payload, cls)
+            msg = decode(payload, route.cls)
         except (msgspec.ValidationError, msgspec.DecodeError):
             msg = None
-        if msg is None or msg.robot != robot:
+        if msg is None or msg.robot != route.robot:
             self.outcome.rejected += 1  # a live service rejects it too, before its logic sees it
             return
-        services = self._services(robot)
-        if topic in INPUT_TOPICS:
+        if kind == "input":
             self.outcome.inputs += 1
-            self._deliver(services, topic, msg, key)
+            self._deliver(route, msg)
             return
-        producer = services[topic[0]]
-        if self._index <= producer.published.get(key, 0):  # made before its recorded state was taken
+        producer = self._robots[route.robot][route.topic[0]]
+        if self._index <= producer.published.get(route.key, 0):  # made before its recorded state was taken
             self.outcome.carried += 1
-            self._deliver(services, topic, msg, key)
+            self._deliver(route, msg)
             return
         self.outcome.compared += 1
-        pending = _Pending(self._index, log_time_ns, key, topic, msg, producer)
-        self._pending.setdefault(key, deque()).append(pending)
+        pending = _Pending(self._index, log_time_ns, route, msg, producer)
+        self._pending.setdefault(route.key, deque()).append(pending)
 
     def _settle(self, now_ns: int | None) -> bool:
         """Pull the recorded outputs from their producers, each key's in recorded order. One its
@@ -428,7 +467,7 @@ class Checker:
             waiting = self._pending[key]
             while waiting:
                 head = waiting[0]
-                produced, ticked = head.producer.pull(head.topic, head.msg)
+                produced, ticked = head.producer.pull(head.route.topic, head.msg)
                 self.outcome.ticks += ticked
                 if produced is None and now_ns is not None and now_ns - head.log_time_ns <= EARLY_S * 1e9:
                     break  # its input may still come
@@ -438,12 +477,12 @@ class Checker:
                         [] if produced is None else field_differences(head.msg, produced))
                     return False
                 waiting.popleft()
-                self._deliver(self._services(keys.parse(key)[0]), head.topic, produced, key)
+                self._deliver(head.route, produced)
             if not waiting:
                 del self._pending[key]
         return True
 
-    def _dependency(self, robot: str, watcher: str, key: str, payload: bytes) -> None:
+    def _dependency(self, route: _Route, payload: bytes) -> None:
         """What the watcher's runner told it of a watched service, queued with its inputs (unless its
         recorded state already holds it)."""
         try:
@@ -451,15 +490,18 @@ class Checker:
         except (msgspec.ValidationError, msgspec.DecodeError):
             self.outcome.rejected += 1
             return
-        svc = self._services(robot)[watcher]
-        if svc.alive and change.robot == robot and self._index > svc.published.get(key, 0):
-            svc.queued.append(((keys.DEPENDENCY, watcher), change))
+        robot = route.robot
+        svc = self._services(robot)[route.topic[1]]
+        if svc.alive and change.robot == robot and self._index > svc.published.get(route.key, 0):
+            svc.queued.append(((keys.DEPENDENCY, route.topic[1]), change))
             self.outcome.dependencies += 1
 
-    def _deliver(self, services: dict[str, _Service], topic: Topic, msg: Message, key: str) -> None:
-        for svc in services.values():
-            if svc.alive and topic in svc.proc.inputs and self._index > svc.handled.get(key, 0):
-                svc.queued.append((topic, msg))
+    def _deliver(self, route: _Route, msg: Message) -> None:
+        services = self._robots[route.robot]
+        for name in route.subscribers:
+            svc = services[name]
+            if svc.alive and self._index > svc.handled.get(route.key, 0):
+                svc.queued.append((route.topic, msg))
 
     def finish(self) -> Outcome:
         """Hand over the inputs after the last recorded output; what they make is counted as trailing.
