@@ -53,7 +53,7 @@ from radrv.record.scan import Item
 from radrv.record.writer import LIVELINESS_STAGE, Liveliness
 from radrv.runtime import keys
 from radrv.runtime.config import Config
-from radrv.runtime.messages import TOPIC_TYPES, DependencyChange, Message, decode
+from radrv.runtime.messages import TOPIC_TYPES, DependencyChange, Message, decode, decoder
 from radrv.runtime.processor import Job, Output, Processor, Topic
 from radrv.runtime.service import excerpt
 
@@ -71,7 +71,7 @@ LOOKAHEAD_MESSAGES = 16384
 class _Route:
     """What the check does with one recorded key, worked out the first time it is seen."""
 
-    __slots__ = ("cls", "key", "kind", "prefetched", "robot", "subscribers", "topic")
+    __slots__ = ("cls", "decode", "key", "kind", "prefetched", "robot", "subscribers", "topic")
 
     def __init__(self, key: str, robot: str, topic: Topic, kind: str, cls: type | None,
                  subscribers: tuple[str, ...], prefetched: bool) -> None:
@@ -80,6 +80,7 @@ class _Route:
         self.topic = topic
         self.kind = kind  # "input", "output", "liveliness", "dependency", or "ignored"
         self.cls = cls  # the message type (input and output)
+        self.decode = decoder(cls).decode if cls is not None else None  # its typed decoder's
         self.subscribers = subscribers  # the services that take it as an input
         self.prefetched = prefetched  # some service prefetches it
 
@@ -155,14 +156,26 @@ def _first_on(outputs: list[Output], topic: Topic) -> Message | None:
 def _shareable(value: Any) -> bool:
     """Attributes a probe's copy may share: frozen values, compiled evaluators (pure functions of a
     point, and by far the largest part of a verifier: copying them would cost milliseconds) and
-    callable backends such as a confidence worker process (functions of their arguments)."""
-    if callable(getattr(value, "evaluate", None)) and callable(getattr(value, "gradient", None)):
+    callable backends such as a confidence worker process (functions of their arguments). Decided
+    by the value's type, once per type."""
+    cls = type(value)
+    known = _SHAREABLE.get(cls)
+    if known is None:
+        known = _SHAREABLE[cls] = _shareable_type(cls)
+    return known
+
+
+def _shareable_type(cls: type) -> bool:
+    if callable(getattr(cls, "evaluate", None)) and callable(getattr(cls, "gradient", None)):
         return True
-    if callable(value) and not isinstance(value, types.MethodType):
+    if cls is not types.MethodType and any("__call__" in vars(k) for k in cls.__mro__):  # callable
         return True
-    params = getattr(type(value), "__dataclass_params__", None)
-    config = getattr(type(value), "__struct_config__", None)
+    params = getattr(cls, "__dataclass_params__", None)
+    config = getattr(cls, "__struct_config__", None)
     return bool((params is not None and params.frozen) or (config is not None and config.frozen))
+
+
+_SHAREABLE: dict[type, bool] = {}
 
 
 def _copy(proc: Processor) -> Processor:
@@ -323,7 +336,7 @@ class Checker:
         self._lives: dict[tuple[str, str], int] = {}
         self._index = 0
         self._pending: dict[str, deque[_Pending]] = {}  # by key, in recorded order
-        self._routes: dict[str, _Route] = {}  # by recorded key (``_route``)
+        self.routes: dict[str, _Route] = {}  # by recorded key (``_route``): read, not written, outside
 
     def _services(self, robot: str) -> dict[str, _Service]:
         services = self._robots.get(robot)
@@ -377,9 +390,9 @@ class Checker:
 
     def _route(self, recorded_key: str) -> _Route:
         """What to do with a recorded key, worked out once per key."""
-        route = self._routes.get(recorded_key)
+        route = self.routes.get(recorded_key)
         if route is None:
-            route = self._routes[recorded_key] = self._new_route(recorded_key)
+            route = self.routes[recorded_key] = self._new_route(recorded_key)
         return route
 
     def _new_route(self, recorded_key: str) -> _Route:
@@ -408,7 +421,7 @@ class Checker:
         if not route.prefetched:
             return
         try:
-            msg = decode(payload, route.cls)
+            msg = route.decode(payload)
         except (msgspec.ValidationError, msgspec.DecodeError):
             return
         if msg.robot == route.robot:
@@ -439,7 +452,7 @@ class Checker:
             self._dependency(route, payload)
             return
         try:
-            msg = decode(payload, route.cls)
+            msg = route.decode(payload)
         except (msgspec.ValidationError, msgspec.DecodeError):
             msg = None
         if msg is None or msg.robot != route.robot:
@@ -606,11 +619,17 @@ def _read_ahead(messages: Iterator[Item], checker: Checker) -> Iterator[Item]:
     """The messages in order, each shown to ``checker.lookahead`` when read, up to
     ``LOOKAHEAD_S`` of log time (and ``LOOKAHEAD_MESSAGES``) before its turn."""
     ahead: deque[Item] = deque()
+    horizon_ns = LOOKAHEAD_S * 1e9
+    routes = checker.routes
     for item in messages:
-        checker.lookahead(item[0], item[2])
+        route = routes.get(item[0])
+        if route is None or route.prefetched:
+            checker.lookahead(item[0], item[2])
         ahead.append(item)
-        while ahead and (len(ahead) > LOOKAHEAD_MESSAGES or item[1] - ahead[0][1] > LOOKAHEAD_S * 1e9):
+        if len(ahead) > LOOKAHEAD_MESSAGES or item[1] - ahead[0][1] > horizon_ns:
             yield ahead.popleft()
+            while ahead and (len(ahead) > LOOKAHEAD_MESSAGES or item[1] - ahead[0][1] > horizon_ns):
+                yield ahead.popleft()
     yield from ahead
 
 
