@@ -10,6 +10,7 @@ GIL.
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing
 import os
 import signal
@@ -31,6 +32,8 @@ BACKLOG = 4096
 # Answers read back and not yet collected, at most: the oldest gives way (a probe's copy, or a
 # service not alive then, may never collect its own; a call for it asks again).
 KEPT = 64
+# Questions a call that would wait for the child takes back at once, at most (computed together).
+STOLEN = 4
 Question = tuple[bytes, tuple[tuple[str, float], ...]]  # an encoded estimate and its point
 
 
@@ -111,14 +114,14 @@ class ConfidenceProcess:
         return statistics
 
     def _steal(self) -> bool:
-        """The last question not yet sent, answered here (holding ``_receiving``); False: none."""
+        """The last questions not yet sent (up to ``STOLEN``), answered here together (holding
+        ``_receiving``); False: none."""
         with self._sending:
-            if not self._backlog:
-                return False
-            question = next(reversed(self._backlog))
-            del self._backlog[question]
-        self._answers[question] = _answer(self._logic, question)
-        return True
+            questions = list(itertools.islice(reversed(self._backlog), STOLEN))[::-1]
+            for question in questions:
+                del self._backlog[question]
+        self._answers.update(zip(questions, _answers(self._logic, questions), strict=True))
+        return bool(questions)
 
     def _known(self, question: Question) -> bool:
         return question in self._backlog or question in self._asked or question in self._answers
@@ -175,15 +178,21 @@ def _serve(logic: Any, conn: Connection, parent_end: Connection) -> None:
                 questions.append(conn.recv())
         except (EOFError, OSError):
             return
-        try:
-            answers = [(True, s) for s in logic.statistics_many([_item(q) for q in questions])]
-        except Exception:  # one at a time, so each question gets its own answer or error
-            answers = [_answer(logic, q) for q in questions]
+        answers = _answers(logic, questions)
         try:
             for answer in answers:
                 conn.send(answer)
         except (EOFError, OSError):  # the parent is gone, or closed with questions it no longer needs
             return
+
+
+def _answers(logic: Any, questions: list[Question]) -> list[tuple[bool, Any]]:
+    """The questions' answers, computed together (``statistics_many``; if that fails, one at a
+    time, so each question gets its own answer or error)."""
+    try:
+        return [(True, s) for s in logic.statistics_many([_item(q) for q in questions])]
+    except Exception:
+        return [_answer(logic, q) for q in questions]
 
 
 def _item(question: Question) -> tuple[Estimate, dict[str, float]]:

@@ -21,6 +21,7 @@ Algorithms*, 2002, §5.1); the tests hold every path to 1e-12 relative against e
 from __future__ import annotations
 
 import ast
+import functools
 import itertools
 import math
 import types
@@ -70,7 +71,7 @@ def _program_steps(program: Program, prefix: str, body: list[ast.stmt]) -> ast.e
     ``prefix`` + number); the expression of its output."""
     regs: list[ast.expr] = [_name(f"x{i}") for i in range(program.nvars)]
     regs += [_const(_float(c)) for c in program.constants]
-    ops = {"+": ast.Add(), "-": ast.Sub(), "*": ast.Mult(), "/": ast.Div()}
+    ops = {"+": _ADD, "-": _SUB, "*": _MULT, "/": _DIV}
     for op, a, b in program.instructions:
         name = f"{prefix}{len(regs)}"
         body.append(_assign(name, _bin(regs[a], ops[op], regs[b])))
@@ -89,7 +90,7 @@ def straight_line(
     powers: Powers = set()
     for num, den in outputs:
         top = _horner(dict(num), names, body, powers)
-        results.append(top if den is None else _bin(top, ast.Div(), _horner(dict(den), names, body, powers)))
+        results.append(top if den is None else _bin(top, _DIV, _horner(dict(den), names, body, powers)))
     body.append(ast.Return(ast.Tuple(results, ast.Load(), **_AT), **_AT))
     return _function(_powers_first(powers) + body, names)
 
@@ -108,7 +109,7 @@ def _powers_first(powers: Powers) -> list[ast.stmt]:
         if (x, k) not in defined:
             half = k // 2
             left, right = name(x, k - half), name(x, half)
-            first.append(_assign(f"{x}_{k}", _bin(_name(left), ast.Mult(), _name(right))))
+            first.append(_assign(f"{x}_{k}", _bin(_name(left), _MULT, _name(right))))
             defined.add((x, k))
         return f"{x}_{k}"
 
@@ -152,8 +153,15 @@ def _dict(keys: Sequence[str], values: Sequence[ast.expr]) -> ast.Dict:
     return ast.Dict([_const(k) for k in keys], list(values), **_AT)
 
 
+@functools.lru_cache(maxsize=4096)
 def _name(n: str) -> ast.Name:
+    """A variable read: one node per name, shared by every use (the compiler only reads the tree;
+    a closed form reads the same few names thousands of times)."""
     return ast.Name(n, ast.Load(), **_AT)
+
+
+# operators, one node each (as ast.parse itself shares them)
+_ADD, _SUB, _MULT, _DIV, _POW = ast.Add(), ast.Sub(), ast.Mult(), ast.Div(), ast.Pow()
 
 
 def _assign(target: str, value: ast.expr) -> ast.Assign:
@@ -182,17 +190,17 @@ def _factor_values(
 
 def _product(p: Product) -> ast.expr:
     def power(i: int, e: int) -> ast.expr:
-        return _name(f"f{i}") if e == 1 else _bin(_name(f"f{i}"), ast.Pow(), _const(e))
+        return _name(f"f{i}") if e == 1 else _bin(_name(f"f{i}"), _POW, _const(e))
 
     top: ast.expr = _const(_float(p.scale))
     for i, e in p.numerator:
-        top = _bin(top, ast.Mult(), power(i, e))
+        top = _bin(top, _MULT, power(i, e))
     if not p.denominator:
         return top
     bottom = power(*p.denominator[0])
     for i, e in p.denominator[1:]:
-        bottom = _bin(bottom, ast.Mult(), power(i, e))
-    return _bin(top, ast.Div(), bottom)
+        bottom = _bin(bottom, _MULT, power(i, e))
+    return _bin(top, _DIV, bottom)
 
 
 CHAIN = 32  # Horner steps per expression; longer chains go through temporaries (bounded depth)
@@ -218,7 +226,7 @@ def _horner(terms: Terms, names: Sequence[str], body: list[ast.stmt], powers: Po
     exps = sorted(groups, reverse=True)
     acc = _horner(groups[exps[0]], names, body, powers)
     for k, (prev, e) in enumerate(itertools.pairwise(exps), start=1):
-        acc = _bin(_times_power(acc, names[v], prev - e, powers), ast.Add(),
+        acc = _bin(_times_power(acc, names[v], prev - e, powers), _ADD,
                    _horner(groups[e], names, body, powers))
         if k % CHAIN == 0:
             temp = f"t{len(body)}"
@@ -261,7 +269,7 @@ def _times_power(expr: ast.expr, name: str, k: int, powers: Powers) -> ast.expr:
         power = _name(f"{name}_{k}")
     if isinstance(expr, ast.Constant) and expr.value == 1.0:
         return power
-    return _bin(expr, ast.Mult(), power)
+    return _bin(expr, _MULT, power)
 
 
 # --- exact helpers ----------------------------------------------------------------------------------
