@@ -33,7 +33,7 @@ BACKLOG = 4096
 # service not alive then, may never collect its own; a call for it asks again).
 KEPT = 64
 # Questions a call that would wait for the child takes back at once, at most (computed together).
-STOLEN = 4
+STOLEN = 2
 Question = tuple[bytes, tuple[tuple[str, float], ...]]  # an encoded estimate and its point
 
 
