@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import os
 import sys
+from typing import NoReturn
 
 from radrv.cli.formatters import HelpFormatter
 from radrv.errors import RadrvError
@@ -53,6 +55,15 @@ def build_parser(selected: str | None, alone: bool = False) -> argparse.Argument
         if name == selected:
             importlib.import_module(f"radrv.cli.{module}").add_arguments(cmd, name)
     return parser
+
+
+def command() -> NoReturn:
+    """The ``radrv`` command (and ``python -m radrv.cli``): ``main``, then exit. What is left is
+    kept until then, so it is frozen out of the interpreter's last collections, which would only
+    traverse it all (about 14 ms of a 0.14 s compile); finalisers still run."""
+    code = main()
+    gc.freeze()
+    sys.exit(code)
 
 
 def main(argv: list[str] | None = None) -> int:
