@@ -211,23 +211,33 @@ def _horner(terms: Terms, names: Sequence[str], body: list[ast.stmt], powers: Po
     Long chains (high degrees) are cut into assignments to temporaries appended to ``body``, so
     expression nesting, and the compiler's recursion, stays bounded. The powers of variables it
     uses are added to ``powers`` (``_powers_first`` computes them)."""
-    terms = {m: c for m, c in terms.items() if c}
+    return _nested({m: c for m, c in terms.items() if c}, names, body, powers)
+
+
+def _nested(terms: Terms, names: Sequence[str], body: list[ast.stmt], powers: Powers) -> ast.expr:
+    """``_horner`` of terms without zero coefficients (the groups of such terms have none)."""
     if not terms:
         return _const(0.0)
     if len(terms) == 1:
         return _monomial(*next(iter(terms.items())), names, powers)
     degrees = [max(column) for column in zip(*terms, strict=True)]
-    if not any(degrees):
+    top = max(degrees)
+    if not top:
         return _const(_float(sum(terms.values())))
-    v = max(range(len(names)), key=degrees.__getitem__)
+    v = degrees.index(top)  # the first variable of highest degree
     groups: dict[int, dict[tuple[int, ...], Fraction]] = {}
+    head, tail = slice(0, v), slice(v + 1, None)
     for m, c in terms.items():
-        groups.setdefault(m[v], {})[(*m[:v], 0, *m[v + 1 :])] = c
+        e = m[v]
+        group = groups.get(e)
+        if group is None:
+            group = groups[e] = {}
+        group[(*m[head], 0, *m[tail])] = c
     exps = sorted(groups, reverse=True)
-    acc = _horner(groups[exps[0]], names, body, powers)
+    acc = _nested(groups[exps[0]], names, body, powers)
     for k, (prev, e) in enumerate(itertools.pairwise(exps), start=1):
         acc = _bin(_times_power(acc, names[v], prev - e, powers), _ADD,
-                   _horner(groups[e], names, body, powers))
+                   _nested(groups[e], names, body, powers))
         if k % CHAIN == 0:
             temp = f"t{len(body)}"
             body.append(_assign(temp, acc))
@@ -240,10 +250,12 @@ def _monomial(m: tuple[int, ...], c: Fraction, names: Sequence[str], powers: Pow
     same rounding), without its recursion: most of its calls are single terms."""
     degrees = list(m)
     order: list[int] = []
-    while any(degrees):
-        v = max(range(len(names)), key=degrees.__getitem__)
+    top = max(degrees)
+    while top:
+        v = degrees.index(top)
         order.append(v)
         degrees[v] = 0
+        top = max(degrees)
     acc: ast.expr = _const(_float(c))
     for v in reversed(order):
         acc = _times_power(acc, names[v], m[v], powers)
