@@ -25,7 +25,7 @@ import msgspec
 from radrv.errors import RadrvError
 from radrv.runtime import keys
 from radrv.runtime.config import Config
-from radrv.runtime.processor import LocalBus, Processor, Topic
+from radrv.runtime.processor import LocalBus, Processor, Topic, due
 
 if TYPE_CHECKING:
     from radrv.ros2.codec import RosCodec
@@ -118,9 +118,9 @@ class Pipeline:
 
     def closed_loop(self, robot: str, seed: int | None = None, record: bool = False) -> ClosedLoop:
         """The whole loop of one robot in-process; ``seed`` overrides the world's."""
-        world, estimator = self.controller(robot, seed), self.estimator(robot)
-        processors = [world, self.observer(robot), estimator, self.verifier(robot), self.adapter(robot)]
-        return ClosedLoop(world, estimator, processors, record)
+        world, observer, estimator = self.controller(robot, seed), self.observer(robot), self.estimator(robot)
+        processors = [world, observer, estimator, self.verifier(robot), self.adapter(robot)]
+        return ClosedLoop(world, observer, estimator, processors, record)
 
     # -- one builder per service ----------------------------------------------------------------
 
@@ -256,12 +256,13 @@ class ClosedLoop:
     """One robot's world and services on a ``LocalBus`` in virtual time, ticked at the world's force
     sample period: no network, no clock, the same messages for the same configuration and seed."""
 
-    def __init__(self, world: SimulatedController, estimator: EstimatorLogic, processors: list[Processor],
-                 record: bool) -> None:
+    def __init__(self, world: SimulatedController, observer: ObserverLogic, estimator: EstimatorLogic,
+                 processors: list[Processor], record: bool) -> None:
         self.world = world
+        self.observer = observer
         self.estimator = estimator  # the session's learner (its final estimates, for calibration)
         self.bus = LocalBus(processors, record=record)
-        self.period_ns = 1e9 * (world.tick_period_s or 0.0)
+        self.period_ns = world.period_ns  # one step per force sample, on the world's own grid
         self.steps = 0
 
     def finished(self) -> list[EpisodeRecord]:
@@ -278,10 +279,46 @@ class ClosedLoop:
         max_steps = math.ceil(cap_s * 1e9 / self.period_ns)
         records = world.records  # attempts end in order: the ``episodes``-th is the last to end
         done = lambda: len(records) >= episodes and records[episodes - 1].end_s is not None  # noqa: E731
-        self.steps = self.bus.run(self.period_ns, done, max_steps, on_step)
+        if on_step is None and not self.bus._record and self.bus.subscribers(keys.WRENCH) == [self.observer]:
+            self.steps = self._run_direct(done, max_steps)
+        else:
+            self.steps = self.bus.run(self.period_ns, done, max_steps, on_step)
         return self.finished()[:episodes]
+
+    def _run_direct(self, done: Callable[[], bool], max_steps: int) -> int:
+        """``bus.run``, the same messages in the same order, with the world's plain samples handed
+        to the observer directly (``SimulatedController.advance``): between two steps where another
+        processor is due, the world's samples need no tick, no Wrench and no delivery of their own.
+        Only for a loop nobody records and where the observer alone takes the force."""
+        bus, world, period = self.bus, self.world, self.period_ns
+        k = 0
+        while k < max_steps and not done():
+            if k:
+                last = min(max_steps - 1, _first_step_at(bus.next_tick(world), period))
+                out = world.advance(round(last * period), self.observer.force_sample, bus.hand)
+                j = world.samples  # its last sample, taken at step j (the grid is the same)
+                if out is not None:
+                    bus.publish(out)
+                    k = j
+                else:
+                    k = j if j == last else j + 1  # else the next sample is not plain: tick takes it
+            bus.tick(round(k * period))
+            k += 1
+        return k
 
     @property
     def seconds(self) -> float:
         """Virtual time run so far."""
         return self.steps * self.period_ns / 1e9
+
+
+def _first_step_at(at_ns: float, period_ns: float) -> int:
+    """The first step k whose tick (at ``round(k * period_ns)``) is due at ``at_ns``."""
+    if at_ns == math.inf:
+        return 1 << 62
+    k = max(0, math.ceil((at_ns - 0.5) / period_ns))
+    while k > 0 and due(round((k - 1) * period_ns), at_ns):
+        k -= 1
+    while not due(round(k * period_ns), at_ns):
+        k += 1
+    return k

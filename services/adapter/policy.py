@@ -120,6 +120,8 @@ class AdapterLogic(Processor):
         self.lost: dict[str, int] = {}  # watched services lost, since when
         self.lost_why: dict[str, str] = {}  # and how: their liveliness, or stale
         self.note = ""  # said in the reasons while the dwell after a dependency's return lasts
+        self._verdicts_seen = 0  # changes whenever verdicts or tripped do
+        self._wanted_memo: tuple[tuple[int, bool], Decision] | None = None
 
     def __deepcopy__(self, memo: dict[int, Any]) -> AdapterLogic:
         """Its state is values (numbers, strings, frozen messages, decisions) and dicts and lists of
@@ -182,6 +184,7 @@ class AdapterLogic(Processor):
         if self.config.policy != "adaptive":
             return []
         cfg = self.config
+        self._verdicts_seen += 1
         for v in vs.verdicts:
             self.verdicts[v.name] = v
             margin = margin_of(v)
@@ -219,7 +222,17 @@ class AdapterLogic(Processor):
         return None
 
     def _wanted(self) -> Decision:
-        """The standing command the current verdicts and events call for (before the dwell rule)."""
+        """The standing command the current verdicts and events call for (before the dwell rule).
+        Without a lost service it depends on the verdicts and on whether discomfort was reported
+        lately, and nothing else: decided again only when one of those changed (every tick asks)."""
+        if self.lost:
+            return self._decide()
+        key = (self._verdicts_seen, self.now_ns < self.discomfort_until)
+        if self._wanted_memo is None or self._wanted_memo[0] != key:
+            self._wanted_memo = key, self._decide()
+        return self._wanted_memo[1]
+
+    def _decide(self) -> Decision:
         cfg = self.config
         if cfg.policy == "fixed":
             return Decision("continue", "fixed policy: always continue at nominal speed")
@@ -339,6 +352,7 @@ class AdapterLogic(Processor):
         self.last_choice = snap["last_choice"]
         self.last_issue_ns = None if snap["last_issue_ns"] is None else int(snap["last_issue_ns"])
         self.verdicts = {name: msgspec.convert(v, Verdict) for name, v in snap["verdicts"].items()}
+        self._verdicts_seen += 1
         self.lost = {str(k): int(v) for k, v in snap["lost"].items()}
         self.lost_why = {str(k): str(v) for k, v in snap.get("lost_why", {}).items()}
         self.note = str(snap.get("note", ""))

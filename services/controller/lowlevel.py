@@ -14,7 +14,9 @@ Utterance whenever the simulated user speaks. ``attempt`` counts failed autonomo
 
 from __future__ import annotations
 
+import math
 import random
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
@@ -36,6 +38,8 @@ from radrv.runtime.processor import Output, Processor, Topic
 from radrv.services.controller.scenario import Scenario, load_scenario, model_params
 from radrv.services.controller.world import DressingWorld, SegmentPlan
 
+ForceSink = Callable[[int, float, float, float], list[Output]]  # (stamp, force x, y, z): what it publishes
+Hand = Callable[[list[Output]], list[Output]]  # messages to their subscribers: what they publish
 Phase = Literal["dressing", "mitigation", "hri", "autonomous", "freeing", "abort", "complete", "home"]
 _DIRECTION = (0.36, 0.48, 0.8)  # unit vector the garment pulls along, in the sensor frame
 
@@ -77,6 +81,7 @@ class SimulatedController(Processor):
         rng = random.Random(config.seed if seed is None else seed)
         self.world = DressingWorld(self.scenario, config, rng)
         self.tick_period_s = 1.0 / config.force_rate_hz
+        self.period_ns = 1e9 / config.force_rate_hz  # sample k is at the first tick's time + round(k * this)
         self.records: list[EpisodeRecord] = []
         self.command: Command | None = None  # in force, within the envelope
         self._in_force: tuple[ControllerMode, float, float] | None = None  # its set point, while valid
@@ -115,13 +120,91 @@ class SimulatedController(Processor):
             self._t0 = self.now_ns = now_ns
             self._start_episode()
             self._sample(0.0)
-        period = 1e9 / self.cfg.force_rate_hz
+        period = self.period_ns
         while (t := self._t0 + round((self._k + 1) * period)) <= now_ns:
             self._k += 1
             dt = (t - self.now_ns) / 1e9
             self.now_ns = t
             self._step(dt)
         return self._out
+
+    @property
+    def samples(self) -> int:
+        """Index of the last force sample taken (0: the first tick's)."""
+        return self._k
+
+    def advance(self, until_ns: int, force: ForceSink, hand: Hand) -> list[Output] | None:
+        """The closed loop's fast path: the samples ``tick(until_ns)`` would take, for as long as each
+        is plain, its force handed to ``force`` (the observer's, directly) instead of published.
+
+        A sample is plain when nothing happens in it but the force and perhaps a report of progress:
+        no speech or answer due, no deadline, no segment event, no snag held, the command in force
+        not expiring. Then the state ``tick`` publishes after it is the one it published last
+        (every other change of it comes with an event), so none is. A report goes to ``hand`` (its
+        subscribers take it, what they publish comes back undelivered), before the force, as the
+        bus would deliver them. Stops before the first sample that is not plain (``tick`` takes
+        it), or after one with consequences: the abort's outputs if it was over the force limit,
+        then what the report and the force made, returned for the bus to deliver."""
+        if self._t0 is None:
+            return None
+        phase, plan, pending, expiry = self.phase, self._plan, self._pending, self._expiry_ns
+        set_point = self._set_point()
+        speed = set_point[1] * self._pain_factor
+        limit = set_point[2] if phase in ("dressing", "complete") else math.inf
+        baseline, segment_s = self.cfg.baseline_n, self.scenario.segment_s
+        # the first time at which a sample is not plain for want of time: past ``until_ns``, a
+        # speech or answer due, the deadline, the command expiring, the mitigation timing out
+        stop: float = until_ns + 1
+        if pending:
+            stop = min(stop, *(p[0] for p in pending))
+        if self._deadline is not None:
+            stop = min(stop, self._deadline)
+        if self.now_ns <= expiry:
+            stop = min(stop, expiry + 1)
+        if self._snag_start is not None and phase in ("mitigation", "hri", "autonomous"):
+            stop = min(stop, self._snag_start + math.floor(self.cfg.max_mitigation_s * 1e9) + 1)
+        dressing = phase == "dressing"
+        cap = progress = math.inf
+        if dressing:
+            assert plan is not None
+            if self._tighten_at is not None or self.records[-1].escalated:
+                return None  # a held garment: ``_dress`` it is
+            cap = 1.0 if self._plan_fired else min(1.0, plan.at_fraction)  # a segment event
+            if plan.discomfort_at is not None and not self._discomfort_fired:
+                cap = min(cap, plan.discomfort_at)
+            progress = self._next_progress
+        dx, dy, dz = _DIRECTION
+        step, period, t0 = self.world.step, self.period_ns, self._t0
+        k, now, fraction = self._k, self.now_ns, self.fraction
+        out: list[Output] | None = None
+        while (t := t0 + round((k + 1) * period)) < stop:
+            dt = (t - now) / 1e9
+            if dressing:
+                moved = fraction + dt * speed / segment_s
+                if moved >= cap:
+                    break
+                fraction = moved
+            k, now = k + 1, t
+            made: list[Output] = []
+            if t >= progress:  # published before the force: its subscribers take it first
+                self._k, self.now_ns, self.fraction = k, now, fraction
+                self._out = []
+                self._progress()
+                made = hand(self._out)
+                progress = self._next_progress
+            magnitude = step(dt)
+            out = force(t, magnitude * dx, magnitude * dy, magnitude * dz)
+            if magnitude - baseline > limit:
+                self._k, self.now_ns, self.fraction = k, now, fraction
+                self._out = []
+                self._abort("force_limit")
+                return [*self._out, *made, *out]
+            if made or out:
+                out = [*made, *out]
+                break
+            out = None
+        self._k, self.now_ns, self.fraction = k, now, fraction
+        return out
 
     def _at(self, delay_s: float) -> int:
         return self.now_ns + round(delay_s * 1e9)

@@ -154,16 +154,21 @@ class ObserverLogic(Processor):
 
     def _wrench(self, msg: Wrench) -> list[Output]:
         f = msg.force
-        magnitude = math.sqrt(f.x * f.x + f.y * f.y + f.z * f.z)
+        return self.force_sample(msg.stamp_ns, f.x, f.y, f.z)
+
+    def force_sample(self, stamp_ns: int, x: float, y: float, z: float) -> list[Output]:
+        """A Wrench's force: what a Wrench with it makes the observer publish (the closed loop hands
+        its simulated samples over this way, without making the message only to take it apart)."""
+        magnitude = math.sqrt(x * x + y * y + z * z)
         if not math.isfinite(magnitude):
             raise ValueError("force: components must be finite")
         out: list[Output] = []
-        for ev in self.force.update(msg.stamp_ns, magnitude):
-            out.append(self._event(msg.stamp_ns, ev.kind, "force", ev.excess_n))
+        for ev in self.force.update(stamp_ns, magnitude):
+            out.append(self._event(stamp_ns, ev.kind, "force", ev.excess_n))
             if ev.kind == "hard_limit":
-                out.extend(self._escalate(msg.stamp_ns, "hard_limit"))
+                out.extend(self._escalate(stamp_ns, "hard_limit"))
             else:
-                out.extend(self._apply(ev.kind, msg.stamp_ns))
+                out.extend(self._apply(ev.kind, stamp_ns))
         return out
 
     def _progress(self, msg: TrajectoryProgress) -> list[Output]:

@@ -156,6 +156,7 @@ class LocalBus:
         self._due: dict[int, float] = {}
         self._wired: tuple[Processor, ...] = ()  # the processors ``_subscribers`` was built for
         self._subscribers: dict[Topic, list[Processor]] = {}
+        self._periods: tuple[float | None, ...] = ()  # the wired processors' tick periods (ns)
 
     def _wire(self) -> None:
         """Each topic's subscribers in registration order, again whenever ``processors`` changed
@@ -167,6 +168,7 @@ class LocalBus:
             for proc in procs:
                 for topic in proc.inputs:
                     self._subscribers.setdefault(topic, []).append(proc)
+            self._periods = tuple(None if p.tick_period_s is None else p.tick_period_s * 1e9 for p in procs)
 
     def publish(self, outputs: Iterable[Output]) -> None:
         self._wire()
@@ -185,12 +187,34 @@ class LocalBus:
     def tick(self, now_ns: int) -> None:
         self._wire()
         planned = self._due
-        for proc in self._wired:
-            if due(now_ns, planned.get(id(proc), 0.0)):
-                planned[id(proc)] = next_tick_ns(now_ns, proc.tick_period_s)
+        late = now_ns + 0.5  # ``due`` and ``next_tick_ns`` inlined: this runs at every sample
+        for proc, period_ns in zip(self._wired, self._periods, strict=True):
+            if late >= planned.get(id(proc), 0.0):
+                planned[id(proc)] = math.inf if period_ns is None else (late // period_ns + 1) * period_ns
                 outputs = proc.tick(now_ns)
                 if outputs:
                     self._deliver(outputs)
+
+    def next_tick(self, besides: Processor) -> float:
+        """When (ns) a processor other than ``besides`` is next due (``inf``: none ever again)."""
+        self._wire()
+        planned = self._due
+        return min((planned.get(id(p), 0.0) for p in self._wired if p is not besides), default=math.inf)
+
+    def hand(self, outputs: Iterable[Output]) -> list[Output]:
+        """Each message to its subscribers, once: what they publish comes back, not delivered."""
+        self._wire()
+        made: list[Output] = []
+        for topic, msg in outputs:
+            if self._record:
+                self.log.append((topic, msg))
+            for proc in self._subscribers.get(topic, ()):
+                made.extend(proc.handle(topic, msg))
+        return made
+
+    def subscribers(self, topic: Topic) -> list[Processor]:
+        self._wire()
+        return list(self._subscribers.get(topic, ()))
 
     def run(self, period_ns: float, done: Callable[[], bool], max_steps: int,
             on_step: Callable[[int], None] | None = None) -> int:
