@@ -25,7 +25,7 @@ import msgspec
 from radrv.errors import RadrvError
 from radrv.runtime import keys
 from radrv.runtime.config import Config
-from radrv.runtime.processor import LocalBus, Processor, Topic, due
+from radrv.runtime.processor import LocalBus, Processor, Topic
 
 if TYPE_CHECKING:
     from radrv.ros2.codec import RosCodec
@@ -287,22 +287,27 @@ class ClosedLoop:
 
     def _run_direct(self, done: Callable[[], bool], max_steps: int) -> int:
         """``bus.run``, the same messages in the same order, with the world's plain samples handed
-        to the observer directly (``SimulatedController.advance``): between two steps where another
-        processor is due, the world's samples need no tick, no Wrench and no delivery of their own.
-        Only for a loop nobody records and where the observer alone takes the force."""
+        to the observer directly (``SimulatedController.advance``), the other processors ticked
+        at their steps in between: those samples need no tick, no Wrench and no delivery of their
+        own. Only for a loop nobody records and where the observer alone takes the force."""
         bus, world, period = self.bus, self.world, self.period_ns
+        force, until = self.observer.force_sample, round((max_steps - 1) * period)
+
+        def others(t: int) -> float | None:
+            return None if bus.tick(t, besides=world) else bus.next_tick(world)
+
         k = 0
         while k < max_steps and not done():
             if k:
-                last = min(max_steps - 1, _first_step_at(bus.next_tick(world), period))
-                out = world.advance(round(last * period), self.observer.force_sample, bus.hand)
+                out = world.advance(until, force, bus.hand, bus.next_tick(world), others)
                 j = world.samples  # its last sample, taken at step j (the grid is the same)
                 if out is not None:
                     bus.publish(out)
-                    k = j
-                else:
-                    k = j if j == last else j + 1  # else the next sample is not plain: tick takes it
-            bus.tick(round(k * period))
+                if j >= k:  # it took steps k..j; of j, the others' ticks may be left (else: none due)
+                    bus.tick(round(j * period))
+                    k = j + 1
+                    continue
+            bus.tick(round(k * period))  # a sample that is not plain
             k += 1
         return k
 
@@ -310,15 +315,3 @@ class ClosedLoop:
     def seconds(self) -> float:
         """Virtual time run so far."""
         return self.steps * self.period_ns / 1e9
-
-
-def _first_step_at(at_ns: float, period_ns: float) -> int:
-    """The first step k whose tick (at ``round(k * period_ns)``) is due at ``at_ns``."""
-    if at_ns == math.inf:
-        return 1 << 62
-    k = max(0, math.ceil((at_ns - 0.5) / period_ns))
-    while k > 0 and due(round((k - 1) * period_ns), at_ns):
-        k -= 1
-    while not due(round(k * period_ns), at_ns):
-        k += 1
-    return k

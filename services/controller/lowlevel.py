@@ -40,6 +40,7 @@ from radrv.services.controller.world import DressingWorld, SegmentPlan
 
 ForceSink = Callable[[int, float, float, float], list[Output]]  # (stamp, force x, y, z): what it publishes
 Hand = Callable[[list[Output]], list[Output]]  # messages to their subscribers: what they publish
+Others = Callable[[int], float | None]  # the other processors ticked at a step: when next (None: published)
 Phase = Literal["dressing", "mitigation", "hri", "autonomous", "freeing", "abort", "complete", "home"]
 _DIRECTION = (0.36, 0.48, 0.8)  # unit vector the garment pulls along, in the sensor frame
 
@@ -133,9 +134,12 @@ class SimulatedController(Processor):
         """Index of the last force sample taken (0: the first tick's)."""
         return self._k
 
-    def advance(self, until_ns: int, force: ForceSink, hand: Hand) -> list[Output] | None:
+    def advance(self, until_ns: int, force: ForceSink, hand: Hand, others_due: float = math.inf,
+                others: Others | None = None) -> list[Output] | None:
         """The closed loop's fast path: the samples ``tick(until_ns)`` would take, for as long as each
-        is plain, its force handed to ``force`` (the observer's, directly) instead of published.
+        is plain, its force handed to ``force`` (the observer's, directly) instead of published;
+        after a sample at or past ``others_due``, ``others(t)`` ticks the loop's other processors
+        at its step and says when they are next due, or ``None`` if they published (then this stops).
 
         A sample is plain when nothing happens in it but the force and perhaps a report of progress:
         no speech or answer due, no deadline, no segment event, no snag held, the command in force
@@ -185,7 +189,7 @@ class SimulatedController(Processor):
                     break
                 fraction = moved
             k, now = k + 1, t
-            made: list[Output] = []
+            made = None
             if t >= progress:  # published before the force: its subscribers take it first
                 self._k, self.now_ns, self.fraction = k, now, fraction
                 self._out = []
@@ -198,11 +202,17 @@ class SimulatedController(Processor):
                 self._k, self.now_ns, self.fraction = k, now, fraction
                 self._out = []
                 self._abort("force_limit")
-                return [*self._out, *made, *out]
+                return [*self._out, *(made or ()), *out]
             if made or out:
-                out = [*made, *out]
+                out = [*(made or ()), *out]
                 break
             out = None
+            if t + 0.5 >= others_due:  # the others' ticks at this step, in the state it left
+                self._k, self.now_ns, self.fraction = k, now, fraction
+                due = others(t)
+                if due is None:  # they published: what it did to this state is for the next call
+                    return None
+                others_due = due
         self._k, self.now_ns, self.fraction = k, now, fraction
         return out
 

@@ -62,6 +62,8 @@ class DressingWorld:
         self._rate = 0.0  # N/s towards the target
         self._noise = 0.0
         self._gains: dict[float, tuple[float, float]] = {}  # per step size: (decay, noise scale)
+        self._gauss = rng.gauss
+        self._baseline_n = cfg.baseline_n
 
     def begin_episode(self, episode: int) -> None:
         self.truth = self.scenario.truth_at(episode)
@@ -74,18 +76,21 @@ class DressingWorld:
 
     def step(self, dt: float) -> float:
         """Advance by ``dt`` seconds; returns the force magnitude the sensor reads."""
-        step = self._rate * dt
-        if abs(self._target - self.excess) <= step:
-            self.excess = self._target
-        else:
-            self.excess += math.copysign(step, self._target - self.excess)
+        target = self._target
+        if self.excess != target:  # settled, most of the time
+            step = self._rate * dt
+            if abs(target - self.excess) <= step:
+                self.excess = target
+            else:
+                self.excess += math.copysign(step, target - self.excess)
         gains = self._gains.get(dt)
         if gains is None:  # a run steps by one or two sizes: the same numbers, computed once
             a = math.exp(-dt / self.cfg.noise_tau_s)
             gains = self._gains[dt] = (a, math.sqrt(1 - a * a) * self.cfg.noise_n)
         a, scale = gains
-        self._noise = a * self._noise + scale * self.rng.gauss(0.0, 1.0)
-        return max(0.0, self.cfg.baseline_n + self.excess + self._noise)
+        self._noise = noise = a * self._noise + scale * self._gauss(0.0, 1.0)
+        force = self._baseline_n + self.excess + noise
+        return force if force > 0.0 else 0.0
 
     @property
     def settled(self) -> bool:

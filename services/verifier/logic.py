@@ -26,8 +26,9 @@ from __future__ import annotations
 
 import functools
 import math
+import operator
 from collections import deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -102,12 +103,21 @@ class ArtifactEvaluator:
         return self.artifact.gradient(point)
 
 
+_COMPARE: dict[str, Callable[[Any, float], Any]] = {
+    "<": operator.lt, "<=": operator.le, ">": operator.gt, ">=": operator.ge}
+
+
 def holds(op: str, value: np.ndarray | float, bound: float) -> np.ndarray:
     """Element-wise truth of ``value op bound``; an undefined value never satisfies a bound."""
     v = np.asarray(value, dtype=float)
     with np.errstate(invalid="ignore"):
-        ok = {"<": v < bound, "<=": v <= bound, ">": v > bound, ">=": v >= bound}[op]
+        ok = _COMPARE[op](v, bound)
     return ok & ~np.isnan(v)
+
+
+def holds_at(op: str, value: float, bound: float) -> bool:
+    """``holds`` of one value (numpy's scalar machinery costs more than the comparison)."""
+    return not math.isnan(value) and bool(_COMPARE[op](value, bound))
 
 
 def margin(op: str, value: float, bound: float) -> float:
@@ -274,7 +284,7 @@ class VerifierLogic(Processor):
             value = float(values[prop.name])
             kw: dict[str, Any] = {}
             if prop.bound_op and prop.bound is not None:
-                ok = bool(holds(prop.bound_op, value, prop.bound)[()])
+                ok = holds_at(prop.bound_op, value, prop.bound)
                 kw = {"bound_op": prop.bound_op, "bound": prop.bound, "satisfied": ok,
                       "margin": _finite(margin(prop.bound_op, value, prop.bound))}
             out.append(Verdict(name=prop.name, text=prop.text, value=_finite(value), **kw))

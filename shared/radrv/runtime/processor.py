@@ -184,22 +184,27 @@ class LocalBus:
             for proc in subscribers.get(topic, ()):
                 queue.extend(proc.handle(topic, msg))
 
-    def tick(self, now_ns: int) -> None:
+    def tick(self, now_ns: int, besides: Processor | None = None) -> bool:
+        """Tick every processor due at ``now_ns`` (but ``besides``), delivering what each publishes;
+        whether any did."""
         self._wire()
         planned = self._due
         late = now_ns + 0.5  # ``due`` and ``next_tick_ns`` inlined: this runs at every sample
+        published = False
         for proc, period_ns in zip(self._wired, self._periods, strict=True):
-            if late >= planned.get(id(proc), 0.0):
+            if late >= planned.get(id(proc), 0.0) and proc is not besides:
                 planned[id(proc)] = math.inf if period_ns is None else (late // period_ns + 1) * period_ns
                 outputs = proc.tick(now_ns)
                 if outputs:
+                    published = True
                     self._deliver(outputs)
+        return published
 
     def next_tick(self, besides: Processor) -> float:
         """When (ns) a processor other than ``besides`` is next due (``inf``: none ever again)."""
         self._wire()
         planned = self._due
-        return min((planned.get(id(p), 0.0) for p in self._wired if p is not besides), default=math.inf)
+        return min([planned.get(id(p), 0.0) for p in self._wired if p is not besides], default=math.inf)
 
     def hand(self, outputs: Iterable[Output]) -> list[Output]:
         """Each message to its subscribers, once: what they publish comes back, not delivered."""
