@@ -293,9 +293,7 @@ class ClosedLoop:
         bus, world, period = self.bus, self.world, self.period_ns
         force, until = self.observer.force_sample, round((max_steps - 1) * period)
 
-        def others(t: int) -> float | None:
-            return None if bus.tick(t, besides=world) else bus.next_tick(world)
-
+        others = functools.partial(bus.tick, besides=world)  # when they are next due, None if they published
         k = 0
         while k < max_steps and not done():
             if k:

@@ -509,6 +509,9 @@ class SimulatedController(Processor):
         """The command clamped to the controller's own limits, and what was clamped ("" if nothing):
         no command, whoever sent it, takes the robot faster, harder or longer than configured."""
         cfg = self.cfg
+        if msg.speed_scale <= cfg.max_speed_scale and msg.force_limit_n <= cfg.nominal_force_limit_n and \
+                msg.valid_for_s <= cfg.max_command_valid_s:
+            return msg, ""  # within them, as nearly every command is
         limits = {"speed_scale": cfg.max_speed_scale, "force_limit_n": cfg.nominal_force_limit_n,
                   "valid_for_s": cfg.max_command_valid_s}
         over = {name: limit for name, limit in limits.items() if getattr(msg, name) > limit}

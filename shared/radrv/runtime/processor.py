@@ -155,15 +155,16 @@ class LocalBus:
         # one added later ticks at its first step, as a service that starts late
         self._due: dict[int, float] = {}
         self._wired: tuple[Processor, ...] = ()  # the processors ``_subscribers`` was built for
+        self._wired_list: list[Processor] = []  # the same, to compare ``processors`` with
         self._subscribers: dict[Topic, list[Processor]] = {}
         self._periods: tuple[float | None, ...] = ()  # the wired processors' tick periods (ns)
 
     def _wire(self) -> None:
         """Each topic's subscribers in registration order, again whenever ``processors`` changed
         (drivers and tests add and swap them between steps)."""
-        procs = tuple(self.processors)
-        if procs != self._wired:
-            self._wired = procs
+        if self.processors != self._wired_list:  # element by element, by identity first: cheap
+            self._wired_list = list(self.processors)
+            self._wired = procs = tuple(self.processors)
             self._subscribers = {}
             for proc in procs:
                 for topic in proc.inputs:
@@ -184,21 +185,27 @@ class LocalBus:
             for proc in subscribers.get(topic, ()):
                 queue.extend(proc.handle(topic, msg))
 
-    def tick(self, now_ns: int, besides: Processor | None = None) -> bool:
-        """Tick every processor due at ``now_ns`` (but ``besides``), delivering what each publishes;
-        whether any did."""
+    def tick(self, now_ns: int, besides: Processor | None = None) -> float | None:
+        """Tick every processor due at ``now_ns`` (but ``besides``), delivering what each publishes.
+        ``None`` if any did, else when the next of them is due (ns; ``inf``: never)."""
         self._wire()
         planned = self._due
         late = now_ns + 0.5  # ``due`` and ``next_tick_ns`` inlined: this runs at every sample
         published = False
+        soonest = math.inf
         for proc, period_ns in zip(self._wired, self._periods, strict=True):
-            if late >= planned.get(id(proc), 0.0) and proc is not besides:
-                planned[id(proc)] = math.inf if period_ns is None else (late // period_ns + 1) * period_ns
+            if proc is besides:
+                continue
+            at = planned.get(id(proc), 0.0)
+            if late >= at:
+                at = math.inf if period_ns is None else (late // period_ns + 1) * period_ns
+                planned[id(proc)] = at
                 outputs = proc.tick(now_ns)
                 if outputs:
                     published = True
                     self._deliver(outputs)
-        return published
+            soonest = min(soonest, at)
+        return None if published else soonest
 
     def next_tick(self, besides: Processor) -> float:
         """When (ns) a processor other than ``besides`` is next due (``inf``: none ever again)."""
