@@ -87,6 +87,7 @@ class Pipeline:
         self.options = options
         self.log = log
         self._confidence: ConfidenceProcess | None = None  # the verifiers' shared child, when live
+        self._warm = False  # a verifier has warmed the shared evaluators up
 
     @classmethod
     def for_recording(cls, cfg: Config, pinned: Mapping[str, Path], topics: frozenset[Topic]) -> Pipeline:
@@ -208,7 +209,9 @@ class Pipeline:
         if not self.options.confidences:
             settings = dataclasses.replace(settings, statistics=False)
         logic = VerifierLogic(main, settings, what_if=what_if, artifact_info=info, offloaded=live)
-        logic.warm_up()
+        if not self._warm:  # the evaluators it builds are the artifacts', shared by every verifier
+            logic.warm_up()
+            self._warm = True
         if live and logic.settings.defer_confidence and logic.settings.statistics:
             from radrv.services.verifier.offload import ConfidenceProcess
 
