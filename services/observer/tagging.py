@@ -57,6 +57,7 @@ class ForceTagger:
         # below every threshold that fires, with nothing fired, a sample can only re-arm the dwells
         self._quiet_below = min(cfg.suspicion_n, cfg.mitigation_n, cfg.hard_limit_n)
         self._gains_dt_ns = -1  # the step the filters' gains were computed for
+        self._timing = False  # a dwell may be timing (else every one is re-armed already)
         self._gains = (0.0, 0.0)
 
     def state(self) -> dict[str, Any]:
@@ -75,6 +76,7 @@ class ForceTagger:
         self.out_of_order = int(state.get("out_of_order", 0))
         for dwell, since in zip(self._dwells(), state["dwells"], strict=True):
             dwell.since = None if since is None else int(since)
+        self._timing = True
 
     def _dwells(self) -> tuple[_Dwell, _Dwell, _Dwell]:
         return self._suspect, self._detect, self._clear
@@ -85,27 +87,30 @@ class ForceTagger:
 
     def update(self, t_ns: int, magnitude: float) -> list[ForceEvent]:
         """One force sample (a thousand a second per robot: the observer's hot path)."""
-        filtered, baseline, cfg = self.filtered, self.baseline, self.cfg
-        if self.last_ns is None or filtered is None or baseline is None:
+        filtered, baseline, last_ns, cfg = self.filtered, self.baseline, self.last_ns, self.cfg
+        if last_ns is None or filtered is None or baseline is None:
             filtered = baseline = magnitude
         else:
-            if t_ns < self.last_ns:  # dropped: the filter and the dwells go on from the last good one
+            if t_ns < last_ns:  # dropped: the filter and the dwells go on from the last good one
                 self.out_of_order += 1
                 return []
-            dt_ns = t_ns - self.last_ns
-            if dt_ns != self._gains_dt_ns:  # the filters' gains for this step (samples come evenly)
-                dt = dt_ns / 1e9
+            if t_ns - last_ns != self._gains_dt_ns:  # the filters' gains for this step (they come evenly)
+                dt = (t_ns - last_ns) / 1e9
                 self._gains = (1 - math.exp(-dt / self.tau_s), 1 - math.exp(-dt / cfg.baseline_tau_s))
-                self._gains_dt_ns = dt_ns
-            filtered += self._gains[0] * (magnitude - filtered)
+                self._gains_dt_ns = t_ns - last_ns
+            fast, slow = self._gains
+            filtered += fast * (magnitude - filtered)
             if not self.fired and filtered - baseline < cfg.suspicion_n:
-                baseline += self._gains[1] * (filtered - baseline)
+                baseline += slow * (filtered - baseline)
         self.filtered, self.baseline, self.last_ns = filtered, baseline, t_ns
         excess = filtered - baseline
         fired = self.fired
         if not fired and excess < self._quiet_below:  # most samples: no condition holds, all re-arm
-            self._suspect.since = self._detect.since = self._clear.since = None
+            if self._timing:
+                self._suspect.since = self._detect.since = self._clear.since = None
+                self._timing = False
             return []
+        self._timing = True  # a dwell may have started
         events: list[ForceEvent] = []
         for kind, cond in (("snag_suspected", self._suspect.holds(excess >= cfg.suspicion_n, t_ns)),
                            ("snag_detected", self._detect.holds(excess >= cfg.mitigation_n, t_ns)),

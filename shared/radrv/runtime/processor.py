@@ -204,7 +204,8 @@ class LocalBus:
                 if outputs:
                     published = True
                     self._deliver(outputs)
-            soonest = min(soonest, at)
+            if at < soonest:
+                soonest = at
         return None if published else soonest
 
     def next_tick(self, besides: Processor) -> float:
