@@ -62,7 +62,8 @@ class DressingWorld:
         self._rate = 0.0  # N/s towards the target
         self._noise = 0.0
         self._gains: dict[float, tuple[float, float]] = {}  # per step size: (decay, noise scale)
-        self._gauss = rng.gauss
+        self._random = rng.random
+        self._spare: float | None = None  # the second of the last pair of normal deviates
         self._baseline_n = cfg.baseline_n
 
     def begin_episode(self, episode: int) -> None:
@@ -88,7 +89,14 @@ class DressingWorld:
             a = math.exp(-dt / self.cfg.noise_tau_s)
             gains = self._gains[dt] = (a, math.sqrt(1 - a * a) * self.cfg.noise_n)
         a, scale = gains
-        self._noise = noise = a * self._noise + scale * self._gauss(0.0, 1.0)
+        z = self._spare  # a standard normal deviate: Box-Muller in pairs, as ``random.gauss`` draws them
+        if z is None:
+            x2pi = self._random() * math.tau
+            g2rad = math.sqrt(-2.0 * math.log(1.0 - self._random()))
+            z, self._spare = math.cos(x2pi) * g2rad, math.sin(x2pi) * g2rad
+        else:
+            self._spare = None
+        self._noise = noise = a * self._noise + scale * z
         force = self._baseline_n + self.excess + noise
         return force if force > 0.0 else 0.0
 
