@@ -103,6 +103,7 @@ class AdapterLogic(Processor):
         self.robot = keys.check_robot_id(robot)
         self.config = config
         self.stale_after_s = config.stale_after_s
+        self._reissue_ns = round(config.reissue_s * 1e9)
         self.now_ns = 0
         self.cause_ns = 0  # stamp of what is being handled: a command carries its cause's stamp
         self.seq = 0
@@ -156,7 +157,7 @@ class AdapterLogic(Processor):
         self.now_ns = self.cause_ns = max(self.now_ns, now_ns)
         out = self._update_standing()
         if not out and self.standing is not None and self.last_issue_ns is not None and \
-                self.now_ns - self.last_issue_ns >= round(self.config.reissue_s * 1e9):
+                self.now_ns - self.last_issue_ns >= self._reissue_ns:
             out = [self._command(self.standing)]
         return out
 

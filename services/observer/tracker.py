@@ -28,6 +28,7 @@ each one it cannot is also published on ``observer/conformance``.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 from radrv.errors import RadrvError
@@ -142,15 +143,10 @@ class ObserverLogic(Processor):
 
     # -- inputs --------------------------------------------------------------------------------
     def handle(self, topic: Topic, msg: Message) -> list[Output]:
-        if isinstance(msg, Wrench):
-            return self._wrench(msg)
-        if isinstance(msg, TrajectoryProgress):
-            return self._progress(msg)
-        if isinstance(msg, ControllerState):
-            return self._controller(msg)
-        if isinstance(msg, Utterance):
-            return self._utterance(msg)
-        raise ValueError(f"observer: unexpected message on {'/'.join(topic)}")
+        take = _TAKES.get(type(msg))  # by exact type: a hundred times a second, and a message is final
+        if take is None:
+            raise ValueError(f"observer: unexpected message on {'/'.join(topic)}")
+        return take(self, msg)
 
     def _wrench(self, msg: Wrench) -> list[Output]:
         f = msg.force
@@ -247,3 +243,8 @@ class ObserverLogic(Processor):
         if self.monitor is not None:  # the counters are not observed: every model state of it
             self.monitor.possible = self.monitor.shape.states_at(state)
             self.monitor.violations = int(snap["nonconforming"] or 0)
+
+
+_TAKES: dict[type, Callable[[ObserverLogic, Any], list[Output]]] = {
+    Wrench: ObserverLogic._wrench, TrajectoryProgress: ObserverLogic._progress,
+    ControllerState: ObserverLogic._controller, Utterance: ObserverLogic._utterance}

@@ -157,7 +157,7 @@ class LocalBus:
         self._wired: tuple[Processor, ...] = ()  # the processors ``_subscribers`` was built for
         self._wired_list: list[Processor] = []  # the same, to compare ``processors`` with
         self._subscribers: dict[Topic, list[Processor]] = {}
-        self._periods: tuple[float | None, ...] = ()  # the wired processors' tick periods (ns)
+        self._schedule: tuple[tuple[Processor, int, float | None], ...] = ()  # (it, its id, period ns)
 
     def _wire(self) -> None:
         """Each topic's subscribers in registration order, again whenever ``processors`` changed
@@ -169,7 +169,8 @@ class LocalBus:
             for proc in procs:
                 for topic in proc.inputs:
                     self._subscribers.setdefault(topic, []).append(proc)
-            self._periods = tuple(None if p.tick_period_s is None else p.tick_period_s * 1e9 for p in procs)
+            self._schedule = tuple((p, id(p), None if p.tick_period_s is None else p.tick_period_s * 1e9)
+                                   for p in procs)
 
     def publish(self, outputs: Iterable[Output]) -> None:
         self._wire()
@@ -193,13 +194,13 @@ class LocalBus:
         late = now_ns + 0.5  # ``due`` and ``next_tick_ns`` inlined: this runs at every sample
         published = False
         soonest = math.inf
-        for proc, period_ns in zip(self._wired, self._periods, strict=True):
+        for proc, key, period_ns in self._schedule:
             if proc is besides:
                 continue
-            at = planned.get(id(proc), 0.0)
+            at = planned.get(key, 0.0)
             if late >= at:
                 at = math.inf if period_ns is None else (late // period_ns + 1) * period_ns
-                planned[id(proc)] = at
+                planned[key] = at
                 outputs = proc.tick(now_ns)
                 if outputs:
                     published = True
