@@ -302,10 +302,10 @@ class ClosedLoop:
             if k:
                 out = world.advance(until, force, bus.hand, bus.next_tick(world), others)
                 j = world.samples  # its last sample, taken at step j (the grid is the same)
-                if out is not None:
+                if out is not None:  # what sample j made, then the others due at step j
                     bus.publish(out)
-                if j >= k:  # it took steps k..j; of j, the others' ticks may be left (else: none due)
-                    bus.tick(round(j * period))
+                    others(round(j * period))
+                if j >= k:  # it took steps k..j
                     k = j + 1
                     continue
             bus.tick(round(k * period))  # a sample that is not plain
