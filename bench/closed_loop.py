@@ -5,7 +5,9 @@ on every sample) as a fresh process each time, whole processes timed (start-up i
 enough sessions): this revision on every core, this revision on one worker, and with
 ``--against REV`` an earlier revision (a temporary git worktree) in the same run. Each is also
 checked to print the same summary as this revision on one worker where the revisions agree on the
-results, so speed never comes from simulating something else.
+results, so speed never comes from simulating something else. Every process runs as an installed
+package does, its modules' bytecode cached (a private ``PYTHONPYCACHEPREFIX``, each command run
+once untimed first), even under ``PYTHONDONTWRITEBYTECODE``.
 
     python bench/closed_loop.py [--sessions 40] [--repeat 3] [--against REV]
 """
@@ -36,8 +38,16 @@ def run(env: dict[str, str], sessions: int, extra: list[str]) -> tuple[float, Su
 
 
 def best(env: dict[str, str], sessions: int, extra: list[str], repeat: int) -> tuple[float, Summary]:
+    run(env, 1, ["--episodes", "1", *extra])  # untimed: its bytecode cached
     runs = [run(env, sessions, extra) for _ in range(repeat)]
     return min(t for t, _ in runs), runs[0][1]
+
+
+def cached(env: dict[str, str], cache: Path) -> dict[str, str]:
+    """``env`` writing and reading bytecode under ``cache``."""
+    out = {k: v for k, v in env.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    out["PYTHONPYCACHEPREFIX"] = str(cache)
+    return out
 
 
 def main() -> None:
@@ -48,21 +58,21 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3, help="runs of each (best; default 3)")
     parser.add_argument("--against", metavar="REV", help="also time this git revision (sequential then)")
     args = parser.parse_args()
-    env = dict(os.environ)
     rows: list[tuple[str, float, Summary]] = []
-    t, out = best(env, args.sessions, [], args.repeat)
-    rows.append(("this revision, every core", t, out))
-    t, one = best(env, args.sessions, ["--workers", "1"], args.repeat)
-    rows.append(("this revision, one worker", t, one))
-    if args.against:
-        with tempfile.TemporaryDirectory(prefix="radrv-closed-loop-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="radrv-closed-loop-") as tmp:
+        env = cached(dict(os.environ), Path(tmp) / "pycache")
+        t, out = best(env, args.sessions, [], args.repeat)
+        rows.append(("this revision, every core", t, out))
+        t, one = best(env, args.sessions, ["--workers", "1"], args.repeat)
+        rows.append(("this revision, one worker", t, one))
+        if args.against:
             where = Path(tmp) / "base"
-            base = worktree(args.against, where)
+            base = cached(worktree(args.against, where), Path(tmp) / "pycache-base")
             try:
                 t, then = best(base, args.sessions, [], args.repeat)
             finally:
                 remove_worktree(where)
-        rows.append((f"revision {args.against}", t, then))
+            rows.append((f"revision {args.against}", t, then))
     attempts = args.sessions * int(out["episodes_per_session"])  # type: ignore[call-overload]
     print(f"{'':<34}{'seconds':>9}{'attempts/s':>12}  same summary as one worker")
     for label, seconds, summary in rows:

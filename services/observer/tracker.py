@@ -158,8 +158,11 @@ class ObserverLogic(Processor):
         magnitude = math.sqrt(x * x + y * y + z * z)
         if not math.isfinite(magnitude):
             raise ValueError("force: components must be finite")
+        events = self.force.update(stamp_ns, magnitude)
+        if not events:
+            return []
         out: list[Output] = []
-        for ev in self.force.update(stamp_ns, magnitude):
+        for ev in events:
             out.append(self._event(stamp_ns, ev.kind, "force", ev.excess_n))
             if ev.kind == "hard_limit":
                 out.extend(self._escalate(stamp_ns, "hard_limit"))
