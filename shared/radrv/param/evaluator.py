@@ -62,7 +62,7 @@ def point_function(
             values.append(_program_steps(program, f"r{i}_", body))
         else:
             values.append(_const(float("inf")) if product is None else _product(product))
-    body.append(ast.Return(_dict(keys, values), **_AT))
+    body.append(_Return(_dict(keys, values)))
     return _function(_load_point(names) + _powers_first(powers) + body)
 
 
@@ -91,7 +91,7 @@ def straight_line(
     for num, den in outputs:
         top = _horner(dict(num), names, body, powers)
         results.append(top if den is None else _bin(top, _DIV, _horner(dict(den), names, body, powers)))
-    body.append(ast.Return(ast.Tuple(results, ast.Load(), **_AT), **_AT))
+    body.append(_Return(_Tuple(results, ast.Load())))
     return _function(_powers_first(powers) + body, names)
 
 
@@ -122,15 +122,14 @@ def _powers_first(powers: Powers) -> list[ast.stmt]:
 
 
 def _function(body: list[ast.stmt], args: Sequence[str] = ("point",)) -> Callable[..., Any]:
-    func = ast.FunctionDef(
+    func = _FunctionDef(
         name="evaluate",
         args=ast.arguments(
-            posonlyargs=[], args=[ast.arg(a, **_AT) for a in args], kwonlyargs=[], kw_defaults=[], defaults=[]
+            posonlyargs=[], args=[_Arg(a) for a in args], kwonlyargs=[], kw_defaults=[], defaults=[]
         ),
         body=body,
         decorator_list=[],
         returns=None,
-        **_AT,
     )
     module = ast.Module(body=[func], type_ignores=[])
     code = compile(module, "<radrv closed forms>", "exec")
@@ -138,26 +137,43 @@ def _function(body: list[ast.stmt], args: Sequence[str] = ("point",)) -> Callabl
     return types.FunctionType(inner, {"__builtins__": {}})
 
 
-_AT = {"lineno": 1, "col_offset": 0, "end_lineno": 1, "end_col_offset": 0}  # every node's location
+class _Located:
+    """Every node's location, as class attributes: the compiler reads them like instance ones, and
+    a node made without them costs a third (a closed form is thousands of nodes)."""
+
+    lineno = end_lineno = 1
+    col_offset = end_col_offset = 0
+
+
+class _BinOp(_Located, ast.BinOp): ...
+class _Constant(_Located, ast.Constant): ...
+class _Name(_Located, ast.Name): ...
+class _Assign(_Located, ast.Assign): ...
+class _Subscript(_Located, ast.Subscript): ...
+class _Dict(_Located, ast.Dict): ...
+class _Tuple(_Located, ast.Tuple): ...
+class _Return(_Located, ast.Return): ...
+class _FunctionDef(_Located, ast.FunctionDef): ...
+class _Arg(_Located, ast.arg): ...
 
 
 def _bin(left: ast.expr, op: ast.operator, right: ast.expr) -> ast.BinOp:
-    return ast.BinOp(left, op, right, **_AT)
+    return _BinOp(left, op, right)
 
 
 def _const(value: object) -> ast.Constant:
-    return ast.Constant(value, **_AT)
+    return _Constant(value)
 
 
 def _dict(keys: Sequence[str], values: Sequence[ast.expr]) -> ast.Dict:
-    return ast.Dict([_const(k) for k in keys], list(values), **_AT)
+    return _Dict([_const(k) for k in keys], list(values))
 
 
 @functools.lru_cache(maxsize=4096)
 def _name(n: str) -> ast.Name:
     """A variable read: one node per name, shared by every use (the compiler only reads the tree;
     a closed form reads the same few names thousands of times)."""
-    return ast.Name(n, ast.Load(), **_AT)
+    return _Name(n, ast.Load())
 
 
 # operators, one node each (as ast.parse itself shares them)
@@ -165,13 +181,13 @@ _ADD, _SUB, _MULT, _DIV, _POW = ast.Add(), ast.Sub(), ast.Mult(), ast.Div(), ast
 
 
 def _assign(target: str, value: ast.expr) -> ast.Assign:
-    return ast.Assign([ast.Name(target, ast.Store(), **_AT)], value, **_AT)
+    return _Assign([_Name(target, ast.Store())], value)
 
 
 def _load_point(names: Sequence[str]) -> list[ast.stmt]:
     """``x0 = point['P2']`` ... (a missing parameter raises KeyError naming it)."""
     return [
-        _assign(f"x{i}", ast.Subscript(_name("point"), _const(n), ast.Load(), **_AT))
+        _assign(f"x{i}", _Subscript(_name("point"), _const(n), ast.Load()))
         for i, n in enumerate(names)
     ]
 
