@@ -227,6 +227,8 @@ class _Service:
         """Queued inputs to a processor that does not tick, until one publishes or offloads work: what
         ``_handle_next`` does one at a time, in one loop (most force samples publish nothing)."""
         proc, queued = self.proc, self.queued
+        offloads = type(proc).offload is not Processor.offload  # else it never has any
+        jobs: list[Job] = []
         while queued:
             topic, msg = queued.popleft()
             if isinstance(msg, DependencyChange):
@@ -236,7 +238,8 @@ class _Service:
                     outputs = proc.handle(topic, msg)
                 except Exception:  # as the live runner: logged there, publishes nothing
                     outputs = []
-            jobs = proc.offload()
+            if offloads:
+                jobs = proc.offload()
             if outputs or jobs:
                 for out_topic, out in outputs:
                     self.pending.setdefault(out_topic, deque()).append(out)
@@ -440,16 +443,15 @@ class Checker:
     def _take(self, key: str, payload: bytes, log_time_ns: int) -> None:
         """An input queued for its subscribers; an output queued to be pulled from its producer."""
         self._index += 1
-        route = self._route(key)
+        route = self.routes.get(key) or self._route(key)
         kind = route.kind
-        if kind == "ignored":
-            self.outcome.ignored += 1
-            return
-        if kind == "liveliness":
-            self._liveliness(route.robot, route.topic[1], payload)
-            return
-        if kind == "dependency":
-            self._dependency(route, payload)
+        if kind != "input" and kind != "output":
+            if kind == "ignored":
+                self.outcome.ignored += 1
+            elif kind == "liveliness":
+                self._liveliness(route.robot, route.topic[1], payload)
+            else:
+                self._dependency(route, payload)
             return
         try:
             msg = route.decode(payload)
