@@ -94,6 +94,7 @@ class EstimatorLogic(Processor):
         # a branch of their state (the branch probabilities do not depend on the model's counters, so
         # a segment more than the model allows is still evidence for P9 or P2), counted either way
         self.nonconforming = 0
+        self._views: dict[int, tuple[BranchPosterior, dict[str, float]]] = {}  # by state (``_view``)
 
     def _time(self, belief: StateBelief, msg: Transition) -> float:
         if self.config.time_unit == "seconds":
@@ -109,6 +110,7 @@ class EstimatorLogic(Processor):
             return []
         belief = self.beliefs[msg.src]
         belief.observe(index, self._time(belief, msg), self.config.alpha)
+        self._views.pop(msg.src, None)
         return [self._estimate(msg.stamp_ns)]
 
     def tick(self, now_ns: int) -> list[Output]:
@@ -118,20 +120,26 @@ class EstimatorLogic(Processor):
 
     def params(self) -> dict[str, float]:
         out: dict[str, float] = {}
-        for state, belief in self.beliefs.items():
-            for branch, p in zip(self.instance.branches[state], belief.estimate(self.config.c0), strict=True):
-                if branch.param:
-                    out[branch.param] = p
+        for state in self.beliefs:
+            out.update(self._view(state)[1])
         return {p: out[p] for p in self.instance.params}
+
+    def _view(self, state: int) -> tuple[BranchPosterior, dict[str, float]]:
+        """A state's posterior and estimates, as published: made again only once it has learnt
+        (an estimate follows every observation, and each changes one state)."""
+        view = self._views.get(state)
+        if view is None:
+            belief, branches, c0 = self.beliefs[state], self.instance.branches[state], self.config.c0
+            posterior = BranchPosterior(state=state, targets=tuple(b.dst for b in branches),
+                                        params=tuple(b.param for b in branches),
+                                        alpha=tuple(belief.dirichlet(c0)))
+            estimates = {b.param: p for b, p in zip(branches, belief.estimate(c0), strict=True) if b.param}
+            view = self._views[state] = posterior, estimates
+        return view
 
     def _estimate(self, stamp_ns: int) -> Output:
         self.published = True
-        branches = self.instance.branches
-        posteriors = tuple(
-            BranchPosterior(state=s, targets=tuple(b.dst for b in branches[s]),
-                            params=tuple(b.param for b in branches[s]),
-                            alpha=tuple(belief.dirichlet(self.config.c0)))
-            for s, belief in self.beliefs.items())
+        posteriors = tuple(self._view(s)[0] for s in self.beliefs)
         msg = Estimate(robot=self.robot, stamp_ns=stamp_ns, seq=self.seq, params=self.params(),
                        observations={label(s): b.count for s, b in self.beliefs.items()},
                        posteriors=posteriors)
@@ -151,6 +159,7 @@ class EstimatorLogic(Processor):
 
     def restore(self, snap: dict[str, Any]) -> None:
         """Resume from ``snapshot()``; the priors stay those of the current configuration."""
+        self._views.clear()
         for s, belief in self.beliefs.items():
             saved = snap["beliefs"][label(s)]
             sums = [float(x) for x in saved["sums"]]
