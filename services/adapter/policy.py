@@ -104,6 +104,7 @@ class AdapterLogic(Processor):
         self.config = config
         self.stale_after_s = config.stale_after_s
         self._reissue_ns = round(config.reissue_s * 1e9)
+        self._dwell_ns = round(config.min_dwell_s * 1e9)
         self.now_ns = 0
         self.cause_ns = 0  # stamp of what is being handled: a command carries its cause's stamp
         self.seq = 0
@@ -123,6 +124,7 @@ class AdapterLogic(Processor):
         self.note = ""  # said in the reasons while the dwell after a dependency's return lasts
         self._verdicts_seen = 0  # changes whenever verdicts or tripped do
         self._wanted_memo: tuple[tuple[int, bool], Decision] | None = None
+        self._dwelling_memo: tuple[Decision, str, Decision] | None = None  # (wanted, note, dwelling)
 
     def __deepcopy__(self, memo: dict[int, Any]) -> AdapterLogic:
         """Its state is values (numbers, strings, frozen messages, decisions) and dicts and lists of
@@ -265,7 +267,7 @@ class AdapterLogic(Processor):
         current = self.standing
         if current is not None and wanted.action == "continue" and current.action == "compliant" and \
                 self.compliant_since is not None and \
-                self.now_ns - self.compliant_since < round(self.config.min_dwell_s * 1e9):
+                self.now_ns - self.compliant_since < self._dwell_ns:
             self.standing = self._dwelling(wanted)  # the re-sent command says so
             return []
         if current is not None and current.action == "abort" and wanted.action == "continue" and \
@@ -282,10 +284,13 @@ class AdapterLogic(Processor):
         return [self._command(wanted)]
 
     def _dwelling(self, wanted: Decision) -> Decision:
-        """Compliant for the minimum dwell time, then ``wanted``."""
-        return Decision("compliant", f"{self.note}staying compliant for the minimum "
-                        f"{self.config.min_dwell_s:g} s, then: {wanted.reason}",
-                        wanted.property, wanted.value, wanted.bound)
+        """Compliant for the minimum dwell time, then ``wanted`` (the same one tick after tick)."""
+        memo = self._dwelling_memo
+        if memo is None or memo[0] is not wanted or memo[1] != self.note:
+            memo = self._dwelling_memo = wanted, self.note, Decision(
+                "compliant", f"{self.note}staying compliant for the minimum {self.config.min_dwell_s:g} s, "
+                f"then: {wanted.reason}", wanted.property, wanted.value, wanted.bound)
+        return memo[2]
 
     def _mitigation(self) -> Decision:
         cfg = self.config

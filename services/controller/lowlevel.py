@@ -83,6 +83,7 @@ class SimulatedController(Processor):
         self.world = DressingWorld(self.scenario, config, rng)
         self.tick_period_s = 1.0 / config.force_rate_hz
         self.period_ns = 1e9 / config.force_rate_hz  # sample k is at the first tick's time + round(k * this)
+        self._progress_ns = round(1.0 / config.progress_rate_hz * 1e9)
         self.records: list[EpisodeRecord] = []
         self.command: Command | None = None  # in force, within the envelope
         self._in_force: tuple[ControllerMode, float, float] | None = None  # its set point, while valid
@@ -322,7 +323,7 @@ class SimulatedController(Processor):
                 world.ramp(cfg.escalation_n, cfg.spike_s)
 
     def _progress(self, segment_done: bool = False, complete: bool = False) -> None:
-        self._next_progress = self._at(1.0 / self.cfg.progress_rate_hz)
+        self._next_progress = self.now_ns + self._progress_ns
         self._out.append((keys.TRAJECTORY, TrajectoryProgress(
             robot=self.robot, stamp_ns=self.now_ns, episode=self.episode, segment=self.segment,
             segments=self.segments, fraction=min(self.fraction, 1.0), segment_done=segment_done,
