@@ -15,6 +15,8 @@ from radrv.runtime.config import SimulationSection
 from radrv.runtime.messages import Entity, Intent
 from radrv.services.controller.scenario import Scenario, Truth, snag_rate
 
+_TAU, _sqrt, _log, _cos, _sin = math.tau, math.sqrt, math.log, math.cos, math.sin  # per sample: one lookup
+
 # What a segment brings, drawn when it starts:
 #   clear: nothing | catch: a snag catches (visible build-up) | escalate: an escalation, unnoticed
 #   before (s0 -> s2) or out of a caught snag (s1 -> s2) | stay: a caught snag stays mild |
@@ -91,9 +93,9 @@ class DressingWorld:
         a, scale = gains
         z = self._spare  # a standard normal deviate: Box-Muller in pairs, as ``random.gauss`` draws them
         if z is None:
-            x2pi = self._random() * math.tau
-            g2rad = math.sqrt(-2.0 * math.log(1.0 - self._random()))
-            z, self._spare = math.cos(x2pi) * g2rad, math.sin(x2pi) * g2rad
+            x2pi = self._random() * _TAU
+            g2rad = _sqrt(-2.0 * _log(1.0 - self._random()))
+            z, self._spare = _cos(x2pi) * g2rad, _sin(x2pi) * g2rad
         else:
             self._spare = None
         self._noise = noise = a * self._noise + scale * z

@@ -53,6 +53,7 @@ EVENTS = frozenset({
     "snag_suspected", "snag_detected", "snag_cleared", "escalation", "segment_done", "trajectory_complete",
     "help_given", "cannot_help", "mitigation", "hri", "autonomous", "attempt_failed", "abort", "home",
     "resumed", "new_episode"})  # what the observer recognises; the observation file's rules say what they do
+_sqrt, _isfinite = math.sqrt, math.isfinite  # per force sample: one lookup each
 _ESCALATING_REACTIONS = ("force_limit", "pain_abort", "discomfort_abort")
 _CAUSES = {"snag_cleared": "force_cleared", "home": "at_home", "hri": "hri_requested",
            "autonomous": "autonomous_started", "mitigation": "controller_stopped"}  # an event's own cause
@@ -102,6 +103,7 @@ class ObserverLogic(Processor):
                              f"(it does: {', '.join(sorted(EVENTS))})")
         self.config = config
         self.force = ForceTagger(config)
+        self._update = self.force.update
         self.tracker = AbstractStateTracker(instance)
         self.rules = instance.rules
         self.monitor = monitor  # None: every step is taken to conform (nothing to check it against)
@@ -155,10 +157,10 @@ class ObserverLogic(Processor):
     def force_sample(self, stamp_ns: int, x: float, y: float, z: float) -> list[Output]:
         """A Wrench's force: what a Wrench with it makes the observer publish (the closed loop hands
         its simulated samples over this way, without making the message only to take it apart)."""
-        magnitude = math.sqrt(x * x + y * y + z * z)
-        if not math.isfinite(magnitude):
+        magnitude = _sqrt(x * x + y * y + z * z)
+        if not _isfinite(magnitude):
             raise ValueError("force: components must be finite")
-        events = self.force.update(stamp_ns, magnitude)
+        events = self._update(stamp_ns, magnitude)
         if not events:
             return []
         out: list[Output] = []
