@@ -180,12 +180,17 @@ class SimulatedController(Processor):
             progress = self._next_progress
         dx, dy, dz = _DIRECTION
         step, period, t0 = self.world.step, self.period_ns, self._t0
+        whole = int(period) if period.is_integer() else 0  # then sample k + 1 is sample k's time + it
         k, now, fraction = self._k, self.now_ns, self.fraction
+        gap, dt, moves = -1, 0.0, 0.0  # the last step (ns), in seconds, and the fraction it moves
         out: list[Output] | None = None
-        while (t := t0 + round((k + 1) * period)) < stop:
-            dt = (t - now) / 1e9
+        while (t := now + whole if whole else t0 + round((k + 1) * period)) < stop:
+            if t - now != gap:  # the same every sample, or one of two
+                gap = t - now
+                dt = gap / 1e9
+                moves = dt * speed / segment_s
             if dressing:
-                moved = fraction + dt * speed / segment_s
+                moved = fraction + moves
                 if moved >= cap:
                     break
                 fraction = moved
