@@ -70,6 +70,14 @@ def _state_priors(priors: dict[str, float], branches: tuple[Branch, ...]) -> tup
     return tuple(priors[b.param] if b.param else max(0.0, 1.0 - sum(named)) for b in branches)
 
 
+class _Views(dict[int, tuple[BranchPosterior, dict[str, float]]]):
+    """Each state's posterior and estimates as published, made on demand: a copy starts empty
+    (``replay --check`` copies the estimator to try histories; the beliefs are what it needs)."""
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> _Views:
+        return _Views()
+
+
 class EstimatorLogic(Processor):
     """Processor: observed transitions in, an Estimate of every parameter out after each piece of evidence.
 
@@ -94,7 +102,7 @@ class EstimatorLogic(Processor):
         # a branch of their state (the branch probabilities do not depend on the model's counters, so
         # a segment more than the model allows is still evidence for P9 or P2), counted either way
         self.nonconforming = 0
-        self._views: dict[int, tuple[BranchPosterior, dict[str, float]]] = {}  # by state (``_view``)
+        self._views = _Views()  # by state (``_view``)
 
     def _time(self, belief: StateBelief, msg: Transition) -> float:
         if self.config.time_unit == "seconds":
