@@ -282,7 +282,7 @@ class ClosedLoop:
         max_steps = math.ceil(cap_s * 1e9 / self.period_ns)
         records = world.records  # attempts end in order: the ``episodes``-th is the last to end
         done = lambda: len(records) >= episodes and records[episodes - 1].end_s is not None  # noqa: E731
-        if on_step is None and not self.bus._record and self.bus.subscribers(keys.WRENCH) == [self.observer]:
+        if on_step is None and not self.bus.recording and self.bus.subscribers(keys.WRENCH) == [self.observer]:
             self.steps = self._run_direct(done, max_steps)
         else:
             self.steps = self.bus.run(self.period_ns, done, max_steps, on_step)
@@ -295,7 +295,6 @@ class ClosedLoop:
         own. Only for a loop nobody records and where the observer alone takes the force."""
         bus, world, period = self.bus, self.world, self.period_ns
         force, until = self.observer.force_sample, round((max_steps - 1) * period)
-
         others = functools.partial(bus.tick, besides=world)  # when they are next due, None if they published
         k = 0
         while k < max_steps and not done():

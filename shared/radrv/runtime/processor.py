@@ -226,6 +226,11 @@ class LocalBus:
                 made.extend(proc.handle(topic, msg))
         return made
 
+    @property
+    def recording(self) -> bool:
+        """Whether every message delivered is kept in ``log``."""
+        return self._record
+
     def subscribers(self, topic: Topic) -> list[Processor]:
         self._wire()
         return list(self._subscribers.get(topic, ()))
