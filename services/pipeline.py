@@ -282,7 +282,8 @@ class ClosedLoop:
         max_steps = math.ceil(cap_s * 1e9 / self.period_ns)
         records = world.records  # attempts end in order: the ``episodes``-th is the last to end
         done = lambda: len(records) >= episodes and records[episodes - 1].end_s is not None  # noqa: E731
-        if on_step is None and not self.bus.recording and self.bus.subscribers(keys.WRENCH) == [self.observer]:
+        bus = self.bus
+        if on_step is None and not bus.recording and bus.subscribers(keys.WRENCH) == [self.observer]:
             self.steps = self._run_direct(done, max_steps)
         else:
             self.steps = self.bus.run(self.period_ns, done, max_steps, on_step)
