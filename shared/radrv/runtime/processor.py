@@ -157,7 +157,7 @@ class LocalBus:
         self._wired: tuple[Processor, ...] = ()  # the processors ``_subscribers`` was built for
         self._wired_list: list[Processor] = []  # the same, to compare ``processors`` with
         self._subscribers: dict[Topic, list[Processor]] = {}
-        self._schedule: tuple[tuple[Processor, int, float | None], ...] = ()  # (it, its id, period ns)
+        self._schedule: tuple[tuple[Processor, int, float | None], ...] = ()  # (it, its id, its period)
 
     def _wire(self) -> None:
         """Each topic's subscribers in registration order, again whenever ``processors`` changed
@@ -169,38 +169,31 @@ class LocalBus:
             for proc in procs:
                 for topic in proc.inputs:
                     self._subscribers.setdefault(topic, []).append(proc)
-            self._schedule = tuple((p, id(p), None if p.tick_period_s is None else p.tick_period_s * 1e9)
-                                   for p in procs)
+            self._schedule = tuple((p, id(p), p.tick_period_s) for p in procs)
 
     def publish(self, outputs: Iterable[Output]) -> None:
         self._wire()
         self._deliver(outputs)
 
     def _deliver(self, outputs: Iterable[Output]) -> None:
-        queue, subscribers = self._queue, self._subscribers
+        queue = self._queue
         queue.extend(outputs)
         while queue:
-            topic, msg = queue.popleft()
-            if self._record:
-                self.log.append((topic, msg))
-            for proc in subscribers.get(topic, ()):
-                queue.extend(proc.handle(topic, msg))
+            queue.extend(self.hand((queue.popleft(),)))
 
     def tick(self, now_ns: int, besides: Processor | None = None) -> float | None:
         """Tick every processor due at ``now_ns`` (but ``besides``), delivering what each publishes.
         ``None`` if any did, else when the next of them is due (ns; ``inf``: never)."""
         self._wire()
         planned = self._due
-        late = now_ns + 0.5  # ``due`` and ``next_tick_ns`` inlined: this runs at every sample
         published = False
         soonest = math.inf
-        for proc, key, period_ns in self._schedule:
+        for proc, key, period_s in self._schedule:
             if proc is besides:
                 continue
             at = planned.get(key, 0.0)
-            if late >= at:
-                at = math.inf if period_ns is None else (late // period_ns + 1) * period_ns
-                planned[key] = at
+            if due(now_ns, at):
+                at = planned[key] = next_tick_ns(now_ns, period_s)
                 outputs = proc.tick(now_ns)
                 if outputs:
                     published = True
