@@ -176,10 +176,14 @@ class LocalBus:
         self._deliver(outputs)
 
     def _deliver(self, outputs: Iterable[Output]) -> None:
-        queue = self._queue
+        queue, subscribers = self._queue, self._subscribers
         queue.extend(outputs)
-        while queue:
-            queue.extend(self.hand((queue.popleft(),)))
+        while queue:  # ``hand`` of one message at a time, until none is left (inlined: the hot path)
+            topic, msg = queue.popleft()
+            if self._record:
+                self.log.append((topic, msg))
+            for proc in subscribers.get(topic, ()):
+                queue.extend(proc.handle(topic, msg))
 
     def tick(self, now_ns: int, besides: Processor | None = None) -> float | None:
         """Tick every processor due at ``now_ns`` (but ``besides``), delivering what each publishes.
