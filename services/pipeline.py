@@ -286,7 +286,7 @@ class ClosedLoop:
         if on_step is None and not bus.recording and bus.subscribers(keys.WRENCH) == [self.observer]:
             self.steps = self._run_direct(done, max_steps)
         else:
-            self.steps = self.bus.run(self.period_ns, done, max_steps, on_step)
+            self.steps = bus.run(self.period_ns, done, max_steps, on_step)
         return self.finished()[:episodes]
 
     def _run_direct(self, done: Callable[[], bool], max_steps: int) -> int:

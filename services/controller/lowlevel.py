@@ -135,8 +135,8 @@ class SimulatedController(Processor):
         """Index of the last force sample taken (0: the first tick's)."""
         return self._k
 
-    def advance(self, until_ns: int, force: ForceSink, hand: Hand, others_due: float = math.inf,
-                others: Others | None = None) -> list[Output] | None:
+    def advance(self, until_ns: int, force: ForceSink, hand: Hand, others_due: float,
+                others: Others) -> list[Output] | None:
         """The closed loop's fast path: the samples ``tick(until_ns)`` would take, for as long as each
         is plain, its force handed to ``force`` (the observer's, directly) instead of published;
         after a sample at or past ``others_due``, ``others(t)`` ticks the loop's other processors

@@ -94,10 +94,11 @@ class ForceTagger:
             if t_ns < last_ns:  # dropped: the filter and the dwells go on from the last good one
                 self.out_of_order += 1
                 return []
-            if t_ns - last_ns != self._gains_dt_ns:  # the filters' gains for this step (they come evenly)
-                dt = (t_ns - last_ns) / 1e9
+            dt_ns = t_ns - last_ns
+            if dt_ns != self._gains_dt_ns:  # the filters' gains for this step (samples come evenly)
+                dt = dt_ns / 1e9
                 self._gains = (1 - math.exp(-dt / self.tau_s), 1 - math.exp(-dt / cfg.baseline_tau_s))
-                self._gains_dt_ns = t_ns - last_ns
+                self._gains_dt_ns = dt_ns
             fast, slow = self._gains
             filtered += fast * (magnitude - filtered)
             if not self.fired and filtered - baseline < cfg.suspicion_n:
