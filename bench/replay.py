@@ -20,6 +20,9 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from radrv.threads import one_blas_thread
+
+one_blas_thread()  # as the radrv command does, before numpy is imported
 
 def best_of(repeat: int, run: Callable[[], int]) -> tuple[float, int]:
     """(best seconds, messages) over ``repeat`` runs."""

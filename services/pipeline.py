@@ -209,10 +209,11 @@ class Pipeline:
         if not self.options.confidences:
             settings = dataclasses.replace(settings, statistics=False)
         logic = VerifierLogic(main, settings, what_if=what_if, artifact_info=info, offloaded=live)
+        in_child = live and logic.settings.defer_confidence and logic.settings.statistics
         if not self._warm:  # the evaluators it builds are the artifacts', shared by every verifier
-            logic.warm_up()
+            logic.warm_up(statistics=not in_child)
             self._warm = True
-        if live and logic.settings.defer_confidence and logic.settings.statistics:
+        if in_child:
             from radrv.services.verifier.offload import ConfidenceProcess
 
             # forked once, warmed up and before the runner opens its Zenoh session; its statistics

@@ -1,4 +1,5 @@
-"""Fixtures shared by the tests that talk Zenoh on loopback: a router on a free port, and a client."""
+"""Fixtures shared by the tests that talk Zenoh on loopback: a router on a free port, and a client.
+And BLAS at one thread, as in every radrv process (``radrv.threads``)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,9 @@ from collections.abc import Iterator
 from typing import Any
 
 import pytest
+from radrv.threads import one_blas_thread
+
+one_blas_thread()  # as the radrv command does, before any test imports numpy
 
 
 @pytest.fixture

@@ -183,13 +183,20 @@ class VerifierLogic(Processor):
         self.last: VerdictSet | None = None
         self.skipped: dict[str, str] = {}
 
-    def warm_up(self) -> None:
+    def warm_up(self, statistics: bool = True) -> None:
         """Evaluate everything once: the artifact builds its evaluators lazily (hundreds of ms),
-        which belongs in start-up, not in the first verdict's latency."""
+        which belongs in start-up, not in the first verdict's latency. ``statistics`` False: not
+        the statistics' evaluator (a confidence child builds that itself, on its own core)."""
         point = {p: 0.25 for p in self.evaluator.parameters}
         self._verdicts(point)
         self.what_if(point)
-        self.evaluator.evaluate_many({p: np.full(2, v) for p, v in point.items()})
+        if statistics:
+            self.warm_statistics()
+
+    def warm_statistics(self) -> None:
+        """Build the evaluator of the posterior draws (at their number of points)."""
+        n = max(self.settings.samples, 1)
+        self.evaluator.evaluate_many({p: np.full(n, 0.25) for p in self.evaluator.parameters})
 
     def handle(self, topic: Topic, msg: Message) -> list[Output]:
         assert isinstance(msg, Estimate)
@@ -296,9 +303,9 @@ class VerifierLogic(Processor):
         return self.statistics_many([(msg, point)])[0]
 
     def statistics_many(self, items: Sequence[tuple[Estimate, Mapping[str, float]]]) -> list[Statistics]:
-        """``statistics`` of several estimates, each exactly as alone: their draws are evaluated in
-        one vectorised call (element-wise arithmetic, so batching changes no bit); for 4 to 8
-        estimates of 2 000 draws that takes a quarter less time than one call each (measured)."""
+        """``statistics`` of several estimates, each exactly as alone (its draws are evaluated in a
+        call of their own: the matrix products of the vectorised closed forms round by the shape of
+        the call, so batching would change bits)."""
         out = []
         for (_msg, point), confidences in zip(items, self.confidences_many(items), strict=True):
             grads = self.evaluator.gradient(point)
@@ -311,22 +318,16 @@ class VerifierLogic(Processor):
                          ) -> list[dict[str, float]]:
         """Per estimate and bounded property, the share of posterior draws for which its bound
         holds; ``{}`` for an estimate without posteriors to draw from."""
-        draws = [self.posterior_draws(msg, point) for msg, point in items]
-        drawn = [d for d in draws if d]
-        if not drawn:
-            return [{} for _ in items]
-        sampled = self.evaluator.evaluate_many(
-            {p: np.concatenate([d[p] for d in drawn]) for p in drawn[0]})
         bounded = [p for p in self.evaluator.properties if p.bound_op and p.bound is not None]
-        ok = {p.name: holds(p.bound_op, sampled[p.name], p.bound) for p in bounded}
-        out, start = [], 0
-        for d in draws:
-            if not d:
+        out = []
+        for msg, point in items:
+            draws = self.posterior_draws(msg, point)
+            if not draws:
                 out.append({})
                 continue
-            stop = start + self.settings.samples
-            out.append({name: float(np.mean(held[start:stop])) for name, held in ok.items()})
-            start = stop
+            sampled = self.evaluator.evaluate_many(draws)
+            out.append({p.name: float(np.mean(holds(p.bound_op, sampled[p.name], p.bound)))
+                        for p in bounded})
         return out
 
     def with_confidence(self, verdicts: VerdictSet, confidences: Mapping[str, float],

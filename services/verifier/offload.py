@@ -25,14 +25,14 @@ from radrv.services.verifier.logic import Statistics
 # Below the services' priority: on a busy machine the statistics wait, not the next verdicts.
 CHILD_NICENESS = 19
 # Questions sent to the child and not yet read back, at most: a few in flight keep the child busy
-# (it computes those waiting together) and the pipes never fill both ways.
+# and the pipes never fill both ways.
 AHEAD = 8
 # Questions submitted and not yet sent, at most (``replay --check`` submits what it reads ahead).
 BACKLOG = 4096
 # Answers read back and not yet collected, at most: the oldest gives way (a probe's copy, or a
 # service not alive then, may never collect its own; a call for it asks again).
 KEPT = 64
-# Questions a call that would wait for the child takes back at once, at most (computed together).
+# Questions a call that would wait for the child takes back at once, at most.
 STOLEN = 2
 Question = tuple[bytes, tuple[tuple[str, float], ...]]  # an encoded estimate and its point
 
@@ -45,8 +45,7 @@ class ConfidenceProcess:
     Work ``submit``-ted is queued and sent as the child has room, and collected by the call with
     the same arguments, so a caller that knows its next jobs (``replay --check``) has them computed
     on another core while it goes on; answers come back in the order the questions went.
-    Questions waiting together are computed together (``statistics_many``: one vectorised call
-    for all their draws), so a child that falls behind catches up.
+    Each answer is sent as soon as it is computed.
     """
 
     def __init__(self, logic: Any, steal: bool = False) -> None:
@@ -114,13 +113,13 @@ class ConfidenceProcess:
         return statistics
 
     def _steal(self) -> bool:
-        """The last questions not yet sent (up to ``STOLEN``), answered here together (holding
+        """The last questions not yet sent (up to ``STOLEN``), answered here (holding
         ``_receiving``); False: none."""
         with self._sending:
             questions = list(itertools.islice(reversed(self._backlog), STOLEN))[::-1]
             for question in questions:
                 del self._backlog[question]
-        self._answers.update(zip(questions, _answers(self._logic, questions), strict=True))
+        self._answers.update((q, _answer(self._logic, q)) for q in questions)
         return bool(questions)
 
     def _known(self, question: Question) -> bool:
@@ -171,28 +170,17 @@ def _serve(logic: Any, conn: Connection, parent_end: Connection) -> None:
     os.nice(CHILD_NICENESS)
     if hasattr(os, "SCHED_IDLE"):  # Linux: runs only on a core nothing else wants
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    logic.warm_statistics()  # here, not in the parent's start-up
     while True:
         try:
-            questions = [conn.recv()]
-            while len(questions) < AHEAD and conn.poll():  # those waiting are computed together
-                questions.append(conn.recv())
+            question = conn.recv()
         except (EOFError, OSError):
             return
-        answers = _answers(logic, questions)
+        answer = _answer(logic, question)  # each as soon as it is done: the parent may be waiting
         try:
-            for answer in answers:
-                conn.send(answer)
+            conn.send(answer)
         except (EOFError, OSError):  # the parent is gone, or closed with questions it no longer needs
             return
-
-
-def _answers(logic: Any, questions: list[Question]) -> list[tuple[bool, Any]]:
-    """The questions' answers, computed together (``statistics_many``; if that fails, one at a
-    time, so each question gets its own answer or error)."""
-    try:
-        return [(True, s) for s in logic.statistics_many([_item(q) for q in questions])]
-    except Exception:
-        return [_answer(logic, q) for q in questions]
 
 
 def _item(question: Question) -> tuple[Estimate, dict[str, float]]:

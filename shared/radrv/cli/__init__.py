@@ -11,6 +11,9 @@ from typing import NoReturn
 
 from radrv.cli.formatters import HelpFormatter
 from radrv.errors import RadrvError
+from radrv.threads import one_blas_thread
+
+one_blas_thread()  # before any command imports numpy
 
 # name -> (module under radrv.cli, one-line help). Modules define add_arguments(parser) and run(args) -> int.
 COMMANDS: dict[str, tuple[str, str]] = {

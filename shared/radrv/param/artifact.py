@@ -26,7 +26,7 @@ import os
 import re
 from collections.abc import Callable, Mapping, Sequence
 from fractions import Fraction
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import msgspec
 
@@ -40,12 +40,13 @@ from radrv.param.evaluator import (
 )
 from radrv.param.program import OPS, Program, run
 
+if TYPE_CHECKING:
+    from radrv.param.vectorised import ArrayFunction, Way
+
 FORMAT = "radrv-artifact"
 VERSION = 1
-CHUNK = 1 << 16  # points per vectorised block, so a block's temporaries stay in cache
 SPECIALISED_KEPT = 8  # evaluators specialised to fixed parameter values, kept per artifact
 STEP = 1e-20  # the gradient's complex step: far below any parameter's ulp, far above underflow
-PointFunction = Callable[[Mapping[str, Any]], dict[str, Any]]
 Fixed = tuple[tuple[int, float], ...]  # (parameter index, value) of parameters fixed over a grid
 MAX_EXPONENT = 100_000  # far above any compiled degree; a larger one in a file costs minutes to verify
 MAX_INSTRUCTIONS = 500_000  # of one program (ij7's: 23 824); its evaluator takes ~9 s and ~1 GB to build
@@ -181,7 +182,7 @@ class Artifact:
                           for p in data.properties]
         if verify:
             _check_factored(self, source)
-        self._specialised: dict[Fixed, PointFunction] = {}
+        self._specialised: dict[Fixed, ArrayFunction] = {}
 
     @functools.cached_property
     def _fast(self) -> Callable[[Mapping[str, Any]], dict[str, Any]]:
@@ -205,8 +206,10 @@ class Artifact:
             single = self.evaluate_many({n: [point[n]] for n in self.parameters})
             return {k: float(v[0]) for k, v in single.items()}
 
-    def evaluate_many(self, points: Mapping[str, Any]) -> dict[str, Any]:
-        """Every property over numpy arrays of parameter values (broadcast against each other)."""
+    def evaluate_many(self, points: Mapping[str, Any], way: Way | None = None) -> dict[str, Any]:
+        """Every property over numpy arrays of parameter values (broadcast against each other),
+        by ``radrv.param.vectorised`` (which agrees with ``evaluate`` to rounding, not always bit for
+        bit) the given ``way`` or the one estimated faster."""
         import numpy as np
 
         try:
@@ -215,30 +218,37 @@ class Artifact:
             raise self._missing(err) from None
         fixed = tuple((i, float(a.reshape(-1)[0])) for i, a in enumerate(arrays)
                       if a.size == 1 and math.isfinite(a.reshape(-1)[0]))
-        fast = self._specialise(fixed) if fixed and len(fixed) < len(arrays) else self._fast
+        fn = self._specialise(fixed) if fixed and len(fixed) < len(arrays) else self._arrays
         cols = np.broadcast_arrays(*arrays)
         shape = cols[0].shape if cols else ()
         flat = [c.reshape(-1) for c in cols]
-        size = flat[0].size if flat else 1
-        out = {key: np.empty(size) for key in self._keys}
         with np.errstate(divide="ignore", invalid="ignore"):
-            for lo in range(0, size, CHUNK):
-                chunk = {n: c[lo : lo + CHUNK] for n, c in zip(self.parameters, flat, strict=True)}
-                block = fast(chunk)
-                for key, value in block.items():
-                    out[key][lo : lo + CHUNK] = value
+            out = fn(flat, flat[0].size if flat else 1, way)
         return {key: v.reshape(shape) for key, v in out.items()}
 
-    def _specialise(self, fixed: Fixed) -> PointFunction:
-        """The evaluator with the parameters that are one value at every point substituted exactly
-        (a heatmap varies two of five): far fewer array operations, each coefficient rounded once."""
+    @functools.cached_property
+    def _arrays(self) -> ArrayFunction:
+        """The evaluator over arrays, built on first use (around the compiled one)."""
+        return self._array_function(self._factors, self._fast)
+
+    def _array_function(self, factors: list[dict[tuple[int, ...], Fraction]],
+                        straight: Callable[[Mapping[str, Any]], dict[str, Any]]) -> ArrayFunction:
+        from radrv.param.vectorised import ArrayFunction
+
+        return ArrayFunction(self._keys, self._products, factors, self.parameters, straight,
+                             any(p is not None for p in self._programs))
+
+    def _specialise(self, fixed: Fixed) -> ArrayFunction:
+        """The evaluator over arrays with the parameters that are one value at every point substituted
+        exactly (a heatmap varies two of five): far fewer operations, each coefficient rounded once."""
         if not self._factors:  # programs only: nothing to substitute into
-            return self._fast
+            return self._arrays
         fn = self._specialised.get(fixed)
         if fn is None:
             values = {i: Fraction(v) for i, v in fixed}
             factors = [substitute(f, values) for f in self._factors]
-            fn = point_function(self._keys, self._products, factors, self.parameters, self._programs)
+            fn = self._array_function(
+                factors, point_function(self._keys, self._products, factors, self.parameters, self._programs))
             if len(self._specialised) >= SPECIALISED_KEPT:
                 self._specialised.pop(next(iter(self._specialised)))
             self._specialised[fixed] = fn
