@@ -24,14 +24,20 @@ from radrv.threads import one_blas_thread
 
 one_blas_thread()  # as the radrv command does, before numpy is imported
 
-def best_of(repeat: int, run: Callable[[], int]) -> tuple[float, int]:
-    """(best seconds, messages) over ``repeat`` runs."""
-    best, count = float("inf"), 0
+def interleaved(repeat: int, runs: dict[str, Callable[[], object]]) -> dict[str, float]:
+    """Best seconds of each run over ``repeat`` rounds, one of each per round: the machine's
+    speed drifts from minute to minute, and each ratio is then between runs of the same minutes."""
+    best = dict.fromkeys(runs, float("inf"))
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        count = run()
-        best = min(best, time.perf_counter() - t0)
-    return best, count
+        for name, run in runs.items():
+            best[name] = min(best[name], timed(run))
+    return best
+
+
+def timed(run: Callable[[], object]) -> float:
+    t0 = time.perf_counter()
+    run()
+    return time.perf_counter() - t0
 
 
 def raw_read(path: Path) -> int:
@@ -109,19 +115,23 @@ def main() -> int:
             summary = simulate(path, load_config(None), "snag_prone", 7, args.episodes)
             print(f"simulated session: snag_prone, {args.episodes} attempts, {summary.seconds:.0f} s, "
                   f"{summary.messages} messages, {path.stat().st_size / 1024:.0f} KiB")
-        raw_s, n = best_of(args.repeat, lambda: raw_read(path))
-        scan_s, _ = best_of(args.repeat, lambda: scanned(path))
+        n = raw_read(path)
+        best = interleaved(args.repeat, {"raw": lambda: raw_read(path), "scan": lambda: scanned(path),
+                                         "check": lambda: check(path)})
         endpoint = free_tcp_endpoint()
         with Router([endpoint]):
-            fast = min(fast_replay(path, endpoint) for _ in range(args.repeat))
-        check_s, _ = best_of(args.repeat, lambda: check(path))
+            fast, raw_again = float("inf"), float("inf")
+            for _ in range(args.repeat):  # the raw reader again beside it, for the same reason
+                fast = min(fast, fast_replay(path, endpoint))
+                raw_again = min(raw_again, timed(lambda: raw_read(path)))
+    raw_s, scan_s, check_s = best["raw"], best["scan"], best["check"]
     rows = [("raw mcap reader (iter_messages)", raw_s), ("radrv's reader (Recording.scan)", scan_s),
             ("replay --fast (published and received)", fast),
             ("replay --check (logic in-process)", check_s)]
     print(f"{n} messages, best of {args.repeat}")
     for name, seconds in rows:
         print(f"  {name:42} {n / seconds:12,.0f} msg/s  {seconds * 1e3:9.1f} ms")
-    print(f"ratio to the raw reader: --fast {raw_s / fast:.3f}x ({fast / raw_s:.1f} times slower), "
+    print(f"ratio to the raw reader: --fast {raw_again / fast:.3f}x ({fast / raw_again:.1f} times slower), "
           f"--check {raw_s / check_s:.3f}x ({check_s / raw_s:.1f} times slower)")
     return 0
 

@@ -64,6 +64,9 @@ class Options:
     confidences: bool = True  # False: the verifier computes no confidences nor gradients (nobody reads them)
     live: bool = False  # the verifier's statistics go to a forked child (the service runner; replay --check)
     steal: bool = False  # a verifier waiting on its child computes the child's last queued work itself
+    # a verifier's evaluators are compiled when it is made, not in its first verdict's latency
+    # (False: on first use, for replay --check, whose read-ahead then reaches the child sooner)
+    warm: bool = True
     conformance: bool = True  # the observer checks every step against the verified model
     scenario: str | Scenario | None = None  # the world's scenario instead of [simulation] scenario
     seed: int | None = None  # the world's seed instead of [simulation] seed
@@ -88,16 +91,20 @@ class Pipeline:
         self.log = log
         self._confidence: ConfidenceProcess | None = None  # the verifiers' shared child, when live
         self._warm = False  # a verifier has warmed the shared evaluators up
+        self._verify = True  # the recording's artifacts are checked as they are read
 
     @classmethod
     def for_recording(cls, cfg: Config, pinned: Mapping[str, Path], topics: frozenset[Topic]) -> Pipeline:
         """The pipeline of a recording: its configuration, its own artifacts (by role) if it has any,
         and a conformance monitor if the recording has conformance violations (one made before
         there was a monitor has none, and its transitions all say they conform). The verifier's
-        confidences are computed in a child, on another core, as soon as they are known (and here,
-        when the check would otherwise wait for them)."""
-        return cls(cfg, Options(pinned=pinned or None, conformance=keys.CONFORMANCE in topics, live=True,
-                                steal=True))
+        confidences are computed in a child, on another core, forked at once and as soon as they
+        are known (and here, when the check would otherwise wait for them)."""
+        pipeline = cls(cfg, Options(pinned=pinned or None, conformance=keys.CONFORMANCE in topics, live=True,
+                                    steal=True, warm=False))
+        if keys.ESTIMATE in topics and cfg.verifier.defer_confidence and cfg.verifier.confidence_samples > 0:
+            pipeline.start_statistics()
+        return pipeline
 
     def processor(self, name: str, robot: str, index: int = 0) -> Processor:
         """Service ``name``'s processor for ``robot``; ``index``: the robot's place in its process
@@ -201,34 +208,56 @@ class Pipeline:
         return AdapterLogic(robot, section)
 
     def verifier(self, robot: str) -> VerifierLogic:
-        from radrv.services.verifier.logic import VerifierLogic, settings_from
-
-        main, what_if, info = self._evaluators
-        live = self.options.live
-        settings = settings_from(self.cfg.verifier, self.instance.decision)
-        if not self.options.confidences:
-            settings = dataclasses.replace(settings, statistics=False)
-        logic = VerifierLogic(main, settings, what_if=what_if, artifact_info=info, offloaded=live)
-        in_child = live and logic.settings.defer_confidence and logic.settings.statistics
-        if not self._warm:  # the evaluators it builds are the artifacts', shared by every verifier
-            logic.warm_up(statistics=not in_child)
+        logic = self._verifier_logic()
+        in_child = self.options.live and logic.settings.defer_confidence and logic.settings.statistics
+        if self.options.warm and not self._warm:  # the artifacts' evaluators, shared by every verifier
+            logic.warm_up(statistics=not in_child)  # the child builds the statistics' evaluator
             self._warm = True
         if in_child:
             from radrv.services.verifier.offload import ConfidenceProcess
 
-            # forked once, warmed up and before the runner opens its Zenoh session; its statistics
-            # depend on the estimate only, so every robot of the process shares it
+            # forked once, warmed up and before the runner opens its Zenoh session (or before
+            # anything is built: ``start_statistics``); its statistics depend on the estimate
+            # only, so every robot of the process shares it
+            steal = logic if self.options.steal else None
             if self._confidence is None or self._confidence.closed:
-                self._confidence = ConfidenceProcess(logic, steal=self.options.steal)
+                self._confidence = ConfidenceProcess(logic, steal=steal is not None)
             else:
-                self._confidence.share()
+                self._confidence.share(steal)
             logic.statistics_backend = self._confidence
         return logic
+
+    def start_statistics(self) -> None:
+        """Fork the verifiers' confidence child now, before anything is built: it loads and
+        compiles its own evaluators on the other core while this process builds the rest (a
+        check's verifier then need not wait for it to catch up)."""
+        import radrv.param.artifact
+        import radrv.param.vectorised
+        import radrv.services.verifier.logic  # noqa: F401  (imported once, before the fork: both need them)
+        from radrv.services.verifier.offload import ConfidenceProcess
+
+        self._confidence = ConfidenceProcess.building(self._statistics_logic)
+
+    def _statistics_logic(self) -> VerifierLogic:
+        """The confidence child's logic: the recording's artifacts read without verifying them a
+        second time (this process verifies the same files as its verifier is made, before it asks
+        the child anything)."""
+        self._verify = False
+        return self._verifier_logic()
+
+    def _verifier_logic(self) -> VerifierLogic:
+        from radrv.services.verifier.logic import VerifierLogic, settings_from
+
+        main, what_if, info = self._evaluators
+        settings = settings_from(self.cfg.verifier, self.instance.decision)
+        if not self.options.confidences:
+            settings = dataclasses.replace(settings, statistics=False)
+        return VerifierLogic(main, settings, what_if=what_if, artifact_info=info, offloaded=self.options.live)
 
     @functools.cached_property
     def _evaluators(self) -> tuple[Any, Any | None, dict[str, Any]]:
         """(requirements, what-if or None, where they came from), loaded or compiled once."""
-        from radrv import load_artifact
+        from radrv.param.artifact import load_artifact
         from radrv.runtime.artifact_source import verifier_artifacts
         from radrv.services.verifier.logic import ArtifactEvaluator
 
@@ -237,7 +266,7 @@ class Pipeline:
             loaded = {}
             for role, path in pinned.items():
                 try:
-                    loaded[role] = load_artifact(str(path))
+                    loaded[role] = load_artifact(str(path), verify=self._verify)
                 except RadrvError as err:
                     raise RadrvError(f"the recording's {role} artifact cannot be read by this radrv "
                                      f"({err.message}); record the session again (tests/data/sessions: "

@@ -16,6 +16,7 @@ import os
 import signal
 import threading
 from collections import deque
+from collections.abc import Callable
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -49,13 +50,26 @@ class ConfidenceProcess:
     """
 
     def __init__(self, logic: Any, steal: bool = False) -> None:
-        """``steal``: a call that would wait for the child computes the question the child would
+        """A child computing with a copy of ``logic``, for that verifier (``share`` adds others).
+        ``steal``: a call that would wait for the child computes the question the child would
         come to last here instead (``replay --check``, whose own core would otherwise idle; a live
         service keeps its statistics off its process, for the GIL's sake)."""
-        self._logic = logic if steal else None
+        self._start(lambda: logic, logic if steal else None, users=1)
+
+    @classmethod
+    def building(cls, build: Callable[[], Any]) -> ConfidenceProcess:
+        """A child that builds its logic itself with ``build`` (loads and compiles the artifacts on
+        its own core while this process does the same for its verifier), for verifiers that
+        ``share`` it later."""
+        child = cls.__new__(cls)
+        child._start(build, None, users=0)
+        return child
+
+    def _start(self, build: Callable[[], Any], here: Any | None, users: int) -> None:
+        self._logic = here  # computes a question here instead of waiting (None: never)
         ctx = multiprocessing.get_context("fork")
         self._conn, child_end = ctx.Pipe()
-        self._proc = ctx.Process(target=_serve, args=(logic, child_end, self._conn), daemon=True,
+        self._proc = ctx.Process(target=_serve, args=(build, child_end, self._conn), daemon=True,
                                  name="verifier-confidence")
         self._proc.start()
         child_end.close()
@@ -64,11 +78,13 @@ class ConfidenceProcess:
         self._backlog: dict[Question, None] = {}  # submitted, not yet sent, in the order submitted
         self._asked: deque[Question] = deque()  # sent, not yet read back, in the order sent
         self._answers: dict[Question, Any] = {}  # read back, not yet collected, oldest first
-        self._users = 1  # the verifiers sharing it (``share``); it ends when the last one closes
+        self._users = users  # the verifiers sharing it; it ends when the last one closes
 
-    def share(self) -> ConfidenceProcess:
-        """One more verifier uses it (each closes it once)."""
+    def share(self, steal: Any | None = None) -> ConfidenceProcess:
+        """One more verifier uses it (each closes it once); ``steal``: its logic, to compute here
+        the question a call would otherwise wait for."""
         self._users += 1
+        self._logic = self._logic or steal
         return self
 
     @property
@@ -164,12 +180,13 @@ def _question(msg: Estimate, point: dict[str, float]) -> Question:
     return encode(msg), tuple(point.items())
 
 
-def _serve(logic: Any, conn: Connection, parent_end: Connection) -> None:
+def _serve(build: Callable[[], Any], conn: Connection, parent_end: Connection) -> None:
     parent_end.close()  # else the child keeps its own pipe open and never sees the parent go
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent decides
     os.nice(CHILD_NICENESS)
     if hasattr(os, "SCHED_IDLE"):  # Linux: runs only on a core nothing else wants
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    logic = build()
     logic.warm_statistics()  # here, not in the parent's start-up
     while True:
         try:

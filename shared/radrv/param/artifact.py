@@ -336,8 +336,10 @@ class Artifact:
             f.write(msgspec.json.format(msgspec.json.encode(self.data), indent=1))
 
 
-def load_artifact(path: str | os.PathLike[str]) -> Artifact:
-    """Read and validate an artifact file (one clear error naming the file and field if broken)."""
+def load_artifact(path: str | os.PathLike[str], verify: bool = True) -> Artifact:
+    """Read and validate an artifact file (one clear error naming the file and field if broken);
+    ``verify`` False: the data's consistency is not checked again (a file this process, or its
+    parent, has just loaded with it)."""
     try:
         with open(path, "rb") as f:
             raw = f.read()
@@ -349,7 +351,7 @@ def load_artifact(path: str | os.PathLike[str]) -> Artifact:
         raise RadrvError(f"{path}: not a valid radrv artifact: {err}") from None
     except msgspec.DecodeError as err:
         raise RadrvError(f"{path}: not a JSON artifact: {err}") from None
-    return Artifact(data, str(path))
+    return Artifact(data, str(path), verify)
 
 
 def _validate(data: ArtifactFile, source: str) -> None:

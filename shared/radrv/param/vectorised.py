@@ -140,14 +140,16 @@ class Split:
         estimate at ``_NOMINAL`` points most."""
         counts = _Counts(polys, nvars)
         left: frozenset[int] = frozenset()
-        best = counts.estimate(left)
+        keys = counts.total * 0  # each monomial's key over the left group
+        best = counts.estimate(left, keys)
         while True:
-            found = min((counts.estimate(left ^ {v}) for v in range(nvars)),
-                        key=lambda split: split.per_point(_NOMINAL), default=best)
+            moves = [(left ^ {v}, keys - counts.columns[v] if v in left else keys + counts.columns[v])
+                     for v in range(nvars)]
+            found, moved = min(((counts.estimate(*move), move) for move in moves),
+                               key=lambda pair: pair[0].per_point(_NOMINAL), default=(best, (left, keys)))
             if found.per_point(_NOMINAL) >= best.per_point(_NOMINAL):
                 return best
-            best = found
-            left = frozenset(found.left)
+            best, (left, keys) = found, moved
 
 
 class _Counts:
@@ -167,8 +169,8 @@ class _Counts:
         owner = np.repeat(np.arange(self.polys, dtype=np.int64), [len(e) for e in exponents])
         self.owners = owner << self.bits
 
-    def estimate(self, left: frozenset[int]) -> Split:
-        keys = np.sum([self.columns[v] for v in left], axis=0, dtype=np.int64) if left else self.total * 0
+    def estimate(self, left: frozenset[int], keys: np.ndarray) -> Split:
+        """The split with ``left`` on the left, ``keys`` the monomials' keys over it."""
         counts, unions = [], []
         for side in (keys, self.total - keys):
             side = side & ((1 << self.bits) - 1)
@@ -176,7 +178,9 @@ class _Counts:
             pairs = np.sort(side | self.owners)  # by polynomial, then key
             counts.append(np.bincount(pairs[_starts(pairs)] >> self.bits, minlength=self.polys))
         s, t = counts
-        gathered = np.where(s < unions[0], s, 0) + np.where(t < unions[1], t, 0)
+        padded = 2 * s > unions[0]  # as ``Bilinear`` does: all the left rows, zeros for the others
+        s = np.where(padded, unions[0], s)
+        gathered = np.where(padded, 0, s) + np.where(t < unions[1], t, 0)
         rows = sum(unions)
         work = _ROW * rows + _GATHER * gathered.sum() + _OUT * t.sum() + _MAC * (s * t).sum()
         return Split(tuple(sorted(left)), self.nvars, rows, float(work),
