@@ -1,6 +1,7 @@
 """One runtime update — every property evaluated at a new parameter point — radrv's compiled
 artifact against Storm's instantiate-and-check and against a numpy linear solve of the
-instantiated chain; then vectorised throughput over a 1000x1000 heatmap grid.
+instantiated chain; then vectorised throughput over a 1000x1000 heatmap grid, and a verifier's
+confidence (the runtime requirements at 2 000 draws) by matrix products against Horner's scheme.
 
 The three properties are the paper's P=?[F s=2], P=?[F s=7], P=?[F s=8] (first configuration of
 Appendix A, parameters P2,P4,P5,P7,P8). Storm: ``stormpy.pars.ModelInstantiator`` on the
@@ -21,13 +22,18 @@ from collections.abc import Callable
 from fractions import Fraction
 from pathlib import Path
 
-import numpy as np
-from radrv import load_artifact
-from radrv.param.compile import compile_properties
-from radrv.param.evaluator import straight_line
-from radrv.param.ratfunc import Ring
-from radrv.param.settings import shipped_settings
-from radrv.prism import build_dtmc, load_model, parse_const_assignments, parse_param_ranges
+import msgspec
+from radrv.threads import one_blas_thread
+
+one_blas_thread()  # as the radrv command does, before numpy is imported
+
+import numpy as np  # noqa: E402
+from radrv import load_artifact  # noqa: E402
+from radrv.param.compile import compile_properties  # noqa: E402
+from radrv.param.evaluator import straight_line  # noqa: E402
+from radrv.param.ratfunc import Ring  # noqa: E402
+from radrv.param.settings import shipped_settings  # noqa: E402
+from radrv.prism import build_dtmc, load_model, parse_const_assignments, parse_param_ranges  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 MODEL = ROOT / "shared" / "radrv" / "data" / "models" / "rad_snag.pm"
@@ -167,12 +173,41 @@ def main() -> None:
     general_t = time.perf_counter() - start
     print(f"the same grid through the general path: {general_t:.3f} s = {1 / general_t:.1f} M points/s")
 
+    draws_t = confidence_draws()
+
     storm_part = f"Storm {storm_t * 1e6:.0f} µs, {storm_t / mine:.0f}x faster" if storm_t else "Storm n/a"
     print(
         f"evaluate: radrv {mine * 1e6:.2f} µs per update vs {storm_part} (goal >= 100x), "
         f"numpy solve {numpy_t / mine:.0f}x slower than radrv; grid {1 / grid_t:.1f} M points/s, "
-        f"{general_t / grid_t:.1f}x the general path (goal >= 10 M points/s)"
+        f"{general_t / grid_t:.1f}x the general path (goal >= 10 M points/s); a confidence's draws "
+        f"{draws_t['horner'] / draws_t['matrices']:.1f}x faster by matrices than by Horner's scheme"
     )
+
+
+def confidence_draws(repeat: int = 30) -> dict[str, float]:
+    """A verifier's confidence: the runtime requirements (9 parameters, 1 091 terms) at 2 000
+    points of their region (as many as its posterior draws), each way of ``evaluate_many``, the
+    runs interleaved; best seconds per way."""
+    from radrv.runtime.artifact_source import verifier_artifacts
+    from radrv.runtime.config import load_config
+
+    with tempfile.TemporaryDirectory() as cache:
+        cfg = load_config()
+        cfg = msgspec.structs.replace(cfg, verifier=msgspec.structs.replace(cfg.verifier, cache_dir=cache))
+        requirements, _, _ = verifier_artifacts(cfg, lambda *_a, **_k: None)
+    rng = np.random.default_rng(3)
+    draws = {k: rng.uniform(lo, hi, 2000) for k, (lo, hi) in requirements.region.items()}
+    best = {"matrices": float("inf"), "horner": float("inf")}
+    for _ in range(repeat):
+        for way in best:
+            start = time.perf_counter()
+            requirements.evaluate_many(draws, way)
+            best[way] = min(best[way], time.perf_counter() - start)
+    print(f"a confidence's 2000 draws of the runtime requirements ({len(requirements.parameters)} "
+          f"parameters): matrices {best['matrices'] * 1e3:.2f} ms, "
+          f"Horner's scheme {best['horner'] * 1e3:.2f} ms "
+          f"(the way evaluate_many takes for them: {requirements._arrays.way(2000)})")
+    return best
 
 
 if __name__ == "__main__":

@@ -43,6 +43,9 @@ CHUNK = 1 << 16  # points per block of the straight-line function, so its tempor
 _OP, _OP_CALL = 0.31, 1373.0
 _ROW, _ROW_CALL, _GATHER, _OUT, _MAC, _POLY_CALLS = 0.41, 880.0, 1.4, 0.9, 0.017, 6900.0
 _NOMINAL = 2048  # points a split is chosen for
+# ns a point below which Horner's scheme is not compared with the matrices (a split costs
+# milliseconds to choose; measured, the matrices won only above ~300 ns a point)
+_FLOOR = 200.0
 
 
 class ArrayFunction:
@@ -59,31 +62,37 @@ class ArrayFunction:
         used = sorted({i for p in products if p for i, _ in (*p.numerator, *p.denominator)})
         self._slot = {factor: k for k, factor in enumerate(used)}
         self._polys = [factors[i] for i in used]
-        self._plan = None if programmed else Split.of(self._polys, len(names))
+        self._programmed = programmed
+        self._plan: Split | None = None  # chosen when first needed
         self._bilinear: Bilinear | None = None
 
     def way(self, size: int) -> Way:
         """How ``size`` points are evaluated: the way estimated faster."""
-        plan = self._plan
-        faster = plan is not None and plan.per_point(size) < _straight_per_point(self._operations, size)
-        return "matrices" if faster else "horner"
+        horner = _straight_per_point(self._operations, size)
+        if self._programmed or horner < _FLOOR:
+            return "horner"
+        return "matrices" if self._split().per_point(size) < horner else "horner"
+
+    def _split(self) -> Split:
+        if self._plan is None:
+            self._plan = Split.of(self._polys, len(self._names))
+        return self._plan
 
     def __call__(self, columns: Sequence[np.ndarray], size: int, way: Way | None = None
                  ) -> dict[str, np.ndarray]:
         """Every property at the ``size`` points, blockwise, the given ``way`` or the faster."""
         way = way or self.way(size)
         if way == "matrices":
-            if self._plan is None:
+            if self._programmed:
                 raise ValueError("properties in program form are evaluated by Horner's scheme only")
             if self._bilinear is None:
-                self._bilinear = Bilinear(self._polys, self._plan, len(self._names))
+                self._bilinear = Bilinear(self._polys, self._split(), len(self._names))
             block, fn = self._bilinear.block, self._by_matrices
         else:
             block, fn = CHUNK, self._by_horner
-        columns = [np.ascontiguousarray(c) for c in columns]  # a strided column (a draw's) is slower
         out = {key: np.empty(size) for key in self._keys}
         for lo in range(0, size, block):
-            values = fn([c[lo : lo + block] for c in columns], min(block, size - lo))
+            values = fn([_dense(c[lo : lo + block]) for c in columns], min(block, size - lo))
             for key, value in values.items():
                 out[key][lo : lo + block] = value
         return out
@@ -106,6 +115,12 @@ class ArrayFunction:
                 top /= values[self._slot[i]] if e == 1 else values[self._slot[i]] ** e
             out[key] = top
         return out
+
+
+def _dense(column: np.ndarray) -> np.ndarray:
+    """A strided column (a posterior draw's, a column of a matrix of them) copied contiguous: the
+    arithmetic over it is a third slower. One value repeated (stride 0) is left as it is."""
+    return column if column.strides[0] in (0, column.itemsize) else np.ascontiguousarray(column)
 
 
 def operations(fn: Callable[..., Any]) -> int:
