@@ -33,7 +33,7 @@ from radrv.param.evaluator import Product, Terms, _float
 Exponents = tuple[int, ...]
 Way = Literal["matrices", "horner"]
 PointFunction = Callable[[Mapping[str, Any]], dict[str, Any]]
-WORKING_SET = 1 << 21  # bytes of the matrix way's working arrays for a block of points
+WORKING_SET = 1 << 22  # bytes of the matrix way's working arrays for a block (a confidence's draws: one)
 CHUNK = 1 << 16  # points per block of the straight-line function, so its temporaries stay in cache
 
 # Time per point in ns, fitted on the development machine (2 000 and 200 points, 120 splits of the
@@ -144,7 +144,7 @@ class Split:
         self.left, self.right = left, tuple(v for v in range(nvars) if v not in left)
         self.rows = rows  # monomials over either group (without those only needed to build others)
         self._work, self._calls = per_point, calls  # ns per point, and ns per block of calls
-        self.block = max(256, WORKING_SET // (8 * rows))
+        self.block = max(256, WORKING_SET // (8 * max(rows, 1)))
 
     def per_point(self, size: int) -> float:
         return self._work + self._calls / min(size, self.block)
@@ -218,7 +218,8 @@ class Bilinear:
     another holds them (another thread) makes its own."""
 
     def __init__(self, polys: Sequence[Terms], split: Split, nvars: int) -> None:
-        exponents = np.array([m for p in polys for m in p], dtype=np.int64).reshape(-1, nvars)
+        terms = sum(map(len, polys))
+        exponents = np.array([m for p in polys for m in p], dtype=np.int64).reshape(terms, nvars)
         coefficients = np.array([_float(c) for p in polys for c in p.values()])
         self._left, rows = _Monomials.of(exponents[:, list(split.left)], split.left)
         self._right, cols = _Monomials.of(exponents[:, list(split.right)], split.right)
