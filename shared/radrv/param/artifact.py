@@ -51,6 +51,7 @@ Fixed = tuple[tuple[int, float], ...]  # (parameter index, value) of parameters 
 MAX_EXPONENT = 100_000  # far above any compiled degree; a larger one in a file costs minutes to verify
 MAX_INSTRUCTIONS = 500_000  # of one program (ij7's: 23 824); its evaluator takes ~9 s and ~1 GB to build
 _RATIONAL = re.compile(r"-?[0-9]+(/0*[1-9][0-9]*)?")  # p or p/q with q != 0
+_NONZERO = re.compile(r"-?0*[1-9][0-9]*(/0*[1-9][0-9]*)?")  # the same, p != 0
 # characters of one rational in a file (compiled ones have at most 14 here; Python parses at most
 # 4300 digits into an int by default)
 MAX_DIGITS = 4000
@@ -407,7 +408,16 @@ def _validate(data: ArtifactFile, source: str) -> None:
 
 def _check_terms(terms: Sequence[Term], n: int, where: str) -> None:
     """Each term: ``n`` exponents in [0, MAX_EXPONENT] and a non-zero exact rational coefficient
-    (checked on its text: thousands of them, each made a Fraction again by ``_terms``)."""
+    (checked on its text: thousands of them, each made a Fraction again by ``_terms``). All at
+    once first (C-level passes over the lot, a third of the time); term by term, for the message,
+    only if something is wrong."""
+    texts = [t.coefficient for t in terms]
+    rows = [t.exponents for t in terms]
+    every = [e for row in rows for e in row]
+    if (all(len(row) == n for row in rows) and min(every, default=0) >= 0
+            and max(every, default=0) <= MAX_EXPONENT and max(map(len, texts), default=0) <= MAX_DIGITS
+            and all(map(_NONZERO.fullmatch, texts))):
+        return
     for j, term in enumerate(terms):
         exponents, text = term.exponents, term.coefficient
         if len(exponents) != n or min(exponents, default=0) < 0 or max(exponents, default=0) > MAX_EXPONENT:
