@@ -24,6 +24,7 @@ from radrv.threads import one_blas_thread
 
 one_blas_thread()  # as the radrv command does, before numpy is imported
 
+
 def interleaved(repeat: int, runs: dict[str, Callable[[], object]]) -> dict[str, float]:
     """Best seconds of each run over ``repeat`` rounds, one of each per round: the machine's
     speed drifts from minute to minute, and each ratio is then between runs of the same minutes."""

@@ -219,11 +219,10 @@ class Pipeline:
             # forked once, warmed up and before the runner opens its Zenoh session (or before
             # anything is built: ``start_statistics``); its statistics depend on the estimate
             # only, so every robot of the process shares it
-            steal = logic if self.options.steal else None
             if self._confidence is None or self._confidence.closed:
-                self._confidence = ConfidenceProcess(logic, steal=steal is not None)
+                self._confidence = ConfidenceProcess(logic, steal=self.options.steal)
             else:
-                self._confidence.share(steal)
+                self._confidence.share(logic if self.options.steal else None)
             logic.statistics_backend = self._confidence
         return logic
 

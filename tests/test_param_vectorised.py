@@ -13,6 +13,7 @@ import pytest
 from radrv.param.artifact import Artifact
 from radrv.param.compile import compile_properties
 from radrv.param.settings import shipped_settings
+from radrv.param.vectorised import ArrayFunction
 from radrv.runtime.artifact_source import verifier_artifacts
 from radrv.runtime.config import load_config
 
@@ -96,6 +97,11 @@ def test_the_faster_way_is_taken(runtime: Artifact, paper: Artifact) -> None:
     paper.evaluate_many({**fixed, "P7": grid[:, None], "P8": grid[None, :]})
     [specialised] = paper._specialised.values()
     assert specialised.way(1_000_000) == "horner"
+    programmed = ArrayFunction(runtime._keys, runtime._products, runtime._factors, runtime.parameters,
+                               runtime._fast, programmed=True)
+    assert programmed.way(2000) == "horner"
+    with pytest.raises(ValueError, match="program form"):
+        programmed([draws[k] for k in runtime.parameters], 2000, "matrices")
 
 
 def test_a_pole_is_not_finite_either_way_and_the_points_beside_it_are(tmp_path: Path) -> None:

@@ -307,28 +307,22 @@ class VerifierLogic(Processor):
         call of their own: the matrix products of the vectorised closed forms round by the shape of
         the call, so batching would change bits)."""
         out = []
-        for (_msg, point), confidences in zip(items, self.confidences_many(items), strict=True):
+        for msg, point in items:
             grads = self.evaluator.gradient(point)
             finite = {prop.name: {p: g for p, g in grads.get(prop.name, {}).items() if math.isfinite(g)}
                       for prop in self.evaluator.properties}
-            out.append((confidences, finite))
+            out.append((self.confidences(msg, point), finite))
         return out
 
-    def confidences_many(self, items: Sequence[tuple[Estimate, Mapping[str, float]]]
-                         ) -> list[dict[str, float]]:
-        """Per estimate and bounded property, the share of posterior draws for which its bound
-        holds; ``{}`` for an estimate without posteriors to draw from."""
-        bounded = [p for p in self.evaluator.properties if p.bound_op and p.bound is not None]
-        out = []
-        for msg, point in items:
-            draws = self.posterior_draws(msg, point)
-            if not draws:
-                out.append({})
-                continue
-            sampled = self.evaluator.evaluate_many(draws)
-            out.append({p.name: float(np.mean(holds(p.bound_op, sampled[p.name], p.bound)))
-                        for p in bounded})
-        return out
+    def confidences(self, msg: Estimate, point: Mapping[str, float]) -> dict[str, float]:
+        """Per bounded property, the share of posterior draws for which its bound holds; ``{}`` for
+        an estimate without posteriors to draw from."""
+        draws = self.posterior_draws(msg, point)
+        if not draws:
+            return {}
+        sampled = self.evaluator.evaluate_many(draws)
+        return {p.name: float(np.mean(holds(p.bound_op, sampled[p.name], p.bound)))
+                for p in self.evaluator.properties if p.bound_op and p.bound is not None}
 
     def with_confidence(self, verdicts: VerdictSet, confidences: Mapping[str, float],
                         gradients: Mapping[str, dict[str, float]]) -> VerdictSet:

@@ -144,7 +144,7 @@ class Split:
         self.left, self.right = left, tuple(v for v in range(nvars) if v not in left)
         self.rows = rows  # monomials over either group (without those only needed to build others)
         self._work, self._calls = per_point, calls  # ns per point, and ns per block of calls
-        self.block = max(256, WORKING_SET // (8 * max(rows, 1)))
+        self.block = max(256, WORKING_SET // (8 * max(rows, 1)))  # the estimate's; Bilinear's counts more
 
     def per_point(self, size: int) -> float:
         return self._work + self._calls / min(size, self.block)
@@ -290,8 +290,7 @@ class _Monomials:
         row = {(0,) * len(group): 0}
         steps = []
         for u in sorted(needed, key=lambda u: (sum(u), u)):
-            last = max(k for k, e in enumerate(u) if e)
-            steps.append((row[_parent(u)], group[last]))
+            steps.append((row[_parent(u)], group[_last(u)]))
             row[u] = len(steps)
         rows = np.array([row[tuple(u)] for u in distinct.tolist()], dtype=np.intp)
         return cls(steps), rows[inverse.reshape(-1)]
@@ -306,8 +305,13 @@ class _Monomials:
 
 def _parent(u: Exponents) -> Exponents:
     """The monomial with its last variable's degree one less: the row it is built from."""
-    last = max(k for k, e in enumerate(u) if e)
+    last = _last(u)
     return (*u[:last], u[last] - 1, *u[last + 1 :])
+
+
+def _last(u: Exponents) -> int:
+    """The last variable the monomial has."""
+    return max(k for k, e in enumerate(u) if e)
 
 
 def _gather(rows: np.ndarray, total: int) -> np.ndarray | None:
