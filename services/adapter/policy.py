@@ -21,7 +21,6 @@ recovery, never compliant: the baseline), ``none`` (no commands: the controller 
 
 from __future__ import annotations
 
-import copy
 from typing import Any, NamedTuple
 
 import msgspec
@@ -41,6 +40,7 @@ from radrv.runtime.processor import Output, Processor, Topic
 WHAT_IF_HRI = "mitigation_success_hri"
 WHAT_IF_AUTONOMOUS = "mitigation_success_autonomous"
 _DISCOMFORT = ("discomfort", "pain")
+_CONTAINERS = (dict, list)  # the state's mutable parts: copied one level deep (their items are values)
 
 
 class Decision(NamedTuple):
@@ -130,10 +130,9 @@ class AdapterLogic(Processor):
         """Its state is values (numbers, strings, frozen messages, decisions) and dicts and lists of
         them: a copy copies each container once (``replay --check`` copies the adapter before every
         input it hands over; the generic deep copy, element by element, took five times as long)."""
-        new = copy.copy(self)
-        for name, value in vars(self).items():
-            if isinstance(value, (dict, list)):
-                setattr(new, name, copy.copy(value))
+        new = object.__new__(type(self))
+        new.__dict__.update({name: value.copy() if type(value) in _CONTAINERS else value
+                             for name, value in vars(self).items()})
         return new
 
     # -- inputs ------------------------------------------------------------------------------------

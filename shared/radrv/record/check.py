@@ -179,7 +179,10 @@ _SHAREABLE: dict[type, bool] = {}
 
 
 def _copy(proc: Processor) -> Processor:
-    """A copy to try a history on: mutable state copied deeply, shareable attributes shared."""
+    """A copy to try a history on: mutable state copied deeply, shareable attributes shared (a
+    processor with a ``__deepcopy__`` of its own knows which they are)."""
+    if hasattr(type(proc), "__deepcopy__"):
+        return copy.deepcopy(proc)
     attrs = vars(proc) if hasattr(proc, "__dict__") else {}
     return copy.deepcopy(proc, {id(v): v for v in attrs.values() if _shareable(v)})
 
