@@ -59,3 +59,11 @@ def test_help_wraps_to_the_columns_asked_for() -> None:
                           check=True, env={**os.environ, "COLUMNS": "50"})
     lines = done.stdout.splitlines()
     assert max(map(len, lines)) <= 50 and len(lines) > 10
+
+
+def test_evaluate_imports_neither_numpy_nor_the_bus() -> None:
+    """The closed loop draws no Monte Carlo samples (the policy reads no confidences): nothing in it
+    needs numpy, and a process of a few sessions was a third import."""
+    loaded, out = loaded_after(["evaluate", "--sessions", "1", "--episodes", "1", "--workers", "1", "--json"])
+    assert json.loads(out)["sessions"] == 1
+    assert loaded == set()

@@ -30,13 +30,15 @@ import operator
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import msgspec
-import numpy as np
 from radrv.runtime import keys
 from radrv.runtime.messages import Estimate, Message, Verdict, VerdictSet
 from radrv.runtime.processor import Job, Output, Processor, Topic
+
+if TYPE_CHECKING:  # numpy is imported where statistics are computed (a closed loop without them needs none)
+    import numpy as np
 
 WHAT_IF_PROPERTIES = {"mitigation", "snag"}
 Statistics = tuple[dict[str, float], dict[str, dict[str, float]]]  # confidences, gradients
@@ -109,6 +111,8 @@ _COMPARE: dict[str, Callable[[Any, float], Any]] = {
 
 def holds(op: str, value: np.ndarray | float, bound: float) -> np.ndarray:
     """Element-wise truth of ``value op bound``; an undefined value never satisfies a bound."""
+    import numpy as np
+
     v = np.asarray(value, dtype=float)
     with np.errstate(invalid="ignore"):
         ok = _COMPARE[op](v, bound)
@@ -186,15 +190,18 @@ class VerifierLogic(Processor):
     def warm_up(self, statistics: bool = True) -> None:
         """Evaluate everything once: the artifact builds its evaluators lazily (hundreds of ms),
         which belongs in start-up, not in the first verdict's latency. ``statistics`` False: not
-        the statistics' evaluator (a confidence child builds that itself, on its own core)."""
+        the statistics' evaluator (a confidence child builds that itself, on its own core; a
+        verifier that draws no samples never uses it)."""
         point = {p: 0.25 for p in self.evaluator.parameters}
         self._verdicts(point)
         self.what_if(point)
-        if statistics:
+        if statistics and self.settings.statistics and self.settings.samples > 0:
             self.warm_statistics()
 
     def warm_statistics(self) -> None:
         """Build the evaluator of the posterior draws (at their number of points)."""
+        import numpy as np
+
         n = max(self.settings.samples, 1)
         self.evaluator.evaluate_many({p: np.full(n, 0.25) for p in self.evaluator.parameters})
 
@@ -320,6 +327,8 @@ class VerifierLogic(Processor):
         draws = self.posterior_draws(msg, point)
         if not draws:
             return {}
+        import numpy as np
+
         sampled = self.evaluator.evaluate_many(draws)
         return {p.name: float(np.mean(holds(p.bound_op, sampled[p.name], p.bound)))
                 for p in self.evaluator.properties if p.bound_op and p.bound is not None}
@@ -343,6 +352,8 @@ class VerifierLogic(Processor):
         n = self.settings.samples
         if n <= 0 or not msg.posteriors:
             return {}
+        import numpy as np
+
         rng = np.random.default_rng([self.settings.seed, msg.seq])
         draws = {p: np.full(n, v) for p, v in point.items()}
         for post in msg.posteriors:
