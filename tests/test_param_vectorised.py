@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from radrv.param.artifact import Artifact
+from radrv.param.artifact import STEP, Artifact
 from radrv.param.compile import compile_properties
 from radrv.param.settings import shipped_settings
 from radrv.param.vectorised import ArrayFunction
@@ -21,15 +21,28 @@ WAYS = ("matrices", "horner")
 
 
 @pytest.fixture(scope="module")
-def runtime(tmp_path_factory: pytest.TempPathFactory) -> Artifact:
-    """The verifier's requirements over the runtime model: 9 parameters, 1 091 terms in 9 factors."""
+def runtime_artifacts(tmp_path_factory: pytest.TempPathFactory) -> tuple[Artifact, Artifact]:
+    """The verifier's requirements and what-if properties over the runtime model."""
     from msgspec.structs import replace
 
     cfg = load_config()
     cache = tmp_path_factory.mktemp("cache")
-    main, _, _ = verifier_artifacts(replace(cfg, verifier=replace(cfg.verifier, cache_dir=str(cache))),
-                                    lambda *_a, **_k: None)
-    return main
+    main, what_if, _ = verifier_artifacts(replace(cfg, verifier=replace(cfg.verifier, cache_dir=str(cache))),
+                                          lambda *_a, **_k: None)
+    assert what_if is not None
+    return main, what_if
+
+
+@pytest.fixture(scope="module")
+def runtime(runtime_artifacts: tuple[Artifact, Artifact]) -> Artifact:
+    """The verifier's requirements over the runtime model: 9 parameters, 1 091 terms in 9 factors."""
+    return runtime_artifacts[0]
+
+
+@pytest.fixture(scope="module")
+def what_if(runtime_artifacts: tuple[Artifact, Artifact]) -> Artifact:
+    """The verifier's what-if properties: a few terms."""
+    return runtime_artifacts[1]
 
 
 @pytest.fixture(scope="module")
@@ -98,10 +111,37 @@ def test_the_faster_way_is_taken(runtime: Artifact, paper: Artifact) -> None:
     [specialised] = paper._specialised.values()
     assert specialised.way(1_000_000) == "horner"
     programmed = ArrayFunction(runtime._keys, runtime._products, runtime._factors, runtime.parameters,
-                               runtime._fast, programmed=True)
+                               lambda: runtime._fast, programmed=True)
     assert programmed.way(2000) == "horner"
     with pytest.raises(ValueError, match="program form"):
         programmed([draws[k] for k in runtime.parameters], 2000, "matrices")
+
+
+@pytest.mark.parametrize(("which", "by_matrices"), [("runtime", True), ("paper", True), ("what_if", False)])
+def test_gradients_match_exact_derivatives(which: str, by_matrices: bool, request: pytest.FixtureRequest
+                                           ) -> None:
+    """The complex steps as the points of one matrix-way call (thousands of operations) or one by
+    one through the compiled function (a few terms): either way each partial derivative within
+    1e-10 of the exact one (relative to its property's largest, at least 1), and the two ways
+    within 1e-12 of each other."""
+    a: Artifact = request.getfixturevalue(which)
+    n = len(a.parameters)
+    assert a._arrays.steps_by_matrices(n) is by_matrices
+    for point in exact_points(a, 3, seed=5)[:5]:
+        floats = {k: float(v) for k, v in point.items()}
+        grad = a.gradient(floats)
+        base = [floats[p] for p in a.parameters]
+        matrices, one_by_one = a._steps_by_matrices(base), [a._step(base, k) for k in range(n)]
+        for info in a.properties:
+            if info.infinite:
+                continue
+            f = a.function(info.key)
+            exact = {name: float(f.derivative(name).evaluate(point)) for name in a.parameters}
+            scale = max(1.0, *map(abs, exact.values()))
+            for k, name in enumerate(a.parameters):
+                assert abs(grad[info.key][name] - exact[name]) <= 1e-10 * scale, (which, info.key, name)
+                ways = [complex(steps[k][info.key]).imag / STEP for steps in (matrices, one_by_one)]
+                assert abs(ways[0] - ways[1]) <= 1e-12 * scale, (which, info.key, name)
 
 
 def test_a_pole_is_not_finite_either_way_and_the_points_beside_it_are(tmp_path: Path) -> None:

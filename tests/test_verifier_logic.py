@@ -11,7 +11,7 @@ from typing import ClassVar
 import numpy as np
 import pytest
 from radrv.runtime import keys
-from radrv.runtime.messages import BranchPosterior, Estimate, VerdictSet
+from radrv.runtime.messages import BranchPosterior, Estimate, VerdictSet, encode
 from radrv.services.verifier.logic import PropertyInfo, VerifierLogic, VerifierSettings
 
 DECISION = ("P5", "P6")  # the shipped model's decision parameters (HRI, autonomous)
@@ -251,14 +251,26 @@ def test_an_estimate_prefetched_is_submitted_to_the_child_only_when_it_has_draws
     assert submitted == [1] and logic.pending == deque() and logic.last is None
 
 
-def test_answers_nobody_collects_give_way_and_later_questions_still_go() -> None:
+AHEAD = 8  # questions in flight the tests below allow (by the bytes of their estimates)
+
+
+def ahead(monkeypatch: pytest.MonkeyPatch, msg: Estimate) -> None:
+    """Questions in flight limited to ``AHEAD`` estimates the size of ``msg``."""
+    from radrv.services.verifier import offload
+
+    monkeypatch.setattr(offload, "AHEAD_BYTES", AHEAD * len(encode(msg)))
+
+
+def test_answers_nobody_collects_give_way_and_later_questions_still_go(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     """``replay --check`` submits estimates it reads ahead that a verifier may never ask for (a
     service not alive then, a state restored past them); their answers must not keep later
     questions out, nor pile up for the rest of the run."""
-    from radrv.services.verifier.offload import AHEAD, KEPT, ConfidenceProcess, _question
+    from radrv.services.verifier.offload import KEPT, ConfidenceProcess, _question
 
     logic = VerifierLogic(HandEvaluator(), VerifierSettings(samples=200))
     msgs = [estimate(seq=s, posteriors=(POST,)) for s in range(1, KEPT + AHEAD + 3)]
+    ahead(monkeypatch, msgs[-1])
     point = logic.point(msgs[0].params)
     child = ConfidenceProcess(logic)
     try:
@@ -274,6 +286,24 @@ def test_answers_nobody_collects_give_way_and_later_questions_still_go() -> None
         child.close()
 
 
+def test_an_estimate_larger_than_the_bytes_in_flight_still_goes(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The budget of questions in flight admits one at least, whatever its size."""
+    from radrv.services.verifier import offload
+
+    monkeypatch.setattr(offload, "AHEAD_BYTES", 1)
+    logic = VerifierLogic(HandEvaluator(), VerifierSettings(samples=200))
+    msgs = [estimate(seq=s, posteriors=(POST,)) for s in (1, 2, 3)]
+    point = logic.point(msgs[0].params)
+    child = offload.ConfidenceProcess(logic)
+    try:
+        for m in msgs:
+            child.submit(m, point)
+            assert len(child._asked) == 1  # the others wait, unsent, or have been answered
+        assert all(child(m, point) == logic.statistics(m, point) for m in msgs)
+    finally:
+        child.close()
+
+
 class SlowLogic(VerifierLogic):
     """Each batch of statistics takes 0.2 s, wherever it is computed."""
 
@@ -282,11 +312,13 @@ class SlowLogic(VerifierLogic):
         return super().statistics_many(items)
 
 
-def test_a_call_that_would_wait_computes_the_child_s_last_queued_question_itself() -> None:
-    from radrv.services.verifier.offload import AHEAD, ConfidenceProcess, _question
+def test_a_call_that_would_wait_computes_the_child_s_last_queued_question_itself(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from radrv.services.verifier.offload import ConfidenceProcess, _question
 
     logic = SlowLogic(HandEvaluator(), VerifierSettings(samples=200))
     msgs = [estimate(seq=s, posteriors=(POST,)) for s in range(1, AHEAD + 4)]
+    ahead(monkeypatch, msgs[-1])
     point = logic.point(msgs[0].params)
     for steal in (False, True):
         child = ConfidenceProcess(logic, steal=steal)

@@ -25,9 +25,11 @@ from radrv.services.verifier.logic import Statistics
 
 # Below the services' priority: on a busy machine the statistics wait, not the next verdicts.
 CHILD_NICENESS = 19
-# Questions sent to the child and not yet read back, at most: a few in flight keep the child busy
-# and the pipes never fill both ways.
-AHEAD = 8
+# Bytes of the questions sent to the child and not yet read back, at most (but always one): about
+# thirty estimates, so the child is not left idle while this process is busy elsewhere, and about
+# half a pipe's 64 KiB, so a send never waits (this process never waits on a full pipe while the
+# child waits on the other).
+AHEAD_BYTES = 1 << 15
 # Questions submitted and not yet sent, at most (``replay --check`` submits what it reads ahead).
 BACKLOG = 4096
 # Answers read back and not yet collected, at most: the oldest gives way (a probe's copy, or a
@@ -77,6 +79,7 @@ class ConfidenceProcess:
         self._receiving = threading.Lock()  # one reader of the answers
         self._backlog: dict[Question, None] = {}  # submitted, not yet sent, in the order submitted
         self._asked: deque[Question] = deque()  # sent, not yet read back, in the order sent
+        self._in_flight = 0  # their bytes
         self._answers: dict[Question, Any] = {}  # read back, not yet collected, oldest first
         self._users = users  # the verifiers sharing it; it ends when the last one closes
 
@@ -142,13 +145,15 @@ class ConfidenceProcess:
         return question in self._backlog or question in self._asked or question in self._answers
 
     def _send_backlog(self) -> None:
-        while self._backlog and len(self._asked) < AHEAD:
+        while self._backlog and (not self._asked or
+                                 self._in_flight + len(next(iter(self._backlog))[0]) <= AHEAD_BYTES):
             question = next(iter(self._backlog))
             del self._backlog[question]
             self._ask(question)
 
     def _ask(self, question: Question) -> None:
         self._asked.append(question)
+        self._in_flight += len(question[0])
         try:
             self._conn.send(question)
         except (EOFError, OSError) as err:
@@ -160,7 +165,9 @@ class ConfidenceProcess:
             answer = self._conn.recv()
         except (EOFError, OSError) as err:
             raise RuntimeError(f"the confidence process is gone ({type(err).__name__})") from err
-        self._answers[self._asked.popleft()] = answer
+        question = self._asked.popleft()
+        self._in_flight -= len(question[0])
+        self._answers[question] = answer
         if len(self._answers) > KEPT:
             self._answers.pop(next(iter(self._answers)))
 

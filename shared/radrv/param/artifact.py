@@ -230,10 +230,11 @@ class Artifact:
     @functools.cached_property
     def _arrays(self) -> ArrayFunction:
         """The evaluator over arrays, built on first use (around the compiled one)."""
-        return self._array_function(self._factors, self._fast)
+        return self._array_function(self._factors, lambda: self._fast)
 
     def _array_function(self, factors: list[dict[tuple[int, ...], Fraction]],
-                        straight: Callable[[Mapping[str, Any]], dict[str, Any]]) -> ArrayFunction:
+                        straight: Callable[[], Callable[[Mapping[str, Any]], dict[str, Any]]]
+                        ) -> ArrayFunction:
         from radrv.param.vectorised import ArrayFunction
 
         return ArrayFunction(self._keys, self._products, factors, self.parameters, straight,
@@ -248,8 +249,8 @@ class Artifact:
         if fn is None:
             values = {i: Fraction(v) for i, v in fixed}
             factors = [substitute(f, values) for f in self._factors]
-            fn = self._array_function(
-                factors, point_function(self._keys, self._products, factors, self.parameters, self._programs))
+            fn = self._array_function(factors, lambda: point_function(self._keys, self._products, factors,
+                                                                      self.parameters, self._programs))
             if len(self._specialised) >= SPECIALISED_KEPT:
                 self._specialised.pop(next(iter(self._specialised)))
             self._specialised[fixed] = fn
@@ -261,28 +262,50 @@ class Artifact:
         By the complex step (Squire and Trapp, SIAM Review 40, 1998): the closed forms are pure
         arithmetic, so evaluated at ``x + ih`` along one parameter their imaginary part is ``h``
         times the derivative, up to ``O(h^2)`` (nothing at ``h = 1e-20``), with no difference
-        taken, hence no cancellation: as accurate as the value itself, from the one evaluator
-        every update already uses (no second one to build: that took most of a second)."""
+        taken, hence no cancellation: as accurate as the value itself, from the evaluators every
+        update already uses (no second one to build: that took most of a second). The steps are
+        the points of one call of the array evaluator the matrix way where that is estimated
+        faster (the runtime requirements: a quarter of the time), else each goes through the
+        compiled function (few terms, or a program)."""
         try:
-            base: dict[str, complex] = {n: complex(float(point[n])) for n in self.parameters}
+            base = [float(point[n]) for n in self.parameters]
         except KeyError as err:
             raise self._missing(err) from None
+        n = len(base)
+        stepped = self._steps_by_matrices(base) if n and self._arrays.steps_by_matrices(n) else \
+            [self._step(base, k) for k in range(n)]
         out: dict[str, dict[str, float]] = {key: {} for key in self._keys}
-        for name in self.parameters:
-            shifted = {**base, name: complex(base[name].real, STEP)}
-            try:
-                values = self._fast(shifted)
-            except ZeroDivisionError:  # a pole of some property: the others are unaffected
-                import numpy as np
-
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    arrays = self._fast({n: np.array([v]) for n, v in shifted.items()})
-                values = {k: complex(np.asarray(v).reshape(-1)[0]) for k, v in arrays.items()}
+        for name, values in zip(self.parameters, stepped, strict=True):
             for info in self.properties:
                 value = complex(values[info.key])
                 finite = not info.infinite and math.isfinite(value.real)
                 out[info.key][name] = value.imag / STEP if finite else math.nan
         return out
+
+    def _steps_by_matrices(self, base: list[float]) -> list[dict[str, Any]]:
+        """Every property at each parameter's complex step, step k the k-th of the points."""
+        import numpy as np
+
+        n = len(base)
+        columns = [np.full(n, v, dtype=complex) for v in base]
+        for k, column in enumerate(columns):
+            column[k] = complex(base[k], STEP)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            arrays = self._arrays(columns, n, "matrices")
+        return [{key: values[k] for key, values in arrays.items()} for k in range(n)]
+
+    def _step(self, base: list[float], k: int) -> dict[str, Any]:
+        """Every property at the complex step of parameter ``k``, by the compiled function."""
+        shifted = {name: complex(v, STEP if i == k else 0.0) for i, (name, v) in
+                   enumerate(zip(self.parameters, base, strict=True))}
+        try:
+            return self._fast(shifted)
+        except ZeroDivisionError:  # a pole of some property: the others are unaffected
+            import numpy as np
+
+            with np.errstate(divide="ignore", invalid="ignore"):
+                arrays = self._fast({name: np.array([v]) for name, v in shifted.items()})
+            return {key: np.asarray(v).reshape(-1)[0] for key, v in arrays.items()}
 
     def check(self, point: Mapping[str, float]) -> dict[str, Verdict]:
         """Every property's value against its bound (properties without a bound: satisfied None)."""

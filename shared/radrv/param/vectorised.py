@@ -21,6 +21,7 @@ relative against exact values. They are not bit for bit the same.
 from __future__ import annotations
 
 import dis
+import functools
 import threading
 import types
 from collections.abc import Callable, Mapping, Sequence
@@ -46,32 +47,58 @@ _NOMINAL = 2048  # points a split is chosen for
 # ns a point below which Horner's scheme is not compared with the matrices (a split costs
 # milliseconds to choose; measured, the matrices won only above ~300 ns a point)
 _FLOOR = 200.0
+# ns per operation of the straight-line function on Python complex numbers (a gradient's steps one
+# at a time; measured 32-52), and the ns of all the steps below which they are not compared
+_STEP_OP, _STEP_FLOOR = 45.0, 100_000.0
 
 
 class ArrayFunction:
     """Every property over 1-D arrays of points (one per parameter, equal lengths)."""
 
     def __init__(self, keys: Sequence[str], products: Sequence[Product | None], factors: Sequence[Terms],
-                 names: Sequence[str], straight: PointFunction, programmed: bool) -> None:
-        """``products``: each property's product of ``factors`` (None: infinite); ``straight``: the
-        straight-line function of the same properties (its operations are counted for the
-        estimate), which alone evaluates them when some are ``programmed`` (``radrv.param.program``)."""
-        self._straight, self._names = straight, tuple(names)
-        self._operations = operations(straight)
+                 names: Sequence[str], straight: Callable[[], PointFunction], programmed: bool) -> None:
+        """``products``: each property's product of ``factors`` (None: infinite); ``straight`` makes
+        the straight-line function of the same properties (when first needed: by Horner's scheme,
+        or to count its operations where their lower bound does not decide an estimate), which
+        alone evaluates them when some are ``programmed`` (``radrv.param.program``)."""
+        self._make_straight, self._names = straight, tuple(names)
         self._keys, self._products = tuple(keys), tuple(products)
         used = sorted({i for p in products if p for i, _ in (*p.numerator, *p.denominator)})
         self._slot = {factor: k for k, factor in enumerate(used)}
         self._polys = [factors[i] for i in used]
+        self._additions = sum(max(len(p) - 1, 0) for p in self._polys)  # at least that many operations
         self._programmed = programmed
         self._plan: Split | None = None  # chosen when first needed
         self._bilinear: Bilinear | None = None
 
+    @functools.cached_property
+    def _straight(self) -> PointFunction:
+        return self._make_straight()
+
+    @functools.cached_property
+    def _operations(self) -> int:
+        return operations(self._straight)
+
+    def _costs_over(self, value: float, cost: Callable[[float], float]) -> bool:
+        """Whether ``cost`` (of a number of operations, increasing) of the straight-line function's
+        exceeds ``value``: from their lower bound, the additions, when that says so, else counted
+        (the function compiled: tens of milliseconds for thousands of terms)."""
+        return cost(self._additions) > value or cost(self._operations) > value
+
     def way(self, size: int) -> Way:
         """How ``size`` points are evaluated: the way estimated faster."""
-        horner = _straight_per_point(self._operations, size)
-        if self._programmed or horner < _FLOOR:
+        horner = functools.partial(_straight_per_point, size=size)
+        if self._programmed or not self._costs_over(_FLOOR, horner):
             return "horner"
-        return "matrices" if self._split().per_point(size) < horner else "horner"
+        return "matrices" if self._costs_over(self._split().per_point(size), horner) else "horner"
+
+    def steps_by_matrices(self, size: int) -> bool:
+        """Whether ``size`` complex steps (``Artifact.gradient``) are estimated faster as the points
+        of one call the matrix way than each through the straight-line function on Python numbers."""
+        one_by_one = _STEP_OP.__mul__
+        if self._programmed or not self._costs_over(_STEP_FLOOR / size, one_by_one):
+            return False
+        return self._costs_over(self._split().per_point(size), one_by_one)
 
     def _split(self) -> Split:
         if self._plan is None:
@@ -80,7 +107,8 @@ class ArrayFunction:
 
     def __call__(self, columns: Sequence[np.ndarray], size: int, way: Way | None = None
                  ) -> dict[str, np.ndarray]:
-        """Every property at the ``size`` points, blockwise, the given ``way`` or the faster."""
+        """Every property at the ``size`` points, blockwise, the given ``way`` or the faster (real
+        points, or complex ones: ``Artifact.gradient``'s complex steps)."""
         way = way or self.way(size)
         if way == "matrices":
             if self._programmed:
@@ -90,7 +118,8 @@ class ArrayFunction:
             block, fn = self._bilinear.block, self._by_matrices
         else:
             block, fn = CHUNK, self._by_horner
-        out = {key: np.empty(size) for key in self._keys}
+        dtype = np.result_type(float, *columns)
+        out = {key: np.empty(size, dtype) for key in self._keys}
         for lo in range(0, size, block):
             values = fn([_dense(c[lo : lo + block]) for c in columns], min(block, size - lo))
             for key, value in values.items():
@@ -108,7 +137,7 @@ class ArrayFunction:
             if p is None:
                 out[key] = np.inf
                 continue
-            top = np.full(size, _float(p.scale))
+            top = np.full(size, _float(p.scale), values[0].dtype if values else float)
             for i, e in p.numerator:
                 top *= values[self._slot[i]] if e == 1 else values[self._slot[i]] ** e
             for i, e in p.denominator:
@@ -133,7 +162,7 @@ def operations(fn: Callable[..., Any]) -> int:
 _BINARY_OP = dis.opmap["BINARY_OP"]
 
 
-def _straight_per_point(operations: int, size: int) -> float:
+def _straight_per_point(operations: float, size: int) -> float:
     return operations * (_OP + _OP_CALL / min(size, CHUNK))
 
 
@@ -245,9 +274,10 @@ class Bilinear:
         self._lock = threading.Lock()
 
     def __call__(self, columns: Sequence[np.ndarray], size: int) -> list[np.ndarray]:
-        """At most ``block`` points."""
-        if not self._lock.acquire(blocking=False):
-            return self._evaluate(columns, size, [np.empty(n * size) for n in self._shape])
+        """At most ``block`` points (complex ones in working arrays of their own)."""
+        dtype = np.result_type(float, *columns)
+        if dtype.kind == "c" or not self._lock.acquire(blocking=False):
+            return self._evaluate(columns, size, [np.empty(n * size, dtype) for n in self._shape])
         try:
             if self._work is None:
                 self._work = [np.empty(n * self.block) for n in self._shape]
