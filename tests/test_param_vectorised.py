@@ -117,6 +117,23 @@ def test_the_faster_way_is_taken(runtime: Artifact, paper: Artifact) -> None:
         programmed([draws[k] for k in runtime.parameters], 2000, "matrices")
 
 
+def test_the_ways_are_chosen_before_compiling_when_the_additions_decide(runtime: Artifact) -> None:
+    """A confidence's draws and a gradient of the runtime requirements go the matrix way without the
+    straight-line function ever compiled (a confidence child needs none: ~25 ms of its start), and
+    the choices are those the counted operations make."""
+    from radrv.param.vectorised import _STEP_OP, _straight_per_point
+
+    fresh = Artifact(runtime.data, verify=False)
+    fresh.evaluate_many({k: np.full(2000, (lo + hi) / 2) for k, (lo, hi) in fresh.region.items()})
+    fresh.gradient({k: (lo + hi) / 2 for k, (lo, hi) in fresh.region.items()})
+    arrays, n = fresh._arrays, len(fresh.parameters)
+    assert arrays.way(2000) == "matrices" and arrays.steps_by_matrices(n)
+    assert "_fast" not in vars(fresh) and "_operations" not in vars(arrays)
+    ops = arrays._operations  # counted now
+    assert arrays._split().per_point(2000) < _straight_per_point(ops, 2000)
+    assert arrays._split().per_point(n) < ops * _STEP_OP
+
+
 @pytest.mark.parametrize(("which", "by_matrices"), [("runtime", True), ("paper", True), ("what_if", False)])
 def test_gradients_match_exact_derivatives(which: str, by_matrices: bool, request: pytest.FixtureRequest
                                            ) -> None:
