@@ -145,9 +145,10 @@ class ConfidenceProcess:
         return question in self._backlog or question in self._asked or question in self._answers
 
     def _send_backlog(self) -> None:
-        while self._backlog and (not self._asked or
-                                 self._in_flight + len(next(iter(self._backlog))[0]) <= AHEAD_BYTES):
+        while self._backlog:
             question = next(iter(self._backlog))
+            if self._asked and self._in_flight + len(question[0]) > AHEAD_BYTES:
+                return
             del self._backlog[question]
             self._ask(question)
 
