@@ -220,7 +220,8 @@ def test_compose_commands_run_a_session_locally(tmp_path: Path, monkeypatch: pyt
         finally:
             codes = supervisor.stop()
             session.close()
-    assert set(codes.values()) == {0}, (codes, logs.getvalue())
+    failed = {label: (tmp_path / f"{label}.log").read_text()[-4000:] for label, rc in codes.items() if rc}
+    assert not failed, (codes, logs.getvalue(), failed)  # a killed one's log ends with its stacks
     with Recording(tmp_path / "session.mcap") as rec:  # the compose recorder wrote the session
         counts = {ch.topic: rec.summary.statistics.channel_message_counts.get(cid, 0)
                   for cid, ch in rec.summary.channels.items()}

@@ -297,6 +297,44 @@ def test_a_state_query_waits_for_offloaded_work_in_flight(endpoint: str, client:
     assert answer["last_output"] == {keys.key(ROBOT, keys.EVENT): digest(encode(got[-1][1]))}
 
 
+class HeldTagger(SlowTagger):
+    """Its offloaded follow-ups wait on what it holds, which only ``close`` lets go of (as the
+    verifier's wait on a statistics child that a busy machine starves)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.held = threading.Event()
+        self.started: list[float] = []
+
+    def follow_up(self, msg: Any) -> list[Output]:
+        self.started.append(msg.force.x)
+        if not self.held.wait(30):
+            return super().follow_up(msg)
+        raise RuntimeError("released by close")
+
+    def close(self) -> None:
+        self.held.set()
+
+
+def test_stopping_drops_offloaded_work_not_started_and_closes_before_waiting_for_the_rest(
+        endpoint: str, client: Any) -> None:
+    """At stop, the follow-ups would never be published: those still queued are not run, and the
+    one in hand is let go by ``close`` instead of being waited for."""
+    proc = HeldTagger()
+    runner, logs = start(proc, endpoint)
+    got = collect(client, keys.EVENT)
+    time.sleep(0.3)
+    pub = client.declare_publisher(keys.key(ROBOT, keys.WRENCH))
+    for i in range(5):
+        pub.put(wrench(float(i)))
+    assert wait_for(lambda: len(got) == 5 and proc.started == [0.0])
+    runner.stop()
+    assert runner._helper is not None and not runner._helper.is_alive()  # let go, not timed out
+    assert proc.started == [0.0] and proc.job_threads == set()
+    stopped = [json.loads(line) for line in logs.getvalue().splitlines()][-1]
+    assert stopped["event"] == "stopped" and stopped["offload_dropped"] == 4
+
+
 class Merger(Processor):
     """The observer's inputs, one history: the order in which force samples and controller states
     arrived."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections import deque
 from collections.abc import Mapping
@@ -226,9 +227,41 @@ def test_work_never_collected_ends_quietly_with_the_child(capfd: pytest.CaptureF
     time.sleep(0.05)  # the child has taken them and is drawing
     proc = child._proc
     child.close()
-    proc.join(5.0)
-    assert not proc.is_alive() and proc.exitcode == 0
+    assert not proc.is_alive()
     assert "Error" not in capfd.readouterr().err
+
+
+class StuckLogic(VerifierLogic):
+    """Its statistics never come (as those of a child a busy machine leaves no core to)."""
+
+    def statistics_many(self, items: list) -> list:
+        time.sleep(600)
+        return super().statistics_many(items)
+
+
+def test_closing_lets_a_call_waiting_for_the_child_go_at_once() -> None:
+    """A service stopping closes its verifier while an offloaded job waits for an answer: the
+    child is killed, and the job fails instead of holding up the stop."""
+    from radrv.services.verifier.offload import ConfidenceProcess
+
+    logic = StuckLogic(HandEvaluator(), VerifierSettings(samples=200))
+    msg = estimate(seq=1, posteriors=(POST,))
+    child = ConfidenceProcess(logic)
+    failed: list[str] = []
+
+    def call() -> None:
+        try:
+            child(msg, logic.point(msg.params))
+        except RuntimeError as err:
+            failed.append(str(err))
+
+    waiting = threading.Thread(target=call)
+    waiting.start()
+    time.sleep(0.2)  # the call waits for its answer
+    child.close()
+    waiting.join(30)
+    assert not waiting.is_alive() and failed and "gone" in failed[0]
+    assert child.closed and not child._proc.is_alive()
 
 
 def test_an_estimate_prefetched_is_submitted_to_the_child_only_when_it_has_draws() -> None:

@@ -10,6 +10,7 @@ GIL.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import multiprocessing
 import os
@@ -174,14 +175,27 @@ class ConfidenceProcess:
 
     def close(self) -> None:
         """One verifier is done with it: the last one ends the child (a robot retired from a process
-        leaves it to the others)."""
+        leaves it to the others). Killed, not asked to finish: nothing it computes is wanted now."""
         self._users -= 1
         if self._users > 0 or self._conn.closed:
             return
-        self._conn.close()
-        self._proc.join(2.0)
-        if self._proc.is_alive():
-            self._proc.kill()
+        _hurry(self._proc.pid)
+        self._proc.kill()
+        self._proc.join()
+        with self._receiving:  # a call waiting for an answer has seen the pipe end, and let go
+            self._conn.close()
+
+
+def _hurry(pid: int) -> None:
+    """An ordinary process again (at nice 0 where that is allowed): under SCHED_IDLE on a busy
+    machine a child waits for a core even to die (measured with three busy processes on two cores:
+    a kill took 0.5-3.5 s; 0.2 s at nice 19, 10 ms at nice 0)."""
+    if not hasattr(os, "sched_setscheduler"):
+        return
+    with contextlib.suppress(OSError):
+        os.sched_setscheduler(pid, os.SCHED_OTHER, os.sched_param(0))
+    with contextlib.suppress(OSError):
+        os.setpriority(os.PRIO_PROCESS, pid, 0)
 
 
 def _question(msg: Estimate, point: dict[str, float]) -> Question:

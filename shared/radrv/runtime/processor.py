@@ -116,7 +116,9 @@ class Processor:
         raise ValueError(f"the {self.name} keeps no state to restore")
 
     def close(self) -> None:
-        """Release what the processor holds; called once, after the last input."""
+        """Release what the processor holds; called once, after the last input and before the
+        state is saved a last time (``snapshot`` still answers). A job ``offload`` gave may still be
+        running: it should end soon now, failing if need be (its result is dropped)."""
 
     def dependency(self, service: str, alive: bool, now_ns: int, why: str = "liveliness") -> list[Output]:
         """A watched service came back (``alive``) or was lost, at ``now_ns`` in the processor's

@@ -69,6 +69,8 @@ _BATCH = 32  # inputs the worker takes in a row before it looks at its heartbeat
 # A state query waits for offloaded work in flight (so the snapshot is a point a replay can start
 # from), but no longer than this: then it is answered with the work counted as in flight.
 QUERY_WAIT_S = 1.0
+# How long a runner takes to stop, at most: well within a supervisor's grace (STOP_GRACE_S)
+STOP_S = 3.0
 # A replica that now owns a robot waits this long for its previous, live owner to release it
 RELEASE_WAIT_S = 2.0
 # Discovering robots (``--robots '*'``): a robot none of whose announcers is alive and that sent
@@ -352,6 +354,7 @@ class ServiceRunner:
         self._stopping = threading.Event()
         self._jobs: queue.SimpleQueue[Any] = queue.SimpleQueue()  # (lane, offloaded work)
         self._helper: threading.Thread | None = None
+        self._jobs_dropped = 0  # offloaded jobs not started when the runner stopped
         self._received_lock = threading.Lock()  # each subscription's callback has a thread of its own
         self._waiting: Counter[str] = Counter()  # per key, samples in the queue
         self._failed: Counter[str] = Counter()  # per topic, inputs the logic raised on
@@ -668,25 +671,31 @@ class ServiceRunner:
         for foreign in proc.tokens(zid):
             lane.declared.append(liveliness.declare_token(foreign))
 
-    def stop(self, timeout_s: float = 5.0) -> None:
-        """Finish the message in hand, undeclare, close the session."""
+    def stop(self, timeout_s: float = STOP_S) -> None:
+        """Finish the message in hand, undeclare, close the session, all within about ``timeout_s``
+        (less than a supervisor's grace). Offloaded work not yet started is dropped, as its results
+        would be (the worker that publishes them is gone); the processors are closed before the job
+        in hand is waited for, so a job waiting on what one holds (the verifier's statistics child,
+        starved on a busy machine) ends then."""
         if self._stopping.is_set() or self._session is None:
             return
+        deadline = time.monotonic() + timeout_s
         self._stopping.set()
         self._queue.put(_STOP)
         if self._worker is not None:
-            self._worker.join(timeout_s)
+            self._worker.join(max(0.0, deadline - time.monotonic()))
+        self._jobs.put(_STOP)
+        for lane in self.lanes.values():
+            self._close(lane)
+        if self._template is not None:
+            self._template.close()
         if self._helper is not None:
-            self._jobs.put(_STOP)  # the job in hand finishes; later ones are dropped with the worker
-            self._helper.join(timeout_s)
+            self._helper.join(max(0.0, deadline - time.monotonic()))
         for lane in self.lanes.values():
             if lane.state_file is not None:
                 self._save(lane)
             if self.replica is not None and lane.active:
                 self._hand_on(lane, released=True)  # a stopping replica's robots go on at once
-            self._close(lane)
-        if self._template is not None:
-            self._template.close()
         for lane in self.lanes.values():
             for entity in reversed(lane.declared):
                 entity.undeclare()
@@ -698,7 +707,7 @@ class ServiceRunner:
         self._publishers.clear()
         if self._session is not None:
             self._session.close()
-        self.log("info", "stopped", **self.counters.as_dict())
+        self.log("info", "stopped", offload_dropped=self._jobs_dropped, **self.counters.as_dict())
 
     def _close(self, lane: Lane) -> None:
         try:
@@ -887,6 +896,9 @@ class ServiceRunner:
 
     def _run_jobs(self) -> None:
         while (item := self._jobs.get()) is not _STOP:
+            if self._stopping.is_set():  # nobody would publish its result
+                self._jobs_dropped += 1
+                continue
             lane, job = item
             try:
                 self._queue.put(("done", lane, job()))

@@ -6,6 +6,7 @@ Used by the services, ``radrv up``, ``radrv demo`` and the benchmarks.
 
 from __future__ import annotations
 
+import faulthandler
 import os
 import signal
 import subprocess
@@ -17,6 +18,10 @@ from types import FrameType
 from typing import IO, Any
 
 STOP_GRACE_S = 5.0
+# A child still there after the grace is asked for its threads' stacks (into its log) first, so a
+# hang says where it was: this long before the kill
+DUMP_WAIT_S = 0.5
+DUMP_SIGNAL = signal.SIGUSR1
 _POLL_S = 0.5
 # Restarts of a dead child: after 0.5 s, doubling each time it dies again within STABLE_S of its
 # start; the MAX_RESTARTS-th such quick death gives up on it, loudly.
@@ -42,6 +47,7 @@ def serve_until_signal(start: Callable[[], None], stop: Callable[[], None], log:
         done.set()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    faulthandler.register(DUMP_SIGNAL, all_threads=True)  # a supervisor about to kill asks for it
     try:
         start()
         while not done.wait(_POLL_S):
@@ -52,6 +58,7 @@ def serve_until_signal(start: Callable[[], None], stop: Callable[[], None], log:
                 return 1
     finally:
         stop()
+        faulthandler.unregister(DUMP_SIGNAL)
         for s, handler in previous.items():
             signal.signal(s, handler)
     return 0
@@ -144,8 +151,8 @@ class Supervisor:
 
     def stop(self, grace_s: float = STOP_GRACE_S,
              only: Collection[str] | None = None) -> dict[str, int | None]:
-        """SIGTERM to all (or the ``only`` labels), SIGKILL to those still there after ``grace_s``;
-        returns the exit codes."""
+        """SIGTERM to all (or the ``only`` labels), SIGKILL to those still there after ``grace_s``
+        (each asked for its stacks ``DUMP_WAIT_S`` before); returns the exit codes."""
         chosen = {label: p for label, p in self.children.items() if only is None or label in only}
         for label in chosen:
             self._due.pop(label, None)
@@ -157,9 +164,14 @@ class Supervisor:
             try:
                 proc.wait(max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
-                self.log("warning", "child_killed", child=label, pid=proc.pid)
-                proc.kill()
-                proc.wait()
+                proc.send_signal(DUMP_SIGNAL)
+                try:
+                    proc.wait(DUMP_WAIT_S)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+                self.log("warning", "child_killed", child=label, pid=proc.pid, after_s=grace_s,
+                         stacks="in its log" if self.log_dir else "on its stderr")
         self._reported.update(chosen)  # stopped on purpose: not a death to report
         if only is None:
             for f in self._files:
