@@ -47,7 +47,9 @@ def serve_until_signal(start: Callable[[], None], stop: Callable[[], None], log:
         done.set()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    faulthandler.register(DUMP_SIGNAL, all_threads=True)  # a supervisor about to kill asks for it
+    # a supervisor about to kill asks for the stacks; registered to the process's end, so a hang
+    # in the interpreter's exit says where too
+    faulthandler.register(DUMP_SIGNAL, all_threads=True)
     try:
         start()
         while not done.wait(_POLL_S):
@@ -58,7 +60,6 @@ def serve_until_signal(start: Callable[[], None], stop: Callable[[], None], log:
                 return 1
     finally:
         stop()
-        faulthandler.unregister(DUMP_SIGNAL)
         for s, handler in previous.items():
             signal.signal(s, handler)
     return 0
