@@ -211,3 +211,44 @@ def test_record_chosen_robots_with_their_metadata(tmp_path: Path, endpoint: str,
     assert meta["session"]["robot"] == ",".join(chosen)
     assert meta["session"]["keys"] == " ".join(f"rad/{robot}/**" for robot in chosen)
     assert {"config", "model", "artifact"} <= set(meta)
+
+
+def test_a_service_that_appears_is_asked_for_its_state_after_what_reached_it_first(
+        tmp_path: Path, endpoint: str, client: Any) -> None:
+    """Samples routed to a service just before its token appears are recorded before the token, and
+    taken by the service on a callback thread that may lag its queryable's: the state the recorder
+    asks for must hold them, else a replay that starts the service there never hands them over."""
+    from radrv.services.recorder.service import JOIN_SETTLE_S, RecorderService
+
+    out = tmp_path / "appeared.mcap"
+    recorder = RecorderService(str(out), ["rad/**"], metadata={}, connect=[endpoint])
+    recorder.start()
+    key = keys.key("r1", keys.WRENCH)
+    taken: list[bytes] = []
+
+    def lagging_take(sample: Any) -> None:  # a busy service's callback thread
+        time.sleep(JOIN_SETTLE_S / 6)
+        taken.append(sample.payload.to_bytes())
+
+    declared = [client.declare_subscriber(key, lagging_take),
+                client.declare_queryable(keys.state("r1", "estimator"),
+                                         lambda q: q.reply(q.key_expr, json.dumps({"taken": len(taken)})))]
+    try:
+        pub = client.declare_publisher(key)
+        deadline = time.monotonic() + 20
+        while not pub.matching_status.matching:
+            assert time.monotonic() < deadline, "the recorder never subscribed"
+            time.sleep(0.05)
+        pub.put(_sample("r1", 1, time.time_ns()))
+        declared.append(client.liveliness().declare_token(keys.alive("r1", "estimator")))
+        deadline = time.monotonic() + 20
+        while recorder.states == 0:
+            assert time.monotonic() < deadline, "the recorder never asked for the state"
+            time.sleep(0.05)
+    finally:
+        recorder.stop()
+        for entity in declared:
+            entity.undeclare()
+    with Recording(out) as rec:
+        states = [json.loads(m.data) for _s, _c, m in rec.messages(topics=[keys.state("r1", "estimator")])]
+    assert states == [{"taken": 1}]

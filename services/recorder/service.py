@@ -29,8 +29,10 @@ from radrv.runtime.identity import Identity
 from radrv.runtime.service import Log, open_session, session_mode
 from radrv.runtime.supervise import serve_until_signal
 
-# Before asking the services that ran first for their state: samples routed before our subscriptions
-# reached the router are handled by then, so a snapshot holds nothing the file does not.
+# Before asking a service for its state: for the services that ran first, samples routed before our
+# subscriptions reached the router are handled by then, so a snapshot holds nothing the file does not;
+# for one that appears, the samples routed to it before its token (recorded before it) are taken by
+# then, on the callback threads that may lag its queryable's, so a replay need not hand them over.
 JOIN_SETTLE_S = 0.3
 STATE_TIMEOUT_S = 2.0
 
@@ -83,7 +85,8 @@ class RecorderService:
         writer.flush()
         self._queue = QueuedWriter(writer, self._flush_interval_s)
         put = self._queue.put
-        on_sample, on_token = raw_handlers(put, lambda key: self._asks.put((key, 0.0)))
+        on_sample, on_token = raw_handlers(
+            put, lambda key: self._asks.put((key, time.monotonic() + JOIN_SETTLE_S)))
 
         joined_ns = time.time_ns()  # what runs already was alive before anything is recorded
         self._declared = [self._session.declare_subscriber(k, on_sample)
