@@ -245,14 +245,21 @@ class SlowTagger(Tagger):
                                          source="force", value=msg.force.x))]
 
 
-def test_offloaded_work_runs_off_the_worker_and_is_published_in_order(endpoint: str, client: Any) -> None:
-    proc = SlowTagger()
+def sent_wrenches(proc: Tagger, endpoint: str, client: Any,
+                  n: int) -> tuple[ServiceRunner, io.StringIO, list[Any]]:
+    """``proc`` running, sent wrenches 0 .. n-1 by the test's client, which hears its events."""
     runner, logs = start(proc, endpoint)
     got = collect(client, keys.EVENT)
     time.sleep(0.3)
     pub = client.declare_publisher(keys.key(ROBOT, keys.WRENCH))
-    for i in range(50):
+    for i in range(n):
         pub.put(wrench(float(i)))
+    return runner, logs, got
+
+
+def test_offloaded_work_runs_off_the_worker_and_is_published_in_order(endpoint: str, client: Any) -> None:
+    proc = SlowTagger()
+    runner, logs, got = sent_wrenches(proc, endpoint, client, 50)
     assert wait_for(lambda: len(got) == 99)
     runner.stop()
     followed = [m.value for _, m in got if m.kind == "followed"]
@@ -321,12 +328,7 @@ def test_stopping_drops_offloaded_work_not_started_and_closes_before_waiting_for
     """At stop, the follow-ups would never be published: those still queued are not run, and the
     one in hand is let go by ``close`` instead of being waited for."""
     proc = HeldTagger()
-    runner, logs = start(proc, endpoint)
-    got = collect(client, keys.EVENT)
-    time.sleep(0.3)
-    pub = client.declare_publisher(keys.key(ROBOT, keys.WRENCH))
-    for i in range(5):
-        pub.put(wrench(float(i)))
+    runner, logs, got = sent_wrenches(proc, endpoint, client, 5)
     assert wait_for(lambda: len(got) == 5 and proc.started == [0.0])
     runner.stop()
     assert runner._helper is not None and not runner._helper.is_alive()  # let go, not timed out
