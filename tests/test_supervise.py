@@ -29,5 +29,6 @@ def test_a_child_stuck_in_its_stop_leaves_its_stacks_in_its_log_before_the_kill(
     assert codes == {"stuck": -9}
     killed = [fields for event, fields in events if event == "child_killed"]
     assert killed and killed[0]["child"] == "stuck" and killed[0]["stacks"] == "in its log"
+    assert killed[0]["returncode"] == -9
     log = (tmp_path / "stuck.log").read_text()
     assert "most recent call first" in log and "stuck_in_stop" in log  # where it hung

@@ -272,8 +272,10 @@ class Artifact:
         except KeyError as err:
             raise self._missing(err) from None
         n = len(base)
-        stepped = self._steps_by_matrices(base) if n and self._arrays.steps_by_matrices(n) else \
-            [self._step(base, k) for k in range(n)]
+        if n and self._arrays.steps_by_matrices(n):
+            stepped = self._steps_by_matrices(base)
+        else:
+            stepped = [self._step(base, k) for k in range(n)]
         out: dict[str, dict[str, float]] = {key: {} for key in self._keys}
         for name, values in zip(self.parameters, stepped, strict=True):
             for info in self.properties:

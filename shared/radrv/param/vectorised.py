@@ -80,9 +80,9 @@ class ArrayFunction:
         return operations(self._straight)
 
     def _costs_over(self, value: float, cost: Callable[[float], float]) -> bool:
-        """Whether ``cost`` (of a number of operations, increasing) of the straight-line function's
-        exceeds ``value``: from their lower bound, the additions, when that says so, else counted
-        (the function compiled: tens of milliseconds for thousands of terms)."""
+        """Whether ``cost`` (increasing in a number of operations) of the straight-line function's
+        operations exceeds ``value``: from their lower bound, the additions, when that says so, else
+        from their count (the function compiled: tens of milliseconds for thousands of terms)."""
         return cost(self._additions) > value or cost(self._operations) > value
 
     def way(self, size: int) -> Way:

@@ -172,6 +172,7 @@ class Supervisor:
                     proc.kill()
                     proc.wait()
                 self.log("warning", "child_killed", child=label, pid=proc.pid, after_s=grace_s,
+                         returncode=proc.returncode,  # -9 unless it ended while dumping
                          stacks="in its log" if self.log_dir else "on its stderr")
         self._reported.update(chosen)  # stopped on purpose: not a death to report
         if only is None:
