@@ -38,6 +38,7 @@ if TYPE_CHECKING:
     from radrv.services.controller.scenario import Scenario
     from radrv.services.estimator.bayes import EstimatorLogic
     from radrv.services.observer.tracker import ObserverLogic
+    from radrv.services.oracle import ModeScore, OracleTimeline
     from radrv.services.verifier.logic import VerifierLogic
     from radrv.services.verifier.offload import ConfidenceProcess
 
@@ -45,7 +46,9 @@ WORLD = "controller"  # the simulated low-level controller and dressing world (a
 PIPELINE = ("observer", "estimator", "verifier", "adapter")  # each publishes under its own stage name
 SERVICES = (WORLD, *PIPELINE)  # data-flow order, the world first
 BRIDGE = "bridge"  # a ROS 2 robot's topics <-> radrv's keys
-Policy = Literal["adaptive", "fixed", "none"]
+# "oracle": the adaptive adapter fed the world's hidden truth instead of the verifier's verdicts
+# (in-process only: ``radrv evaluate``)
+Policy = Literal["adaptive", "fixed", "compliant", "none", "oracle"]
 LogFn = Callable[..., None]
 
 
@@ -124,11 +127,23 @@ class Pipeline:
         each inherits it instead of spending a third of a second on it."""
         self.closed_loop("prepare").bus.close()
 
-    def closed_loop(self, robot: str, seed: int | None = None, record: bool = False) -> ClosedLoop:
-        """The whole loop of one robot in-process; ``seed`` overrides the world's."""
+    def closed_loop(self, robot: str, seed: int | None = None, record: bool = False,
+                    scored: bool = False) -> ClosedLoop:
+        """The whole loop of one robot in-process; ``seed`` overrides the world's. ``scored``: an
+        oracle rides along and scores the dressing time against its modes (``ClosedLoop.score``)."""
+        from radrv.services.oracle import OracleTimeline, TruthVerifier
+
         world, observer, estimator = self.controller(robot, seed), self.observer(robot), self.estimator(robot)
-        processors = [world, observer, estimator, self.verifier(robot), self.adapter(robot)]
-        return ClosedLoop(world, observer, estimator, processors, record)
+        oracle = self.options.policy == "oracle"
+        truth = TruthVerifier(world, self._verifier_logic(), self.cfg.adapter) if oracle or scored else None
+        verifier = truth if oracle and truth is not None else self.verifier(robot)
+        processors = [world, observer, estimator, verifier, self.adapter(robot)]
+        timeline = None
+        if scored and truth is not None:
+            drift = world.scenario.drift
+            timeline = OracleTimeline(truth, self.cfg.adapter, drift[0].at_episode if drift else None)
+            processors.append(timeline)
+        return ClosedLoop(world, observer, estimator, processors, record, timeline)
 
     # -- one builder per service ----------------------------------------------------------------
 
@@ -202,7 +217,8 @@ class Pipeline:
 
         section = self.cfg.adapter
         if self.options.policy is not None:
-            section = msgspec.structs.replace(section, policy=self.options.policy)
+            policy = "adaptive" if self.options.policy == "oracle" else self.options.policy
+            section = msgspec.structs.replace(section, policy=policy)
         if not self.options.abort:
             section = msgspec.structs.replace(section, abort_margins={})
         return AdapterLogic(robot, section)
@@ -248,7 +264,8 @@ class Pipeline:
         from radrv.services.verifier.logic import VerifierLogic, settings_from
 
         main, what_if, info = self._evaluators
-        settings = settings_from(self.cfg.verifier, self.instance.decision)
+        settings = settings_from(self.cfg.verifier, self.instance.decision,
+                                 self.cfg.adapter.min_mitigation_success)
         if not self.options.confidences:
             settings = dataclasses.replace(settings, statistics=False)
         return VerifierLogic(main, settings, what_if=what_if, artifact_info=info, offloaded=self.options.live)
@@ -289,10 +306,11 @@ class ClosedLoop:
     sample period: no network, no clock, the same messages for the same configuration and seed."""
 
     def __init__(self, world: SimulatedController, observer: ObserverLogic, estimator: EstimatorLogic,
-                 processors: list[Processor], record: bool) -> None:
+                 processors: list[Processor], record: bool, timeline: OracleTimeline | None = None) -> None:
         self.world = world
         self.observer = observer
         self.estimator = estimator  # the session's learner (its final estimates, for calibration)
+        self.timeline = timeline
         self.bus = LocalBus(processors, record=record)
         self.period_ns = world.period_ns  # one step per force sample, on the world's own grid
         self.steps = 0
@@ -345,3 +363,8 @@ class ClosedLoop:
     def seconds(self) -> float:
         """Virtual time run so far."""
         return self.steps * self.period_ns / 1e9
+
+    def score(self) -> ModeScore:
+        """The dressing time against the oracle's modes, so far (a loop made ``scored``)."""
+        assert self.timeline is not None, "a closed loop made without scored=True"
+        return self.timeline.score(self.world.now_ns)

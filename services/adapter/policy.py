@@ -1,22 +1,21 @@
 """The adapter: verdicts and events in, commands for the low-level controller out.
 
-The paper's adaptation mechanism. A standing command (``continue`` or ``compliant``) is re-sent every
-``reissue_s`` so it never goes stale while the adapter lives; a violated guard bound makes it
-compliant (reduced speed and force). When the controller stops at a snag and waits (mode
-``mitigation``), the adapter aborts if a bound is severely violated (``abort_margins``), else
-compares the verifier's what-if values of mitigation success for "HRI now" and "autonomous now"
-and picks the better, or aborts when neither is good enough. Aborting at the decision is a branch
-of the model (s4 -> s8); aborting in the middle of dressing is not, and would leave no evidence
-to lift the next attempt's verdict (every attempt aborted at its start), so the adapter never
-does. Hysteresis: a guard trips below -enter_margin and clears above +leave_margin; compliant
-mode is held at least ``min_dwell_s``; the mitigation choice only changes for an advantage of
-``choice_margin``. Every command names the property, value and bound that caused it, and its
-reason explains the command actually issued: a guard held by hysteresis says what value clears
-it, a compliant mode held for its dwell says so. Time is the message stamps' (and
-tick's), so the same inputs give the same commands.
+The paper's adaptation mechanism, deciding by the rule of ``rule.py``: a standing command
+(``continue`` at nominal speed, or ``compliant``) re-sent every ``reissue_s`` so it never goes stale
+while the adapter lives; it is ``continue`` while the nominal mode's guards hold with posterior
+probability at least ``1 - delta``, else compliant. When the controller stops at a snag and waits
+(mode ``mitigation``), the adapter aborts if a bound is severely violated at the speed it would go
+on at (``abort_margins``), else chooses the viable mitigation with the higher what-if success, or
+aborts when neither is viable. Aborting at the decision is a branch of the model (s4 -> s8);
+aborting in the middle of dressing is not, and would leave no evidence to lift the next attempt's
+verdict (every attempt aborted at its start), so the adapter never does. Compliant mode is held at
+least ``min_dwell_s``; the mitigation choice only changes for an advantage of ``choice_margin``.
+Every command's reason names the per-mode values and confidences it compared. Time is the message
+stamps' (and tick's), so the same inputs give the same commands.
 
 Policies: ``adaptive`` (the above), ``fixed`` (always continue at nominal speed, always autonomous
-recovery, never compliant: the baseline), ``none`` (no commands: the controller is on its own).
+recovery: the baseline), ``compliant`` (always compliant, always autonomous recovery), ``none`` (no
+commands: the controller is on its own).
 """
 
 from __future__ import annotations
@@ -27,6 +26,7 @@ import msgspec
 from radrv.runtime import keys
 from radrv.runtime.config import AdapterSection
 from radrv.runtime.messages import (
+    SPEED_MODES,
     Command,
     CommandAction,
     ControllerState,
@@ -36,9 +36,15 @@ from radrv.runtime.messages import (
     VerdictSet,
 )
 from radrv.runtime.processor import Output, Processor, Topic
+from radrv.services.adapter.rule import (
+    ModeJudgement,
+    choose_mitigation,
+    choose_mode,
+    holds_now,
+    judge,
+    margin_of,
+)
 
-WHAT_IF_HRI = "mitigation_success_hri"
-WHAT_IF_AUTONOMOUS = "mitigation_success_autonomous"
 _DISCOMFORT = ("discomfort", "pain")
 _CONTAINERS = (dict, list)  # the state's mutable parts: copied one level deep (their items are values)
 
@@ -55,40 +61,9 @@ class Decision(NamedTuple):
         return self
 
 
-def margin_of(v: Verdict) -> float | None:
-    """Distance to the bound, positive when satisfied: the verifier's, or computed from value and bound."""
-    if v.margin is not None:
-        return v.margin
-    if v.value is None or v.bound is None or not v.bound_op:
-        return None
-    return v.bound - v.value if v.bound_op in ("<", "<=") else v.value - v.bound
-
-
 def describe(v: Verdict, margin: float) -> str:
     state = "holds" if margin >= 0 else "violated"
     return f"{v.name} {state}: value {v.value:.4g}, bound {v.bound_op} {v.bound:.4g} (margin {margin:+.4g})"
-
-
-def _at_margin(v: Verdict, margin: float, satisfied_side: bool) -> str:
-    """``< 0.28``: the values beyond the one with this margin, on the satisfied or the violated side."""
-    assert v.bound is not None
-    upper = v.bound_op in ("<", "<=")
-    op = "<" if upper == satisfied_side else ">"
-    return f"{op} {v.bound - margin if upper else v.bound + margin:.4g}"
-
-
-def describe_held(v: Verdict, margin: float, leave_margin: float) -> str:
-    """A tripped guard whose bound holds again, but not yet by the leave margin: why still compliant."""
-    return (f"staying compliant: {v.name} value {v.value:.4g} has not yet cleared the leave margin "
-            f"(bound {v.bound_op} {v.bound:.4g}, needs {_at_margin(v, leave_margin, True)}; "
-            f"margin {margin:+.4g})")
-
-
-def describe_tolerated(v: Verdict, margin: float, enter_margin: float) -> str:
-    """An untripped guard violated by less than the enter margin: why the robot continues anyway."""
-    return (f"continuing: {v.name} value {v.value:.4g} violates bound {v.bound_op} {v.bound:.4g} by less "
-            f"than the enter margin {enter_margin:g} (trips at {_at_margin(v, -enter_margin, False)}; "
-            f"margin {margin:+.4g})")
 
 
 class AdapterLogic(Processor):
@@ -110,8 +85,9 @@ class AdapterLogic(Processor):
         self.seq = 0
         self.standing: Decision | None = None
         self.last_issue_ns: int | None = None
-        self.tripped: dict[str, bool] = {}
-        self.verdicts: dict[str, Verdict] = {}
+        # per speed mode, the guarded verdicts last received and which of them hold (``rule.holds_now``)
+        self.verdicts: dict[str, dict[str, Verdict]] = {mode: {} for mode in SPEED_MODES}
+        self.holding: dict[str, dict[str, bool]] = {mode: {} for mode in SPEED_MODES}
         self.what_if: dict[str, float] = {}
         self.compliant_since: int | None = None
         self.discomfort_until = -1
@@ -122,7 +98,7 @@ class AdapterLogic(Processor):
         self.lost: dict[str, int] = {}  # watched services lost, since when
         self.lost_why: dict[str, str] = {}  # and how: their liveliness, or stale
         self.note = ""  # said in the reasons while the dwell after a dependency's return lasts
-        self._verdicts_seen = 0  # changes whenever verdicts or tripped do
+        self._verdicts_seen = 0  # changes whenever verdicts or holding do
         self._wanted_memo: tuple[tuple[int, bool], Decision] | None = None
         self._dwelling_memo: tuple[Decision, str, Decision] | None = None  # (wanted, note, dwelling)
 
@@ -133,6 +109,8 @@ class AdapterLogic(Processor):
         new = object.__new__(type(self))
         new.__dict__.update({name: value.copy() if type(value) in _CONTAINERS else value
                              for name, value in vars(self).items()})
+        new.verdicts = {mode: dict(v) for mode, v in self.verdicts.items()}
+        new.holding = {mode: dict(h) for mode, h in self.holding.items()}
         return new
 
     # -- inputs ------------------------------------------------------------------------------------
@@ -185,16 +163,22 @@ class AdapterLogic(Processor):
         self.what_if = dict(vs.what_if)
         if self.config.policy != "adaptive":
             return []
-        cfg = self.config
         self._verdicts_seen += 1
-        for v in vs.verdicts:
-            self.verdicts[v.name] = v
-            margin = margin_of(v)
-            if margin is None or (cfg.guard and v.name not in cfg.guard):
-                continue
-            was = self.tripped.get(v.name, False)
-            self.tripped[v.name] = margin <= cfg.leave_margin if was else margin < -cfg.enter_margin
+        for mode in SPEED_MODES:
+            at, holding = vs.at(mode), self.holding[mode]
+            for name in self._guards(at):
+                v = at.get(name)
+                if v is None:
+                    holding.pop(name, None)
+                    self.verdicts[mode].pop(name, None)
+                    continue
+                holding[name] = holds_now(v, self.config.delta, holding.get(name), vs.confidence_pending)
+                self.verdicts[mode][name] = v
         return self._update_standing()
+
+    def _guards(self, at: dict[str, Verdict]) -> list[str]:
+        """The guarded properties: ``[adapter] guard``, or every bounded one."""
+        return list(self.config.guard) or [n for n, v in at.items() if v.bound_op and v.bound is not None]
 
     def _controller(self, st: ControllerState) -> list[Output]:
         entering = st.mode == "mitigation" and self.controller_mode != "mitigation"
@@ -206,21 +190,17 @@ class AdapterLogic(Processor):
         return [self._command(self._mitigation())] if entering else []
 
     # -- decisions ---------------------------------------------------------------------------------
-    def _guard_margins(self) -> list[tuple[float, Verdict]]:
-        out = []
-        for name, v in self.verdicts.items():
-            margin = margin_of(v)
-            if margin is not None and name in self.tripped:
-                out.append((margin, v))
-        return sorted(out, key=lambda mv: (mv[0], mv[1].name))
+    def _judgements(self) -> list[ModeJudgement]:
+        return [judge(mode, self.verdicts[mode], self.config.guard, self.holding[mode]) for mode in SPEED_MODES]
 
-    def _severe(self) -> Decision | None:
+    def _severe(self, mode: str) -> Decision | None:
+        """A guard violated beyond its abort margin at ``mode``, the speed the robot would go on at."""
         for name, limit in sorted(self.config.abort_margins.items()):
-            v = self.verdicts.get(name)
+            v = self.verdicts[mode].get(name)
             margin = None if v is None else margin_of(v)
             if v is not None and margin is not None and margin < -limit:
-                return Decision("abort", f"snag, and severe: {describe(v, margin)}, beyond the abort margin "
-                                f"{limit:g}: abort rather than mitigate", v.name, v.value, v.bound)
+                return Decision("abort", f"snag, and severe at {mode} speed: {describe(v, margin)}, beyond the "
+                                f"abort margin {limit:g}: abort rather than mitigate", v.name, v.value, v.bound)
         return None
 
     def _wanted(self) -> Decision:
@@ -238,6 +218,8 @@ class AdapterLogic(Processor):
         cfg = self.config
         if cfg.policy == "fixed":
             return Decision("continue", "fixed policy: always continue at nominal speed")
+        if cfg.policy == "compliant":
+            return Decision("compliant", "compliant policy: always compliant")
         if self.lost:
             lost = ", ".join(f"{s} lost ({self.lost_why.get(s, 'liveliness')})" for s in sorted(self.lost))
             lasted = (self.now_ns - min(self.lost.values())) / 1e9
@@ -245,21 +227,30 @@ class AdapterLogic(Processor):
                 return Decision("abort", f"{lost} for {lasted:.1f} s: controlled stop, held until it is back")
             return Decision("compliant", f"{lost} {lasted:.1f} s ago: the verdicts no longer describe the "
                             f"robot; a controlled stop after {cfg.dependency_stop_s:g} s")
-        violated = [(m, v) for m, v in self._guard_margins() if self.tripped[v.name]]
-        if violated:
-            m, v = violated[0]
-            reason = describe(v, m) if m < 0 else describe_held(v, m, cfg.leave_margin)
-            return Decision("compliant", reason, v.name, v.value, v.bound)
+        if not any(self.verdicts.values()):
+            return Decision("compliant", "no verdict yet: compliant until the first verification")
+        judgements = self._judgements()
+        chosen = choose_mode(judgements)
+        compared = "; ".join(j.describe(cfg.delta) for j in judgements)
+        if chosen.mode != SPEED_MODES[0] or not chosen.holds:
+            first = judgements[0]
+            why = (first.failing or first.guards or (None,))[0]
+            safest = "" if chosen.holds else "no mode meets its guards, the safest: "
+            return self._decision("compliant", f"{safest}compliant ({compared})", why)
         if self.now_ns < self.discomfort_until:
             return Decision("compliant",
-                            f"user reported discomfort: compliant for {cfg.discomfort_hold_s:g} s")
-        margins = self._guard_margins()
-        if not margins:
-            return Decision("compliant", "no verdict yet: compliant until the first verification")
-        m, v = margins[0]
-        reason = f"all guarded bounds hold; tightest {describe(v, m)}" if m >= 0 else \
-            describe_tolerated(v, m, cfg.enter_margin)
-        return Decision("continue", reason, v.name, v.value, v.bound)
+                            f"user reported discomfort: compliant for {cfg.discomfort_hold_s:g} s ({compared})")
+        return self._decision("continue", f"nominal ({compared})", (chosen.guards or (None,))[0])
+
+    @staticmethod
+    def _decision(action: CommandAction, reason: str, v: Verdict | None) -> Decision:
+        if v is None:
+            return Decision(action, reason)
+        return Decision(action, reason, v.name, v.value, v.bound)
+
+    def _run_mode(self) -> str:
+        """The speed the robot would go on at after a snag: the one the verdicts call for."""
+        return choose_mode(self._judgements()).mode if any(self.verdicts.values()) else SPEED_MODES[-1]
 
     def _update_standing(self) -> list[Output]:
         wanted = self._wanted()
@@ -293,37 +284,29 @@ class AdapterLogic(Processor):
 
     def _mitigation(self) -> Decision:
         cfg = self.config
-        if cfg.policy == "fixed":
-            return Decision("autonomous", "fixed policy: always autonomous recovery")
+        if cfg.policy in ("fixed", "compliant"):
+            return Decision("autonomous", f"{cfg.policy} policy: always autonomous recovery")
         if self.lost:
             return Decision(cfg.default_mitigation, f"snag: {', '.join(sorted(self.lost))} lost, no "
                             f"current what-if values: default {cfg.default_mitigation}")
-        severe = self._severe()
+        severe = self._severe(self._run_mode())
         if severe is not None:
             return severe
-        hri, auto = self.what_if.get(WHAT_IF_HRI), self.what_if.get(WHAT_IF_AUTONOMOUS)
-        if hri is None or auto is None:
+        choice = choose_mitigation(self.what_if, cfg.delta, cfg.min_mitigation_success, self.last_choice,
+                                   cfg.choice_margin)
+        if choice is None:
             return Decision(cfg.default_mitigation,
                             f"snag: no what-if values yet, default {cfg.default_mitigation}")
-        if max(hri, auto) < cfg.min_mitigation_success:
-            return Decision("abort", f"snag: neither mitigation reaches {cfg.min_mitigation_success:g} "
-                            f"({WHAT_IF_HRI} {hri:.4g}, {WHAT_IF_AUTONOMOUS} {auto:.4g})",
-                            WHAT_IF_HRI if hri >= auto else WHAT_IF_AUTONOMOUS, max(hri, auto),
-                            cfg.min_mitigation_success)
-        values = {"hri": hri, "autonomous": auto}
-        keep = self.last_choice
-        other: CommandAction = "autonomous" if keep == "hri" else "hri"
-        choice = other if values[other] > values[keep] + cfg.choice_margin else keep
-        self.last_choice = choice
-        if choice == "hri" and self.hri_failures > cfg.hri_retries:
+        if choice.action == "abort":
+            return Decision("abort", choice.reason, choice.property, choice.value, choice.bound)
+        self.last_choice = choice.action
+        if choice.action == "hri" and self.hri_failures > cfg.hri_retries:
             # The what-if counts on asking again and again; the user has already failed here.
             return Decision("autonomous", f"snag: the user could not help {self.hri_failures} times; "
-                            f"{WHAT_IF_AUTONOMOUS} {auto:.4g} ({WHAT_IF_HRI} {hri:.4g})",
-                            WHAT_IF_AUTONOMOUS, auto, hri)
-        rival = "autonomous" if choice == "hri" else "hri"
-        prop = WHAT_IF_HRI if choice == "hri" else WHAT_IF_AUTONOMOUS
-        return Decision(choice, f"snag: {prop} {values[choice]:.4g} vs {rival} {values[rival]:.4g}",
-                        prop, values[choice], values[rival])
+                            f"autonomous ({choice.reason.removeprefix('snag: hri ')})",
+                            "mitigation_success_autonomous", self.what_if.get("mitigation_success_autonomous"),
+                            choice.value)
+        return Decision(choice.action, choice.reason, choice.property, choice.value, choice.bound)
 
     # -- output ------------------------------------------------------------------------------------
     def _set_point(self) -> tuple[float, float]:
@@ -349,14 +332,16 @@ class AdapterLogic(Processor):
         standing = snap["standing"]
         self.seq, self.now_ns = int(snap["seq"]), int(snap["now_ns"])
         self.standing = None if standing is None else Decision(**standing)
-        self.tripped = {str(k): bool(v) for k, v in snap["tripped"].items()}
+        self.holding = {mode: {str(k): bool(v) for k, v in snap["holding"].get(mode, {}).items()}
+                        for mode in SPEED_MODES}
         self.what_if = {str(k): float(v) for k, v in snap["what_if"].items()}
         self.controller_mode = str(snap["controller_mode"])
         self.compliant_since = None if snap["compliant_since"] is None else int(snap["compliant_since"])
         self.discomfort_until, self.hri_failures = int(snap["discomfort_until"]), int(snap["hri_failures"])
         self.last_choice = snap["last_choice"]
         self.last_issue_ns = None if snap["last_issue_ns"] is None else int(snap["last_issue_ns"])
-        self.verdicts = {name: msgspec.convert(v, Verdict) for name, v in snap["verdicts"].items()}
+        self.verdicts = {mode: {name: msgspec.convert(v, Verdict)
+                                for name, v in snap["verdicts"].get(mode, {}).items()} for mode in SPEED_MODES}
         self._verdicts_seen += 1
         self.lost = {str(k): int(v) for k, v in snap["lost"].items()}
         self.lost_why = {str(k): str(v) for k, v in snap.get("lost_why", {}).items()}
@@ -367,9 +352,10 @@ class AdapterLogic(Processor):
                 "compliant_since": self.compliant_since, "discomfort_until": self.discomfort_until,
                 "hri_failures": self.hri_failures, "last_choice": self.last_choice,
                 "last_issue_ns": self.last_issue_ns,
-                "verdicts": {name: msgspec.to_builtins(v) for name, v in self.verdicts.items()},
+                "verdicts": {mode: {name: msgspec.to_builtins(v) for name, v in at.items()}
+                             for mode, at in self.verdicts.items()},
                 "standing": None if self.standing is None else self.standing._asdict(),
-                "tripped": dict(self.tripped), "what_if": dict(self.what_if),
+                "holding": {mode: dict(h) for mode, h in self.holding.items()}, "what_if": dict(self.what_if),
                 "controller_mode": self.controller_mode, "lost": dict(self.lost),
                 "lost_why": dict(self.lost_why), "note": self.note,
                 "recent": [d._asdict() for d in self.history[-10:]]}

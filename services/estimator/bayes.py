@@ -15,10 +15,11 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from radrv.errors import RadrvError
 from radrv.runtime import keys
 from radrv.runtime.config import EstimatorSection
 from radrv.runtime.instance import Branch, Instance, label
-from radrv.runtime.messages import BranchPosterior, Estimate, Message, Transition
+from radrv.runtime.messages import SPEED_MODES, BranchPosterior, Estimate, Message, ModeBelief, SpeedMode, Transition
 from radrv.runtime.processor import Output, Processor, Topic
 
 
@@ -70,18 +71,23 @@ def _state_priors(priors: dict[str, float], branches: tuple[Branch, ...]) -> tup
     return tuple(priors[b.param] if b.param else max(0.0, 1.0 - sum(named)) for b in branches)
 
 
-class _Views(dict[int, tuple[BranchPosterior, dict[str, float]]]):
-    """Each state's posterior and estimates as published, made on demand: a copy starts empty
-    (``replay --check`` copies the estimator to try histories; the beliefs are what it needs)."""
+class _Views(dict[SpeedMode, ModeBelief]):
+    """Each mode's belief as published, made on demand: a copy starts empty (``replay --check``
+    copies the estimator to try histories; the beliefs are what it needs)."""
 
     def __deepcopy__(self, memo: dict[int, Any]) -> _Views:
         return _Views()
 
 
 class EstimatorLogic(Processor):
-    """Processor: observed transitions in, an Estimate of every parameter out after each piece of evidence.
+    """Processor: observed transitions in, an Estimate of every parameter at every speed mode out
+    after each piece of evidence.
 
-    The first tick publishes the priors (sequence 0) so the verifier has something to judge at once.
+    The states in which the robot dresses (the instance's dressing states) are learnt per speed
+    mode: each step out of one is credited to the mode it began in (``Transition.mode``), since the
+    world's snag risk depends on the speed. The other states (the mitigation, home) are learnt once
+    and appear in every mode alike: no speed is in force there. The first tick publishes the priors
+    (sequence 0) so the verifier has something to judge at once.
     """
 
     name = "estimator"
@@ -90,11 +96,15 @@ class EstimatorLogic(Processor):
 
     def __init__(self, robot: str, config: EstimatorSection, instance: Instance) -> None:
         self.robot = keys.check_robot_id(robot)
-        instance.check_priors(config.priors)
         self.config = config
         self.instance = instance
-        self.beliefs = {s: StateBelief(_state_priors(config.priors, branches))
-                        for s, branches in instance.branches.items()}
+        shared = {s: StateBelief(_state_priors(config.priors, branches))
+                  for s, branches in instance.branches.items() if s not in instance.dressing}
+        self.beliefs: dict[SpeedMode, dict[int, StateBelief]] = {}
+        for mode in SPEED_MODES:
+            priors = mode_priors(config, instance, mode)
+            self.beliefs[mode] = {s: shared[s] if s in shared else StateBelief(_state_priors(priors, branches))
+                                  for s, branches in instance.branches.items()}
         self.seq = 0
         self.published = False
         self.ignored = 0  # transitions that are not evidence for a parameter (deterministic ones)
@@ -102,7 +112,7 @@ class EstimatorLogic(Processor):
         # a branch of their state (the branch probabilities do not depend on the model's counters, so
         # a segment more than the model allows is still evidence for P9 or P2), counted either way
         self.nonconforming = 0
-        self._views = _Views()  # by state (``_view``)
+        self._views = _Views()  # by mode (``_view``)
 
     def _time(self, belief: StateBelief, msg: Transition) -> float:
         if self.config.time_unit == "seconds":
@@ -116,9 +126,12 @@ class EstimatorLogic(Processor):
         if index is None:
             self.ignored += 1
             return []
-        belief = self.beliefs[msg.src]
+        belief = self.beliefs[msg.mode][msg.src]
         belief.observe(index, self._time(belief, msg), self.config.alpha)
-        self._views.pop(msg.src, None)
+        if msg.src in self.instance.dressing:
+            self._views.pop(msg.mode, None)
+        else:
+            self._views.clear()
         return [self._estimate(msg.stamp_ns)]
 
     def tick(self, now_ns: int) -> list[Output]:
@@ -126,59 +139,91 @@ class EstimatorLogic(Processor):
             return []
         return [self._estimate(now_ns)]
 
-    def params(self) -> dict[str, float]:
-        out: dict[str, float] = {}
-        for state in self.beliefs:
-            out.update(self._view(state)[1])
-        return {p: out[p] for p in self.instance.params}
+    def params(self, mode: SpeedMode) -> dict[str, float]:
+        """Every parameter's estimate at ``mode``, in the instance's order."""
+        return self._view(mode).params
 
-    def _view(self, state: int) -> tuple[BranchPosterior, dict[str, float]]:
-        """A state's posterior and estimates, as published: made again only once it has learnt
-        (an estimate follows every observation, and each changes one state)."""
-        view = self._views.get(state)
+    def _view(self, mode: SpeedMode) -> ModeBelief:
+        """A mode's belief, as published: made again only once it has learnt (an estimate follows
+        every observation, and each changes one state)."""
+        view = self._views.get(mode)
         if view is None:
-            belief, branches, c0 = self.beliefs[state], self.instance.branches[state], self.config.c0
-            posterior = BranchPosterior(state=state, targets=tuple(b.dst for b in branches),
-                                        params=tuple(b.param for b in branches),
-                                        alpha=tuple(belief.dirichlet(c0)))
-            estimates = {b.param: p for b, p in zip(branches, belief.estimate(c0), strict=True) if b.param}
-            view = self._views[state] = posterior, estimates
+            c0, posteriors, estimates = self.config.c0, [], {}
+            for state, belief in self.beliefs[mode].items():
+                branches = self.instance.branches[state]
+                posteriors.append(BranchPosterior(state=state, targets=tuple(b.dst for b in branches),
+                                                  params=tuple(b.param for b in branches),
+                                                  alpha=tuple(belief.dirichlet(c0))))
+                estimates.update((b.param, p) for b, p in zip(branches, belief.estimate(c0), strict=True)
+                                 if b.param)
+            view = self._views[mode] = ModeBelief(
+                mode=mode, params={p: estimates[p] for p in self.instance.params},
+                observations={label(s): b.count for s, b in self.beliefs[mode].items()},
+                posteriors=tuple(posteriors))
         return view
 
     def _estimate(self, stamp_ns: int) -> Output:
         self.published = True
-        posteriors = tuple(self._view(s)[0] for s in self.beliefs)
-        msg = Estimate(robot=self.robot, stamp_ns=stamp_ns, seq=self.seq, params=self.params(),
-                       observations={label(s): b.count for s, b in self.beliefs.items()},
-                       posteriors=posteriors)
+        msg = Estimate(robot=self.robot, stamp_ns=stamp_ns, seq=self.seq,
+                       modes=tuple(self._view(mode) for mode in SPEED_MODES))
         self.seq += 1
         return keys.ESTIMATE, msg
 
     def snapshot(self) -> dict[str, Any]:
-        """Everything needed to resume learning after a restart (JSON-serialisable)."""
+        """Everything needed to resume learning after a restart (JSON-serialisable): each mode's
+        beliefs of the dressing states, and the beliefs every mode shares."""
+        def saved(b: StateBelief) -> dict[str, Any]:
+            return {"sums": b.sums, "weight": b.weight, "count": b.count, "last_t": b.last_t}
+
+        dressing = self.instance.dressing
         return {
             "seq": self.seq,
-            "params": self.params(),
+            "params": {mode: self.params(mode) for mode in SPEED_MODES},
             "ignored": self.ignored,
             "nonconforming": self.nonconforming,
-            "beliefs": {label(s): {"sums": b.sums, "weight": b.weight, "count": b.count,
-                                          "last_t": b.last_t} for s, b in self.beliefs.items()},
+            "beliefs": {mode: {label(s): saved(b) for s, b in self.beliefs[mode].items() if s in dressing}
+                        for mode in SPEED_MODES},
+            "shared": {label(s): saved(b) for s, b in self.beliefs[SPEED_MODES[0]].items()
+                       if s not in dressing},
         }
 
     def restore(self, snap: dict[str, Any]) -> None:
         """Resume from ``snapshot()``; the priors stay those of the current configuration."""
         self._views.clear()
-        for s, belief in self.beliefs.items():
-            saved = snap["beliefs"][label(s)]
-            sums = [float(x) for x in saved["sums"]]
-            if len(sums) != len(belief.sums) or not all(math.isfinite(x) and x >= 0 for x in sums):
-                raise ValueError(f"snapshot beliefs.{label(s)}.sums: need {len(belief.sums)} "
-                                 "finite non-negative numbers")
-            belief.sums = sums
-            belief.weight = float(saved["weight"])
-            belief.count = int(saved["count"])
-            belief.last_t = None if saved["last_t"] is None else float(saved["last_t"])
+        dressing = self.instance.dressing
+        for mode in SPEED_MODES:
+            for s, belief in self.beliefs[mode].items():
+                where = f"beliefs.{mode}.{label(s)}" if s in dressing else f"shared.{label(s)}"
+                table = snap["beliefs"][mode] if s in dressing else snap["shared"]
+                _restore_belief(belief, table[label(s)], where)
         self.seq = int(snap["seq"])
         self.published = False  # resumed (a restart, a replica taking over): it says where it is
         self.ignored = int(snap.get("ignored", 0))
         self.nonconforming = int(snap.get("nonconforming", 0))
+
+
+def _restore_belief(belief: StateBelief, saved: dict[str, Any], where: str) -> None:
+    sums = [float(x) for x in saved["sums"]]
+    if len(sums) != len(belief.sums) or not all(math.isfinite(x) and x >= 0 for x in sums):
+        raise ValueError(f"snapshot {where}.sums: need {len(belief.sums)} finite non-negative numbers")
+    belief.sums = sums
+    belief.weight = float(saved["weight"])
+    belief.count = int(saved["count"])
+    belief.last_t = None if saved["last_t"] is None else float(saved["last_t"])
+
+
+def mode_priors(config: EstimatorSection, instance: Instance, mode: SpeedMode) -> dict[str, float]:
+    """The priors of ``mode``: ``[estimator] priors`` with the mode's ``mode_priors`` on top, which
+    may name only parameters of the dressing states (the others are learnt at every speed alike)."""
+    instance.check_priors(config.priors)
+    override = config.mode_priors.get(mode, {})
+    per_mode = {b.param for s in instance.dressing for b in instance.branches.get(s, ()) if b.param}
+    shared = sorted(set(override) - per_mode)
+    if shared:
+        param = shared[0]
+        where = "is no parameter of the model" if param not in instance.params else \
+            f"is learnt at every speed alike ({label(instance.state_of_param(param))} is no dressing state)"
+        raise RadrvError(f"estimator.mode_priors.{mode}.{param}: {param} {where}")
+    priors = {**config.priors, **override}
+    instance.check_priors(priors)
+    return priors

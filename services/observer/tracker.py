@@ -39,7 +39,9 @@ from radrv.runtime.instance import Instance
 from radrv.runtime.messages import (
     Conformance,
     ControllerState,
+    SPEED_MODES,
     Message,
+    SpeedMode,
     TaggedEvent,
     TrajectoryProgress,
     Transition,
@@ -71,6 +73,11 @@ class AbstractStateTracker:
         self.attempt = 0  # last autonomous attempt number seen in autonomous recovery
         self.mode = ""
         self.entered_ns = 0  # stamp of the transition into the current state
+        # the speed the controller last dressed at (compliant until it says: its fallback), and the
+        # one in force when the current state was entered: the next step's evidence is credited to
+        # it (a segment's snag risk is the speed's it started at)
+        self.dressing_mode: SpeedMode = "compliant"
+        self.step_mode: SpeedMode = "compliant"
 
     def go(self, dst: int, stamp_ns: int, cause: str, robot: str, conforms: bool = True) -> Transition:
         src = self.state
@@ -83,8 +90,10 @@ class AbstractStateTracker:
             self.segment_stepped = False
         name = self.instance.name
         msg = Transition(robot=robot, stamp_ns=stamp_ns, seq=self.seq, src=src, dst=dst,
-                         src_name=name(src), dst_name=name(dst), cause=cause, conforms=conforms)
+                         src_name=name(src), dst_name=name(dst), cause=cause, mode=self.step_mode,
+                         conforms=conforms)
         self.seq += 1
+        self.step_mode = self.dressing_mode
         return msg
 
 
@@ -218,6 +227,7 @@ class ObserverLogic(Processor):
                 tr.attempt = msg.attempt
                 out.extend(self._apply("attempt_failed", t))
         elif mode in ("nominal", "compliant"):
+            tr.dressing_mode = mode
             out.extend(self._apply("resumed", t))
             if new_episode:
                 out.extend(self._apply("new_episode", t))
@@ -231,7 +241,7 @@ class ObserverLogic(Processor):
                 "nonconforming": self.monitor.violations if self.monitor is not None else None,
                 # what a restart needs beyond the above: the bookkeeping and the force filter
                 "segment_stepped": tr.segment_stepped, "attempt": tr.attempt, "entered_ns": tr.entered_ns,
-                "force": force.state()}
+                "dressing_mode": tr.dressing_mode, "step_mode": tr.step_mode, "force": force.state()}
 
     def restore(self, snap: dict[str, Any]) -> None:
         """Resume where the snapshot was: the abstract state and its bookkeeping, and the force
@@ -244,10 +254,18 @@ class ObserverLogic(Processor):
         tr.episode = None if snap["episode"] is None else int(snap["episode"])
         tr.segment_stepped, tr.attempt = bool(snap["segment_stepped"]), int(snap["attempt"])
         tr.entered_ns, self.events = int(snap["entered_ns"]), int(snap["events"])
+        tr.dressing_mode = _speed_mode(snap.get("dressing_mode", "compliant"))
+        tr.step_mode = _speed_mode(snap.get("step_mode", tr.dressing_mode))
         self.force.restore(snap["force"])
         if self.monitor is not None:  # the counters are not observed: every model state of it
             self.monitor.possible = self.monitor.shape.states_at(state)
             self.monitor.violations = int(snap["nonconforming"] or 0)
+
+
+def _speed_mode(value: Any) -> SpeedMode:
+    if value not in SPEED_MODES:
+        raise ValueError(f"snapshot: {value!r} is not a speed mode ({', '.join(SPEED_MODES)})")
+    return value  # type: ignore[no-any-return]
 
 
 _TAKES: dict[type, Callable[[ObserverLogic, Any], list[Output]]] = {

@@ -34,14 +34,27 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import msgspec
 from radrv.runtime import keys
-from radrv.runtime.messages import Estimate, Message, Verdict, VerdictSet
+from radrv.runtime.messages import SPEED_MODES, BranchPosterior, Estimate, Message, SpeedMode, Verdict, VerdictSet
 from radrv.runtime.processor import Job, Output, Processor, Topic
 
 if TYPE_CHECKING:  # numpy is imported where statistics are computed (a closed loop without them needs none)
     import numpy as np
 
 WHAT_IF_PROPERTIES = {"mitigation", "snag"}
-Statistics = tuple[dict[str, float], dict[str, dict[str, float]]]  # confidences, gradients
+WHAT_IF_CHOICES = ("hri", "autonomous")  # "HRI now" and "autonomous now", in the decision's order
+Points = dict[str, dict[str, float]]  # speed mode -> the parameters' values the verdicts are at
+
+
+@dataclass(frozen=True)
+class Statistics:
+    """What the complete set adds to the fast one."""
+
+    confidences: dict[str, dict[str, float]]  # mode -> bounded property -> P(its bound holds)
+    gradients: dict[str, dict[str, dict[str, float]]]  # mode -> property -> parameter -> d value / dp
+    # per mitigation choice, P(its success reaches the abort margin): {"confidence_hri": ...}
+    what_if: dict[str, float]
+
+
 DEFERRED_TICK_S = 0.02  # in-process drivers: how soon a deferred confidence follows (bursts go first)
 
 
@@ -76,9 +89,9 @@ class Evaluator(Protocol):
 class StatisticsBackend(Protocol):
     """Computes ``statistics`` elsewhere (a child process) and must be released."""
 
-    def __call__(self, msg: Estimate, point: dict[str, float]) -> Statistics: ...
+    def __call__(self, msg: Estimate, points: Points) -> Statistics: ...
 
-    def submit(self, msg: Estimate, point: dict[str, float]) -> None:
+    def submit(self, msg: Estimate, points: Points) -> None:
         """Start on it now, for a call with the same arguments later; returns at once."""
 
     def close(self) -> None: ...
@@ -142,6 +155,9 @@ class VerifierSettings:
     defer_confidence: bool = True  # publish at once, confidences in a second set from the next tick
     # the parameters of "HRI now" and "autonomous now" at the decision (the instance's); () no what-if
     decision: tuple[str, ...] = ()
+    # the abort margin a mitigation's success must reach ([adapter] min_mitigation_success): each
+    # choice's confidence is the posterior probability that it does
+    mitigation_floor: float = 0.2
     # False: neither confidences nor gradients, only the verdicts at the point (``radrv evaluate``:
     # decisions read neither, and the gradient costs five times the verdicts)
     statistics: bool = True
@@ -183,7 +199,7 @@ class VerifierLogic(Processor):
         # where the deferred statistics are computed: here (None), or a child process
         # (``verifier.offload.ConfidenceProcess``)
         self.statistics_backend: StatisticsBackend | None = None
-        self.pending: deque[tuple[Estimate, dict[str, float], VerdictSet]] = deque()
+        self.pending: deque[tuple[Estimate, Points, VerdictSet]] = deque()
         self.last: VerdictSet | None = None
         self.skipped: dict[str, str] = {}
 
@@ -193,7 +209,7 @@ class VerifierLogic(Processor):
         the statistics' evaluator (a confidence child builds that itself, on its own core; a
         verifier that draws no samples never uses it)."""
         point = {p: 0.25 for p in self.evaluator.parameters}
-        self._verdicts(point)
+        self._verdicts(point, SPEED_MODES[0])
         self.what_if(point)
         if statistics and self.settings.statistics and self.settings.samples > 0:
             self.warm_statistics()
@@ -203,35 +219,44 @@ class VerifierLogic(Processor):
         import numpy as np
 
         n = max(self.settings.samples, 1)
-        self.evaluator.evaluate_many({p: np.full(n, 0.25) for p in self.evaluator.parameters})
+        draws = {p: np.full(n, 0.25) for p in self.evaluator.parameters}
+        self.evaluator.evaluate_many(draws)
+        self.what_if_confidences(draws)
 
     def handle(self, topic: Topic, msg: Message) -> list[Output]:
         assert isinstance(msg, Estimate)
-        point = self.point(msg.params)
-        missing = [p for p in self.evaluator.parameters if p not in point]
-        if missing:
-            self.skipped[str(msg.seq)] = f"no value for {', '.join(missing)}"
+        points = self.points(msg)
+        missing = sorted({p for point in points.values() for p in self.evaluator.parameters if p not in point})
+        if missing or not points:
+            self.skipped[str(msg.seq)] = f"no value for {', '.join(missing)}" if missing else "no belief"
             return []
-        defer = self.deferring and bool(msg.posteriors)
-        outside = tuple(p for p, (low, high) in self.evaluator.region.items() if not low <= point[p] <= high)
-        verdicts = VerdictSet(robot=msg.robot, stamp_ns=msg.stamp_ns, estimate_seq=msg.seq,
-                              verdicts=tuple(self._verdicts(point)), what_if=self.what_if(point),
-                              confidence_pending=defer, outside_region=outside)
+        defer = self.deferring and _drawable(msg)
+        verdicts = self.assess(msg.robot, msg.stamp_ns, msg.seq, points, pending=defer)
         if defer:
-            self.pending.append((msg, point, verdicts))
+            self.pending.append((msg, points, verdicts))
         elif self.settings.statistics:
-            verdicts = self.with_confidence(verdicts, *self.statistics(msg, point))
+            verdicts = self.with_confidence(verdicts, self.statistics(msg, points))
         self.last = verdicts
         return [(keys.VERDICT, verdicts)]
+
+    def assess(self, robot: str, stamp_ns: int, seq: int, points: Points, pending: bool) -> VerdictSet:
+        """The fast set at ``points``: every property at each mode's point, the what-if (the
+        mitigation's states are learnt at every speed alike: the first mode's point has them)."""
+        outside = tuple(sorted({p for point in points.values() for p, (low, high) in self.evaluator.region.items()
+                                if not low <= point[p] <= high}))
+        return VerdictSet(robot=robot, stamp_ns=stamp_ns, estimate_seq=seq,
+                          verdicts=tuple(v for mode, point in points.items() for v in self._verdicts(point, mode)),
+                          what_if=self.what_if(next(iter(points.values()))), confidence_pending=pending,
+                          outside_region=outside)
 
     def prefetch(self, topic: Topic, msg: Message) -> None:
         """An estimate read ahead: its statistics begun in the child, for the set that will need them."""
         if self.statistics_backend is None or not self.deferring or not isinstance(msg, Estimate) \
-                or not msg.posteriors:
+                or not _drawable(msg):
             return
-        point = self.point(msg.params)
-        if len(point) == len(self.evaluator.parameters):
-            self.statistics_backend.submit(msg, point)
+        points = self.points(msg)
+        if points and all(len(point) == len(self.evaluator.parameters) for point in points.values()):
+            self.statistics_backend.submit(msg, points)
 
     def tick(self, now_ns: int) -> list[Output]:
         """The pending sets completed, in order (their statistics computed together)."""
@@ -240,7 +265,7 @@ class VerifierLogic(Processor):
         if self.statistics_backend is not None:
             out = [o for entry in self.pending for o in self._complete(*entry)]
         else:
-            stats = self.statistics_many([(msg, point) for msg, point, _fast in self.pending])
+            stats = self.statistics_many([(msg, points) for msg, points, _fast in self.pending])
             out = [self._finish(fast, s) for (_msg, _point, fast), s in zip(self.pending, stats, strict=True)]
         self.pending.clear()
         return out
@@ -251,17 +276,17 @@ class VerifierLogic(Processor):
         is taken here, ``tick`` no longer does. Each job only reads its own estimate."""
         jobs = [functools.partial(self._complete, *entry) for entry in self.pending]
         if self.statistics_backend is not None:
-            for msg, point, _fast in self.pending:
-                self.statistics_backend.submit(msg, point)
+            for msg, points, _fast in self.pending:
+                self.statistics_backend.submit(msg, points)
         self.pending.clear()
         return jobs
 
-    def _complete(self, msg: Estimate, point: dict[str, float], fast: VerdictSet) -> list[Output]:
+    def _complete(self, msg: Estimate, points: Points, fast: VerdictSet) -> list[Output]:
         backend = self.statistics_backend or self.statistics
-        return [self._finish(fast, backend(msg, point))]
+        return [self._finish(fast, backend(msg, points))]
 
     def _finish(self, fast: VerdictSet, statistics: Statistics) -> Output:
-        done = self.with_confidence(fast, *statistics)
+        done = self.with_confidence(fast, statistics)
         if self.last is None or self.last.estimate_seq <= done.estimate_seq:  # a newer fast set stays
             self.last = done
         return keys.VERDICT, done
@@ -289,7 +314,11 @@ class VerifierLogic(Processor):
         merged = {**(self.settings.fixed or {}), **params}
         return {p: float(merged[p]) for p in self.evaluator.parameters if p in merged}
 
-    def _verdicts(self, point: dict[str, float]) -> list[Verdict]:
+    def points(self, msg: Estimate) -> Points:
+        """Each speed mode's point, fastest first."""
+        return {b.mode: self.point(b.params) for b in msg.modes}
+
+    def _verdicts(self, point: dict[str, float], mode: SpeedMode) -> list[Verdict]:
         """What decisions need, from the closed forms at the point (no gradient: it costs four
         times the values and comes with the statistics)."""
         values = self.evaluator.evaluate(point)
@@ -301,30 +330,37 @@ class VerifierLogic(Processor):
                 ok = holds_at(prop.bound_op, value, prop.bound)
                 kw = {"bound_op": prop.bound_op, "bound": prop.bound, "satisfied": ok,
                       "margin": _finite(margin(prop.bound_op, value, prop.bound))}
-            out.append(Verdict(name=prop.name, text=prop.text, value=_finite(value), **kw))
+            out.append(Verdict(name=prop.name, text=prop.text, value=_finite(value), mode=mode, **kw))
         return out
 
-    def statistics(self, msg: Estimate, point: Mapping[str, float]) -> Statistics:
-        """What the complete set adds to the fast one: confidences and the finite partial
-        derivatives of each property at the point."""
-        return self.statistics_many([(msg, point)])[0]
+    def statistics(self, msg: Estimate, points: Points) -> Statistics:
+        """What the complete set adds to the fast one: per mode the confidences and the partial
+        derivatives of each property at the point, and the mitigation choices' confidences."""
+        return self.statistics_many([(msg, points)])[0]
 
-    def statistics_many(self, items: Sequence[tuple[Estimate, Mapping[str, float]]]) -> list[Statistics]:
+    def statistics_many(self, items: Sequence[tuple[Estimate, Points]]) -> list[Statistics]:
         """``statistics`` of several estimates, each exactly as alone (its draws are evaluated in a
         call of their own: the matrix products of the vectorised closed forms round by the shape of
         the call, so batching would change bits)."""
         out = []
-        for msg, point in items:
-            grads = self.evaluator.gradient(point)
-            finite = {prop.name: {p: g for p, g in grads.get(prop.name, {}).items() if math.isfinite(g)}
-                      for prop in self.evaluator.properties}
-            out.append((self.confidences(msg, point), finite))
+        for msg, points in items:
+            confidences, gradients, what_if = {}, {}, {}
+            for belief in msg.modes:
+                point = points[belief.mode]
+                grads = self.evaluator.gradient(point)
+                gradients[belief.mode] = {
+                    prop.name: {p: g for p, g in grads.get(prop.name, {}).items() if math.isfinite(g)}
+                    for prop in self.evaluator.properties}
+                draws = self.posterior_draws(belief.posteriors, point, msg.seq)
+                confidences[belief.mode] = self.confidences(draws)
+                if belief is msg.modes[0]:  # the mitigation's states are learnt at every speed alike
+                    what_if = self.what_if_confidences(draws)
+            out.append(Statistics(confidences, gradients, what_if))
         return out
 
-    def confidences(self, msg: Estimate, point: Mapping[str, float]) -> dict[str, float]:
-        """Per bounded property, the share of posterior draws for which its bound holds; ``{}`` for
-        an estimate without posteriors to draw from."""
-        draws = self.posterior_draws(msg, point)
+    def confidences(self, draws: Mapping[str, np.ndarray]) -> dict[str, float]:
+        """Per bounded property, the share of posterior draws for which its bound holds; ``{}``
+        without draws."""
         if not draws:
             return {}
         import numpy as np
@@ -333,30 +369,35 @@ class VerifierLogic(Processor):
         return {p.name: float(np.mean(holds(p.bound_op, sampled[p.name], p.bound)))
                 for p in self.evaluator.properties if p.bound_op and p.bound is not None}
 
-    def with_confidence(self, verdicts: VerdictSet, confidences: Mapping[str, float],
-                        gradients: Mapping[str, dict[str, float]]) -> VerdictSet:
+    def with_confidence(self, verdicts: VerdictSet, statistics: Statistics) -> VerdictSet:
         """The set with each bounded verdict's posterior probability of holding (without posteriors:
-        the verdict itself, 1 or 0), and each verdict's gradient and most sensitive parameter."""
+        the verdict itself, 1 or 0), each verdict's gradient and most sensitive parameter, and the
+        mitigation choices' confidences."""
         done = []
         for v in verdicts.verdicts:
-            grad = gradients.get(v.name, {})
+            grad = statistics.gradients.get(v.mode, {}).get(v.name, {})
             sensitive = max(grad, key=lambda p: (abs(grad[p]), p)) if grad else ""
             v = msgspec.structs.replace(v, gradient=grad, sensitive_to=sensitive)
             if v.bound_op and v.bound is not None:
-                v = msgspec.structs.replace(v, confidence=confidences.get(v.name, float(bool(v.satisfied))))
+                confidence = statistics.confidences.get(v.mode, {}).get(v.name, float(bool(v.satisfied)))
+                v = msgspec.structs.replace(v, confidence=confidence)
             done.append(v)
-        return msgspec.structs.replace(verdicts, verdicts=tuple(done), confidence_pending=False)
+        return msgspec.structs.replace(verdicts, verdicts=tuple(done), confidence_pending=False,
+                                       what_if={**verdicts.what_if, **statistics.what_if})
 
-    def posterior_draws(self, msg: Estimate, point: Mapping[str, float]) -> dict[str, np.ndarray]:
-        """Parameter samples from the Dirichlet posteriors; ``{}`` when there are none to draw."""
+    def posterior_draws(self, posteriors: Sequence[BranchPosterior], point: Mapping[str, float],
+                        seq: int) -> dict[str, np.ndarray]:
+        """Parameter samples from the Dirichlet posteriors, seeded by the estimate's ``seq`` (every
+        mode's draws alike: a state every mode shares gets the same draws in each); ``{}`` when
+        there are none to draw."""
         n = self.settings.samples
-        if n <= 0 or not msg.posteriors:
+        if n <= 0 or not posteriors:
             return {}
         import numpy as np
 
-        rng = np.random.default_rng([self.settings.seed, msg.seq])
+        rng = np.random.default_rng([self.settings.seed, seq])
         draws = {p: np.full(n, v) for p, v in point.items()}
-        for post in msg.posteriors:
+        for post in posteriors:
             alpha = np.asarray(post.alpha, dtype=float)
             if len(alpha) < 2 or np.any(alpha <= 0):
                 continue  # a single branch is certain; a non-positive count has no Dirichlet
@@ -368,30 +409,62 @@ class VerifierLogic(Processor):
 
     def what_if(self, point: Mapping[str, float]) -> dict[str, float]:
         """Mitigation success per snag if the adapter chose HRI now, or autonomous recovery now."""
-        ev, decision = self.what_if_evaluator, self.settings.decision
-        if ev is None or len(decision) != 2 or not set(decision) <= set(ev.parameters):
+        if not self._what_if_ready():
             return {}
-        hri, autonomous = self.settings.decision
-        learned_abort = 1.0 - point[hri] - point[autonomous]
-        e = min(1.0, max(self.settings.min_abort, learned_abort))
-        choices = {"hri": (1.0 - e, 0.0), "autonomous": (0.0, 1.0 - e)}
-        out: dict[str, float] = {}
-        snag = math.nan
-        for choice, (p_hri, p_autonomous) in choices.items():
-            values = ev.evaluate({**point, hri: p_hri, autonomous: p_autonomous})
-            snag = values["snag"]
-            per_snag = values["mitigation"] / snag if snag else math.nan
-            if math.isfinite(per_snag):
-                out[f"mitigation_success_{choice}"] = per_snag
-        out["snag_probability"] = snag
+        e = self._abort_share(point[self.settings.decision[0]], point[self.settings.decision[1]])
+        out = {f"mitigation_success_{choice}": float(success)
+               for choice, success in self._successes(point, e).items() if math.isfinite(success)}
         out["abort_share"] = e
         return out
 
+    def what_if_confidences(self, draws: Mapping[str, np.ndarray]) -> dict[str, float]:
+        """Per mitigation choice, the share of posterior draws whose success reaches the abort
+        margin; ``{}`` without draws or what-if properties."""
+        if not draws or not self._what_if_ready():
+            return {}
+        import numpy as np
 
-def settings_from(section: Any, decision: tuple[str, str]) -> VerifierSettings:
-    """The [verifier] config section and the instance's decision parameters as settings (kept apart
-    so tests need no config)."""
+        hri, autonomous = self.settings.decision
+        e = np.clip(1.0 - draws[hri] - draws[autonomous], self.settings.min_abort, 1.0)
+        floor = self.settings.mitigation_floor
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return {f"confidence_{choice}": float(np.mean(np.nan_to_num(success, nan=0.0) >= floor))
+                    for choice, success in self._successes(draws, e, many=True).items()}
+
+    def _what_if_ready(self) -> bool:
+        ev, decision = self.what_if_evaluator, self.settings.decision
+        return ev is not None and len(decision) == 2 and set(decision) <= set(ev.parameters)
+
+    def _abort_share(self, p_hri: float, p_autonomous: float) -> float:
+        """``e``: the learned share of the abort branch at the decision, floored at ``min_abort``."""
+        return min(1.0, max(self.settings.min_abort, 1.0 - p_hri - p_autonomous))
+
+    def _successes(self, point: Mapping[str, Any], e: Any, many: bool = False) -> dict[str, Any]:
+        """Each choice's success of the attempt's first snag, ``P[U s=7] / P[U s=4]`` with the
+        decision's parameters set to it (keeping the abort share ``e``); arrays when ``many``."""
+        ev = self.what_if_evaluator
+        assert ev is not None
+        hri, autonomous = self.settings.decision
+        out = {}
+        for choice in WHAT_IF_CHOICES:
+            chosen, other = (hri, autonomous) if choice == "hri" else (autonomous, hri)
+            at = {**point, chosen: 1.0 - e, other: 0.0 * e}  # 0 shaped as e (a number, or the draws')
+            values = ev.evaluate_many(at) if many else ev.evaluate(at)
+            snag = values["snag"]
+            out[choice] = values["mitigation"] / snag if many or snag else math.nan
+        return out
+
+
+def _drawable(msg: Estimate) -> bool:
+    """The estimate has posteriors to draw confidences from."""
+    return any(b.posteriors for b in msg.modes)
+
+
+def settings_from(section: Any, decision: tuple[str, str], mitigation_floor: float) -> VerifierSettings:
+    """The [verifier] config section, the instance's decision parameters and the adapter's abort
+    margin as settings (kept apart so tests need no config)."""
     return VerifierSettings(samples=section.confidence_samples, seed=section.seed,
                             min_abort=section.min_abort, fixed=dict(section.fixed),
-                            defer_confidence=section.defer_confidence, decision=decision)
+                            defer_confidence=section.defer_confidence, decision=decision,
+                            mitigation_floor=mitigation_floor)
 

@@ -22,7 +22,7 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 from radrv.runtime.messages import Estimate, decode, encode
-from radrv.services.verifier.logic import Statistics
+from radrv.services.verifier.logic import Points, Statistics
 
 # Below the services' priority: on a busy machine the statistics wait, not the next verdicts.
 CHILD_NICENESS = 19
@@ -38,11 +38,12 @@ BACKLOG = 4096
 KEPT = 64
 # Questions a call that would wait for the child takes back at once, at most.
 STOLEN = 2
-Question = tuple[bytes, tuple[tuple[str, float], ...]]  # an encoded estimate and its point
+# an encoded estimate and its points (per speed mode, the parameters' values)
+Question = tuple[bytes, tuple[tuple[str, tuple[tuple[str, float], ...]], ...]]
 
 
 class ConfidenceProcess:
-    """``(estimate, point) -> (confidences, gradients)`` computed by a forked copy of ``logic``.
+    """``(estimate, points) -> Statistics`` computed by a forked copy of ``logic``.
 
     Fork before any Zenoh session is opened (the service wiring does): the child is then a plain
     copy of a single-threaded process. It ends when the pipe closes, that is with its parent.
@@ -96,10 +97,10 @@ class ConfidenceProcess:
         """Its last verifier closed it: the child is gone."""
         return self._conn.closed
 
-    def submit(self, msg: Estimate, point: dict[str, float]) -> None:
+    def submit(self, msg: Estimate, points: Points) -> None:
         """Start on it as soon as the child has room; a call with the same arguments collects it.
         Never waits for the child."""
-        question = _question(msg, point)
+        question = _question(msg, points)
         with self._sending:
             if self._known(question) or len(self._backlog) >= BACKLOG:
                 return
@@ -112,8 +113,8 @@ class ConfidenceProcess:
                     self._receiving.release()
             self._send_backlog()
 
-    def __call__(self, msg: Estimate, point: dict[str, float]) -> Statistics:
-        question = _question(msg, point)
+    def __call__(self, msg: Estimate, points: Points) -> Statistics:
+        question = _question(msg, points)
         with self._sending:
             if question in self._backlog:  # wanted now: sent ahead of the rest
                 del self._backlog[question]
@@ -198,8 +199,8 @@ def _hurry(pid: int) -> None:
         os.setpriority(os.PRIO_PROCESS, pid, 0)
 
 
-def _question(msg: Estimate, point: dict[str, float]) -> Question:
-    return encode(msg), tuple(point.items())
+def _question(msg: Estimate, points: Points) -> Question:
+    return encode(msg), tuple((mode, tuple(point.items())) for mode, point in points.items())
 
 
 def _serve(build: Callable[[], Any], conn: Connection, parent_end: Connection) -> None:
@@ -222,9 +223,9 @@ def _serve(build: Callable[[], Any], conn: Connection, parent_end: Connection) -
             return
 
 
-def _item(question: Question) -> tuple[Estimate, dict[str, float]]:
-    payload, point = question
-    return decode(payload, Estimate), dict(point)
+def _item(question: Question) -> tuple[Estimate, Points]:
+    payload, points = question
+    return decode(payload, Estimate), {mode: dict(point) for mode, point in points}
 
 
 def _answer(logic: Any, question: Question) -> tuple[bool, Any]:

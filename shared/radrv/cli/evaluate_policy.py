@@ -22,7 +22,7 @@ from typing import Any
 
 from radrv.services.pipeline import Pipeline
 
-POLICIES = ("adaptive", "fixed", "none")
+POLICIES = ("adaptive", "fixed", "compliant", "oracle", "none")
 DEFAULT_RATE_HZ = 50.0
 _Z95 = 1.959963984540054
 
@@ -34,13 +34,14 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     parser.add_argument("--sessions", type=int, default=20, metavar="N",
                         help="sessions to run (default 20)")
     parser.add_argument("--policy", choices=POLICIES, default="adaptive",
-                        help="adapter policy (default adaptive)")
+                        help="adapter policy (default adaptive): fixed always nominal, compliant always "
+                        "compliant, oracle the adaptive rule at the world's hidden truth, none no commands")
     parser.add_argument("--no-abort", action="store_true",
                         help="the adaptive policy without its aborts on severe violations "
                         "([adapter] abort_margins = {})")
     parser.add_argument("--compare", action="store_true",
-                        help="run the policy comparison instead of one policy: fixed, adaptive without "
-                        "aborts, adaptive (same sessions, same seeds), one row each")
+                        help="run the policy comparison instead of one policy: fixed, compliant, adaptive, "
+                        "paper-guard, oracle (same sessions, same seeds), one row each")
     parser.add_argument("--seed", type=int, default=0, metavar="K",
                         help="session i uses world seed K+i (default 0)")
     parser.add_argument("--episodes", type=int, default=None, metavar="E",
@@ -75,39 +76,50 @@ def mean_ci(samples: Sequence[float], clip: bool) -> tuple[float, list[float] | 
 
 def evaluate(pipeline: Pipeline, sessions: int, seed: int, episodes: int, workers: int = 1) -> dict[str, Any]:
     """The summary ``--json`` prints: ``sessions`` closed loops of ``pipeline``, world seeds
-    ``seed``, ``seed + 1``, ..., on ``workers`` processes."""
+    ``seed``, ``seed + 1``, ..., on ``workers`` processes, each scored against the oracle."""
     from radrv.services.parallel import map_sessions
 
-    per_session: dict[str, list[float]] = {"completion": [], "abort": [], "escalation": []}
-    durations: list[float] = []
-    unfinished = 0
+    def one(s: int) -> tuple[list[Any], Any]:
+        loop = pipeline.closed_loop("eval", s, scored=True)
+        return loop.run(episodes), loop.score()
+
+    per_session: dict[str, list[float]] = {"completion": [], "abort": [], "escalation": [], "duration": [],
+                                           "compliant": [], "agreement": [], "lag": []}
+    unfinished = switched = 0
     if workers > 1:
         pipeline.prepare()
-    runs = map_sessions(lambda s: pipeline.closed_loop("eval", s).run(episodes),
-                        range(seed, seed + sessions), workers)
-    for records in runs:
+    for records, score in map_sessions(one, range(seed, seed + sessions), workers):
         unfinished += episodes - len(records)
+        if score.dressing_s > 0:
+            per_session["compliant"].append(score.compliant_s / score.dressing_s)
+            per_session["agreement"].append(score.agreeing_s / score.dressing_s)
+        if score.drift_lag_s is not None:
+            per_session["lag"].append(score.drift_lag_s)
+            switched += score.drift_switched
         if not records:
             continue
         n = len(records)
         per_session["completion"].append(sum(r.outcome == "complete" for r in records) / n)
         per_session["abort"].append(sum(r.outcome == "abort" for r in records) / n)
         per_session["escalation"].append(sum(r.escalated for r in records) / n)
-        durations.append(sum(r.end_s - r.start_s for r in records if r.end_s is not None) / n)
+        per_session["duration"].append(sum(r.end_s - r.start_s for r in records if r.end_s is not None) / n)
     cfg = pipeline.cfg
     policy = pipeline.options.policy or cfg.adapter.policy
-    aborts = policy == "adaptive" and bool(cfg.adapter.abort_margins) and pipeline.options.abort
+    aborts = policy in ("adaptive", "oracle") and bool(cfg.adapter.abort_margins) and pipeline.options.abort
     out: dict[str, Any] = {"policy": policy,
                            "aborts_on_verdicts": aborts, "scenario": pipeline.scenario.name,
                            "sessions": sessions, "episodes_per_session": episodes,
                            "force_rate_hz": cfg.simulation.force_rate_hz, "seed": seed,
                            "unfinished_episodes": unfinished}
-    for key, name in (("completion", "completion_rate"), ("abort", "abort_rate"),
-                      ("escalation", "escalation_rate")):
-        out[name], out[f"{name}_ci95"] = mean_ci(per_session[key], clip=True) if per_session[key] \
+    rows = (("completion", "completion_rate", True), ("abort", "abort_rate", True),
+            ("escalation", "escalation_rate", True), ("duration", "mean_duration_s", False),
+            ("compliant", "compliant_fraction", True), ("agreement", "mode_agreement", True))
+    if pipeline.scenario.drift:
+        rows += (("lag", "drift_lag_s", False),)
+        out["drift_switched"] = switched / len(per_session["lag"]) if per_session["lag"] else math.nan
+    for key, name, clip in rows:
+        out[name], out[f"{name}_ci95"] = mean_ci(per_session[key], clip=clip) if per_session[key] \
             else (math.nan, None)
-    out["mean_duration_s"], out["mean_duration_s_ci95"] = mean_ci(durations, clip=False) if durations \
-        else (math.nan, None)
     return out
 
 
@@ -139,30 +151,35 @@ def _calibration(pipeline: Pipeline, args: argparse.Namespace) -> int:
     return 0
 
 
-COMPARED = (("fixed", "fixed", True), ("adaptive without aborts", "adaptive", False),
-            ("adaptive", "adaptive", True))  # (label, policy, aborts on verdicts)
+# (label, policy, configuration preset on top of the user's): the comparison's rows
+COMPARED = (("fixed", "fixed", None), ("compliant", "compliant", None), ("adaptive", "adaptive", None),
+            ("paper-guard", "adaptive", "paper-guard"), ("oracle", "oracle", None))
 
 
 def _interval(summary: dict[str, Any], key: str, fmt: str) -> str:
-    ci = summary[f"{key}_ci95"]
+    ci = summary.get(f"{key}_ci95")
     return f"{summary[key]:{fmt}} [{ci[0]:{fmt}}, {ci[1]:{fmt}}]" if ci else f"{summary[key]:{fmt}}"
 
 
 def _compare(pipeline_of: Any, args: argparse.Namespace, episodes: int) -> int:
-    rows = [(label, evaluate(pipeline_of(policy, abort), args.sessions, args.seed, episodes, args.workers))
-            for label, policy, abort in COMPARED]
+    rows = [(label, evaluate(pipeline_of(policy, True, preset), args.sessions, args.seed, episodes,
+                             args.workers))
+            for label, policy, preset in COMPARED]
     if args.json:
         print(json.dumps({"scenario": rows[0][1]["scenario"], "comparison": [
             {"label": label, **summary} for label, summary in rows]}))
         return 0
+    drift = "drift_lag_s" in rows[0][1]
     print(f"radrv evaluate --compare: scenario {rows[0][1]['scenario']}, {args.sessions} sessions x "
           f"{episodes} attempts per policy, seeds {args.seed}..{args.seed + args.sessions - 1}; "
           "mean [95% CI over sessions]")
-    print(f"{'policy':<25}{'abort':<22}{'escalation':<22}{'completion':<22}{'duration (s)':<20}")
+    keys = ("abort_rate", "escalation_rate", "completion_rate", "compliant_fraction", "mode_agreement")
+    print(f"{'policy':<13}{'abort':<22}{'escalation':<22}{'completion':<22}{'compliant':<22}{'agreement':<22}"
+          f"{'duration (s)':<20}{'drift lag (s)' if drift else ''}")
     for label, s in rows:
-        rates = "".join(f"{_interval(s, key, '.3f'):<22}" for key in ("abort_rate", "escalation_rate",
-                                                                       "completion_rate"))
-        print(f"{label:<25}{rates}{_interval(s, 'mean_duration_s', '.1f')}")
+        rates = "".join(f"{_interval(s, key, '.3f'):<22}" for key in keys)
+        lag = _interval(s, "drift_lag_s", ".1f") if drift else ""
+        print(f"{label:<13}{rates}{_interval(s, 'mean_duration_s', '.1f'):<20}{lag}")
     return 0
 
 
@@ -183,9 +200,11 @@ def run(args: argparse.Namespace) -> int:
         raise RadrvError("--workers must be at least 1")
     cfg = load_config(args.config)
 
-    def pipeline_of(policy: str, abort: bool) -> Pipeline:
-        return Pipeline(cfg, Options(policy=policy, abort=abort, confidences=False, scenario=args.scenario,
-                                     rate_hz=args.rate))
+    def pipeline_of(policy: str, abort: bool, preset: str | None = None) -> Pipeline:
+        # only the adaptive policy reads the verifier's confidences (the oracle's are certain)
+        return Pipeline(load_config(args.config, preset) if preset else cfg,
+                        Options(policy=policy, abort=abort, confidences=policy == "adaptive",
+                                scenario=args.scenario, rate_hz=args.rate))
 
     pipeline = pipeline_of(args.policy, not args.no_abort)
     if args.calibration:
@@ -207,6 +226,10 @@ def run(args: argparse.Namespace) -> int:
     print(_row("undetected escalation rate", summary["escalation_rate"], summary["escalation_rate_ci95"],
                ".3f"))
     print(_row("mean duration (s)", summary["mean_duration_s"], summary["mean_duration_s_ci95"], ".1f"))
+    print(_row("compliant fraction", summary["compliant_fraction"], summary["compliant_fraction_ci95"], ".3f"))
+    print(_row("mode agreement (oracle)", summary["mode_agreement"], summary["mode_agreement_ci95"], ".3f"))
+    if "drift_lag_s" in summary:
+        print(_row("drift lag (s)", summary["drift_lag_s"], summary["drift_lag_s_ci95"], ".1f"))
     if summary["unfinished_episodes"]:
         print(f"note: {summary['unfinished_episodes']} attempts did not finish within the time cap")
     return 0

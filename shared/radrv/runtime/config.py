@@ -15,7 +15,7 @@ from typing import Any, Literal
 import msgspec
 
 from radrv.errors import RadrvError
-from radrv.runtime.messages import HEARTBEAT_S
+from radrv.runtime.messages import HEARTBEAT_S, SpeedMode
 from radrv.tomlfile import read_toml
 
 
@@ -67,13 +67,17 @@ class EstimatorSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True,
     priors: dict[str, float] = msgspec.field(default_factory=lambda: {
         "P2": 0.1, "P3": 0.3, "P4": 0.6, "P5": 0.5, "P6": 0.45, "P7": 0.6, "P8": 0.3, "P9": 0.85,
         "p10": 0.5})
+    # per speed mode, priors that differ from ``priors`` (only the dressing states' parameters: the
+    # others are learnt at every speed alike), e.g. {compliant = {P2 = 0.03, P9 = 0.96}}
+    mode_priors: dict[SpeedMode, dict[str, float]] = {}
 
     def __post_init__(self) -> None:
         if self.c0 <= 0:
             raise ValueError("c0 must be positive")
         if self.alpha < 1:
             raise ValueError("alpha must be >= 1")
-        if any(not 0 <= p <= 1 for p in self.priors.values()):
+        if any(not 0 <= p <= 1 for p in [*self.priors.values(),
+                                         *(p for m in self.mode_priors.values() for p in m.values())]):
             raise ValueError("priors must be probabilities (each branch's sum is checked against the model)")
 
 
@@ -124,11 +128,13 @@ class VerifierSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True, 
 class AdapterSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True, frozen=True):
     """The adaptation policy: which verdicts guard the task, hysteresis, and the command set points."""
 
-    policy: Literal["adaptive", "fixed", "none"] = "adaptive"  # fixed: always autonomous, never compliant
-    # properties whose violated bound makes the robot compliant; [] = every property with a bound
+    # fixed: always nominal, compliant: always compliant (both always autonomous); none: no commands
+    policy: Literal["adaptive", "fixed", "compliant", "none"] = "adaptive"
+    # properties whose bound must hold at a speed mode for the robot to dress at it; [] = every bounded one
     guard: list[str] = msgspec.field(default_factory=lambda: ["H1", "H3"])
-    enter_margin: float = 0.0  # a guard trips when its margin falls below -enter_margin ...
-    leave_margin: float = 0.02  # ... and clears only when the margin rises above +leave_margin
+    # a mode's guards hold when each holds with posterior probability >= 1 - delta; a mitigation is
+    # viable when its success reaches min_mitigation_success with that probability
+    delta: float = 0.1
     min_dwell_s: float = 5.0  # least time in compliant mode before going back to nominal
     # property -> margin below -value that aborts at the next snag (H3: expected escalation cost > C_S8)
     abort_margins: dict[str, float] = msgspec.field(default_factory=lambda: {"H3": 4.7})
@@ -149,8 +155,10 @@ class AdapterSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True, f
     stale_after_s: float = 1.0
 
     def __post_init__(self) -> None:
-        if min(self.enter_margin, self.leave_margin, self.min_dwell_s, self.hri_retries) < 0:
-            raise ValueError("enter_margin, leave_margin, min_dwell_s and hri_retries must not be negative")
+        if min(self.min_dwell_s, self.hri_retries) < 0:
+            raise ValueError("min_dwell_s and hri_retries must not be negative")
+        if not 0 < self.delta < 1:
+            raise ValueError("delta must be in (0, 1)")
         if self.stale_after_s < 2.5 * HEARTBEAT_S:
             raise ValueError(f"stale_after_s must be at least {2.5 * HEARTBEAT_S:g} s: heartbeats come every "
                              f"{HEARTBEAT_S:g} s")
@@ -289,25 +297,30 @@ def default_toml() -> str:
 
 
 # Keys an earlier radrv read, and where the value lives now (a user file naming one is refused).
-MOVED = {("simulation", "max_attempts"): "model.retry_budget"}
+MOVED = {("simulation", "max_attempts"): "now model.retry_budget (one value for the world, the controller and "
+                                         "the verifier)",
+         ("adapter", "enter_margin"): "gone: a guard holds by its posterior probability (adapter.delta)",
+         ("adapter", "leave_margin"): "gone: a guard holds by its posterior probability (adapter.delta)"}
 
 
 PRESETS = ("paper-guard",)  # shipped configuration files, by name (radrv/data/config/<name>.toml)
 
 
-def load_config(path: str | Path | None = None) -> Config:
-    """The shipped defaults, overridden by ``path`` (a file, or a shipped preset's name) when given."""
+def load_config(path: str | Path | None = None, *more: str | Path) -> Config:
+    """The shipped defaults, overridden by ``path`` (a file, or a shipped preset's name) when given,
+    and by each of ``more`` in turn (``load_config("mine.toml", "paper-guard")``: the preset on top)."""
     data = tomllib.loads(default_toml())
     where = "default.toml"
-    if path is not None and str(path) in PRESETS:
-        path = Path(str(resources.files("radrv").joinpath(f"data/config/{path}.toml")))
-    if path is not None:
-        where = str(path)
-        user = read_toml(path, "configuration")
+    for given in (path, *more):
+        if given is None:
+            continue
+        if str(given) in PRESETS:
+            given = Path(str(resources.files("radrv").joinpath(f"data/config/{given}.toml")))
+        where = str(given)
+        user = read_toml(given, "configuration")
         for (section, key), now in MOVED.items():
             if key in user.get(section, {}):
-                raise RadrvError(f"{path}: {section}.{key} is now {now} (one value for the world, the "
-                                 "controller and the verifier)")
+                raise RadrvError(f"{given}: {section}.{key} is {now}")
         data = merge_tables(data, user)
     try:
         return msgspec.convert(data, Config)

@@ -100,6 +100,10 @@ class Utterance(Message, kw_only=True, frozen=True):
 
 # "mitigation": stopped at a tightened snag, waiting for the mitigation decision (state s4).
 ControllerMode = Literal["idle", "nominal", "compliant", "mitigation", "hri", "autonomous", "abort", "home"]
+# The speeds the robot dresses at, fastest first: the world's truth differs between them, so the
+# estimator learns and the verifier judges each apart (docs/runtime.md, "Beliefs per mode").
+SpeedMode = Literal["nominal", "compliant"]
+SPEED_MODES: tuple[SpeedMode, ...] = ("nominal", "compliant")
 
 
 class ControllerState(Message, kw_only=True, frozen=True):
@@ -137,6 +141,9 @@ class Transition(Message, kw_only=True, frozen=True):
     src_name: Name
     dst_name: Name
     cause: Name  # the event that made it observable
+    # the speed the robot dressed at when this step began (the mode in force when its source state
+    # was entered): the evidence is credited to that mode's beliefs
+    mode: SpeedMode = "nominal"
     conforms: bool = True  # the verified model can make this step (else: observer/conformance says why)
 
 
@@ -161,19 +168,37 @@ class BranchPosterior(msgspec.Struct, frozen=True):
     __deepcopy__ = _shared
 
 
-class Estimate(Message, kw_only=True, frozen=True):
-    """Current estimates of every parameter, with the posteriors the verifier uses for confidence."""
+class ModeBelief(msgspec.Struct, frozen=True):
+    """What the robot would face at one speed: every parameter's estimate, with the posteriors the
+    verifier draws from (a state learnt at every speed alike appears in each mode the same)."""
 
-    seq: NonNegInt
+    mode: SpeedMode
     params: dict[str, Probability]
     observations: dict[str, NonNegInt]  # observations counted per state name, e.g. {"s0": 12}
     posteriors: tuple[BranchPosterior, ...] = ()
+
+    __deepcopy__ = _shared
+
+
+class Estimate(Message, kw_only=True, frozen=True):
+    """Current beliefs at each speed mode, fastest first (``SPEED_MODES``)."""
+
+    seq: NonNegInt
+    modes: tuple[ModeBelief, ...]
+
+    def belief(self, mode: str) -> ModeBelief:
+        for b in self.modes:
+            if b.mode == mode:
+                return b
+        raise KeyError(f"estimate {self.seq} has no belief for mode {mode!r}")
 
 
 class Verdict(msgspec.Struct, frozen=True):
     name: Name  # "H1", ...
     text: Text
     value: float | None  # None when infinite (a diverging expected reward): JSON has no inf
+    # the speed mode whose beliefs it was evaluated at: "what if the robot dresses at this speed"
+    mode: SpeedMode = "nominal"
     bound_op: Name = ""  # "", "<", "<=", ">", ">="
     bound: float | None = None
     satisfied: bool | None = None
@@ -189,14 +214,21 @@ class VerdictSet(Message, kw_only=True, frozen=True):
     """All verdicts for one estimate update, plus the what-if values the adapter decides with."""
 
     estimate_seq: NonNegInt
-    verdicts: tuple[Verdict, ...]
+    verdicts: tuple[Verdict, ...]  # every property at every speed mode, each mode's in turn
+    # the success of a snag's mitigation with "HRI now" and "autonomous now"
+    # ({"mitigation_success_hri": 0.9, "mitigation_success_autonomous": 0.7, "abort_share": 0.01}),
+    # in the complete set with the posterior probability that each reaches the abort margin
+    # ("confidence_hri", "confidence_autonomous")
     what_if: dict[str, float] = {}
     # True on the fast first set for an estimate: the same set with confidences follows
     confidence_pending: bool = False
-    # e.g. {"mitigation_success_hri": 0.9, "mitigation_success_autonomous": 0.7}
     # the parameters whose estimate lies outside the region compile checked the chain on (the values
     # are exact there too, if not proven so symbolically)
     outside_region: tuple[str, ...] = ()
+
+    def at(self, mode: str) -> dict[str, Verdict]:
+        """The verdicts of one speed mode, by property name."""
+        return {v.name: v for v in self.verdicts if v.mode == mode}
 
 
 CommandAction = Literal["continue", "compliant", "hri", "autonomous", "abort"]
