@@ -14,7 +14,7 @@ from pathlib import Path
 import msgspec
 from radrv.errors import RadrvError
 
-SHIPPED = ("nominal", "snag_prone", "drifting", "unhelpful_user")
+SHIPPED = ("nominal", "snag_prone", "drifting", "unhelpful_user", "stuck_garment")
 
 
 class Truth(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):

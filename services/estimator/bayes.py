@@ -105,6 +105,12 @@ class EstimatorLogic(Processor):
             priors = mode_priors(config, instance, mode)
             self.beliefs[mode] = {s: shared[s] if s in shared else StateBelief(_state_priors(priors, branches))
                                   for s, branches in instance.branches.items()}
+        # the prior's weight in observations, per state: [estimator] c0, or its state_c0 entry
+        unknown = sorted(set(config.state_c0) - {label(s) for s in instance.branches})
+        if unknown:
+            raise RadrvError(f"estimator.state_c0.{unknown[0]}: no learnt state of the model is "
+                             f"{unknown[0]} (they are {', '.join(label(s) for s in instance.branches)})")
+        self.c0 = {s: config.state_c0.get(label(s), config.c0) for s in instance.branches}
         self.seq = 0
         self.published = False
         self.ignored = 0  # transitions that are not evidence for a parameter (deterministic ones)
@@ -148,9 +154,9 @@ class EstimatorLogic(Processor):
         every observation, and each changes one state)."""
         view = self._views.get(mode)
         if view is None:
-            c0, posteriors, estimates = self.config.c0, [], {}
+            posteriors, estimates = [], {}
             for state, belief in self.beliefs[mode].items():
-                branches = self.instance.branches[state]
+                branches, c0 = self.instance.branches[state], self.c0[state]
                 posteriors.append(BranchPosterior(state=state, targets=tuple(b.dst for b in branches),
                                                   params=tuple(b.param for b in branches),
                                                   alpha=tuple(belief.dirichlet(c0))))

@@ -62,6 +62,8 @@ class EstimatorSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True,
     """Priors and ageing of the Bayesian update (the paper's Section on runtime verification)."""
 
     c0: float = 10.0  # weight of the prior, in observations
+    # per learnt state (by label, "s1"), a weight of its own: how sure the prior is there
+    state_c0: dict[str, float] = {}
     alpha: float = 1.02  # ageing factor >= 1: an observation weighs alpha^-(t_k - t_l)
     time_unit: Literal["observations", "seconds"] = "observations"  # unit of t_k - t_l
     priors: dict[str, float] = msgspec.field(default_factory=lambda: {
@@ -72,8 +74,8 @@ class EstimatorSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True,
     mode_priors: dict[SpeedMode, dict[str, float]] = {}
 
     def __post_init__(self) -> None:
-        if self.c0 <= 0:
-            raise ValueError("c0 must be positive")
+        if self.c0 <= 0 or any(not c > 0 for c in self.state_c0.values()):
+            raise ValueError("c0 and state_c0's weights must be positive")
         if self.alpha < 1:
             raise ValueError("alpha must be >= 1")
         if any(not 0 <= p <= 1 for p in [*self.priors.values(),
