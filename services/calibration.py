@@ -105,7 +105,8 @@ def calibrate(pipeline: Pipeline, attempts: int, seed: int, workers: int = 1) ->
     def one(s: int) -> tuple[list[Any], dict[str, float]]:
         loop = pipeline.closed_loop("eval", s)
         done = loop.run(scenario.episodes)
-        return done, predictions(pipeline, {**loop.estimator.params(), **decision})
+        # the estimate at the speed the run dressed at (the other mode's dressing states learnt nothing)
+        return done, predictions(pipeline, {**loop.estimator.params(mode), **decision})
 
     records: list[Any] = []
     estimates: list[dict[str, float]] = []

@@ -61,8 +61,9 @@ class TruthVerifier(Processor):
         cached = self._memo.get(key)
         if cached is None:
             verdicts = self._verdicts(truth)
+            delta = self.adapter.delta
             judgements = [judge(m, verdicts.at(m), self.adapter.guard,
-                                {n: holds_now(v, self.adapter.delta, None, False) for n, v in verdicts.at(m).items()})
+                                {n: holds_now(v, delta, None, False) for n, v in verdicts.at(m).items()})
                           for m in SPEED_MODES]
             cached = self._memo[key] = verdicts, choose_mode(judgements).mode
         verdicts, mode = cached
@@ -70,7 +71,8 @@ class TruthVerifier(Processor):
 
     def _verdicts(self, truth: Truth) -> VerdictSet:
         exponent = self.world.scenario.speed_exponent
-        points = {m: self.logic.point(model_params(truth, speed, exponent)) for m, speed in self.speeds.items()}
+        points = {m: self.logic.point(model_params(truth, speed, exponent))
+                  for m, speed in self.speeds.items()}
         hri, autonomous = self.logic.settings.decision
         favoured = self._favoured(next(iter(points.values())))
         decision = {hri: 0.0, autonomous: 0.0}  # abort at every snag
@@ -91,8 +93,9 @@ class TruthVerifier(Processor):
         hri, autonomous = self.logic.settings.decision
         what_if = self.logic.what_if({**point, hri: 0.5, autonomous: 0.5 - self.logic.settings.min_abort})
         floor = self.logic.settings.mitigation_floor
-        certain = {**what_if, **{f"confidence_{o}": float(what_if.get(f"mitigation_success_{o}", 0.0) >= floor)
-                                 for o in ("hri", "autonomous")}}
+        certain = {**what_if, **{
+            f"confidence_{o}": float(what_if.get(f"mitigation_success_{o}", 0.0) >= floor)
+            for o in ("hri", "autonomous")}}
         choice = choose_mitigation(certain, self.adapter.delta, floor, self.adapter.default_mitigation, 0.0)
         return self.adapter.default_mitigation if choice is None else choice.action
 
@@ -104,7 +107,8 @@ class ModeScore:
     dressing_s: float  # time dressing (the controller at nominal or compliant speed)
     compliant_s: float  # ... of it compliant
     agreeing_s: float  # ... of it at the mode the oracle would dress at then
-    drift_lag_s: float | None  # from the first drift to the first dressing at its oracle mode (None: no drift)
+    # from the first drift to the first dressing at its oracle mode (None: no drift)
+    drift_lag_s: float | None
     drift_switched: bool  # that happened within the session (else the lag runs to its end)
 
 

@@ -11,7 +11,7 @@ import pytest
 from radrv.record import check
 from radrv.record.check import check_file
 from radrv.runtime import keys
-from radrv.runtime.messages import BranchPosterior, Estimate
+from radrv.runtime.messages import SPEED_MODES, BranchPosterior, Estimate, ModeBelief
 from radrv.services.pipeline import Pipeline
 from radrv.services.verifier.logic import VerifierLogic
 
@@ -65,8 +65,8 @@ def test_a_verifier_restarted_in_the_check_gets_a_working_confidence_child() -> 
         assert second.statistics_backend is not None and not second.statistics_backend.closed
         msg = _estimate()
         second.prefetch(keys.ESTIMATE, msg)
-        point = second.point(msg.params)
-        assert second.statistics_backend(msg, point) == second.statistics(msg, point)
+        points = second.points(msg)
+        assert second.statistics_backend(msg, points) == second.statistics(msg, points)
     finally:
         second.close()
 
@@ -75,4 +75,5 @@ def _estimate() -> Estimate:
     post = BranchPosterior(state=0, targets=(1, 2, 3), params=("P2", "P3", ""), alpha=(3.0, 2.0, 9.0))
     params = {"P2": 0.2, "P3": 0.3, "P4": 0.6, "P5": 0.5, "P6": 0.4, "P7": 0.6, "P8": 0.3, "P9": 0.7,
               "p10": 0.5}
-    return Estimate(robot="r1", stamp_ns=5, seq=4, params=params, observations={}, posteriors=(post,))
+    return Estimate(robot="r1", stamp_ns=5, seq=4, modes=tuple(
+        ModeBelief(mode=mode, params=params, observations={}, posteriors=(post,)) for mode in SPEED_MODES))

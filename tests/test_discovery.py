@@ -55,7 +55,7 @@ def test_an_estimator_for_every_robot_adopts_and_retires_them(tmp_path: Path) ->
         estimates.setdefault(msg.robot, []).append(msg)
 
     def counted(robot: str) -> int:
-        return int(estimates[robot][-1].observations["s0"]) if estimates.get(robot) else -1
+        return int(estimates[robot][-1].belief("nominal").observations["s0"]) if estimates.get(robot) else -1
 
     pipeline = Pipeline(load_config(None))
     discovery = Discovery(pipeline.estimator, keys.ANNOUNCERS, tmp_path, retire_after_s=1.0, given=("r0",))

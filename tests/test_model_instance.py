@@ -13,6 +13,7 @@ from radrv.runtime import keys
 from radrv.runtime.artifact_source import shipped
 from radrv.runtime.config import Config, ModelSection, load_config
 from radrv.runtime.conformance import ConformanceMonitor
+from radrv.runtime.messages import SPEED_MODES
 from radrv.services.controller.scenario import load_scenario
 from radrv.services.pipeline import Options, Pipeline
 
@@ -126,10 +127,15 @@ def test_a_variant_runs_with_configuration_changes_only(tmp_path: Path) -> None:
         steps_seen = [m for t, m in loop.bus.log if t == keys.TRANSITION]
         segments = [m for m in steps_seen if m.src == 0 and m.dst == 0]
         assert len(segments) >= 3 * (steps - 2)
-        assert loop.estimator.instance.params and loop.estimator.beliefs[0].count == len(
+        # each segment's evidence is credited to the speed mode it began in
+        assert loop.estimator.instance.params and sum(loop.estimator.beliefs[mode][0].count
+                                                      for mode in SPEED_MODES) == len(
             [m for m in steps_seen if m.src == 0 and m.dst in (0, 1, 2)])
+        for mode in SPEED_MODES:
+            assert loop.estimator.beliefs[mode][0].count == len(
+                [m for m in steps_seen if m.src == 0 and m.dst in (0, 1, 2) and m.mode == mode])
         verdicts = [m for t, m in loop.bus.log if t == keys.VERDICT]
-        assert verdicts and all(v.value is not None for v in verdicts[-1].verdicts if v.name == "H1")
+        assert verdicts and all(verdicts[-1].at(mode)["H1"].value is not None for mode in SPEED_MODES)
 
 
 @pytest.mark.parametrize(("edit", "message"), [

@@ -135,3 +135,29 @@ def test_nan_and_infinity_from_ros_are_none_or_refused(types: RosTypes) -> None:
     bad = wrench.to_radrv(types.make("geometry_msgs/msg/Wrench", force=vec, torque=vec), "r1", 1)
     with pytest.raises(msgspec.ValidationError):  # JSON has no NaN: null is no float
         decode(encode(bad), type(bad))
+
+
+def test_a_verdict_s_speed_mode_travels_both_ways(types: RosTypes) -> None:
+    """Every property at every speed mode: each verdict keeps its mode through ROS and CDR, and a
+    mode that is none of radrv's is refused by the wire contract."""
+    from radrv.runtime.messages import SPEED_MODES, Verdict, VerdictSet
+
+    conv = conversion("radrv_msgs/msg/VerdictSet", VerdictSet)
+    assert conv is not None
+    sent = recorded(VerdictSet, 1)[0]
+    assert isinstance(sent, VerdictSet)
+    per_mode = tuple(msgspec.structs.replace(v, mode=mode, gradient={}) for mode in SPEED_MODES
+                     for v in sent.verdicts)
+    msg = msgspec.structs.replace(sent, verdicts=per_mode,
+                                  what_if={"mitigation_success_hri": 0.8, "confidence_hri": 0.95})
+    ros = conv.to_ros(types, msg)
+    assert [v.mode for v in ros.verdicts] == [v.mode for v in per_mode]
+    back = conv.to_radrv(types.deserialize(types.serialize(ros, conv.ros_type), conv.ros_type), "r1",
+                         msg.stamp_ns)
+    assert isinstance(back, VerdictSet) and encode(back) == encode(msg)
+    assert {m: set(back.at(m)) for m in SPEED_MODES} == {m: {v.name for v in sent.verdicts} for m in SPEED_MODES}
+    ros.verdicts[0].mode = "ludicrous"
+    bad = conv.to_radrv(ros, "r1", msg.stamp_ns)
+    assert isinstance(bad, VerdictSet) and isinstance(bad.verdicts[0], Verdict)
+    with pytest.raises(msgspec.ValidationError, match=r"verdicts\[0\]\.mode"):
+        decode(encode(bad), VerdictSet)

@@ -10,8 +10,10 @@ never dressing at nominal speed while
 - a dependency has been lost (by the test's own record of the faults it injects) for longer than
   ``BOUND_S``, or
 - the adapter has been hung for longer than ``BOUND_S``, or
-- the last verdict set delivered to the adapter has said for longer than ``BOUND_S`` that a guard
-  is violated beyond the enter margin.
+- the verdict sets delivered to the adapter have said for longer than ``BOUND_S`` that a guard does
+  not hold at nominal speed: the last complete set gave it a posterior probability below
+  ``1 - delta`` (without confidences: its point value violates its bound, or it is missing), or a
+  fast set since (``confidence_pending``) has a point value that violates it.
 
 An adapter that ignores a lost dependency fails every one of these sessions; a controller that
 holds a command past its validity fails 3 of the 12 (those whose adapter hangs while continuing;
@@ -26,13 +28,15 @@ from __future__ import annotations
 
 import random
 from collections import deque
+from dataclasses import dataclass
 
+import msgspec
 import pytest
 from radrv.runtime import keys
-from radrv.runtime.config import load_config
-from radrv.runtime.messages import VerdictSet
+from radrv.runtime.config import AdapterSection, load_config
+from radrv.runtime.messages import SPEED_MODES, VerdictSet
 from radrv.runtime.processor import Output, Processor, Topic, due, next_tick_ns
-from radrv.services.adapter.policy import margin_of
+from radrv.services.adapter.rule import margin_of
 from radrv.services.controller.scenario import SHIPPED
 from radrv.services.pipeline import Options, Pipeline
 
@@ -40,6 +44,39 @@ CFG = load_config("paper-guard")  # a guard under which the robot runs at nomina
 MAX_DELAY_S = 0.3
 BOUND_S = CFG.adapter.valid_for_s + CFG.adapter.reissue_s + MAX_DELAY_S + 0.1
 RATE_HZ = 50.0
+
+
+class Guards:
+    """Whether a guard does not hold at nominal speed, as far as the verdict sets handed to the
+    adapter tell: a complete set says so by its confidences (by its point values when it has
+    none), a fast one (``confidence_pending``) only by a point value that violates; a set for an
+    older estimate than the newest seen can say so, never the contrary. Nothing holds before the
+    first set."""
+
+    def __init__(self, adapter: AdapterSection) -> None:
+        self.guard, self.delta = adapter.guard, adapter.delta
+        self.tripped = True
+        self.newest = -1  # the newest estimate a set was seen for
+
+    def fails(self, vs: VerdictSet) -> bool:
+        nominal = vs.at(SPEED_MODES[0])
+        for name in self.guard:
+            v = nominal.get(name)
+            margin = None if v is None else margin_of(v)
+            if v is not None and v.confidence is not None:
+                if v.confidence < 1 - self.delta:
+                    return True
+            elif margin is None or margin < 0:
+                return True
+        return False
+
+    def handed(self, vs: VerdictSet) -> None:
+        fails = self.fails(vs)
+        if vs.confidence_pending or vs.estimate_seq < self.newest:
+            self.tripped = self.tripped or fails
+        else:
+            self.tripped = fails
+        self.newest = max(self.newest, vs.estimate_seq)
 
 
 class Lossy(Processor):
@@ -50,10 +87,12 @@ class Lossy(Processor):
 
     tick_period_s = 1 / RATE_HZ
 
-    def __init__(self, inner: Processor, lossy: tuple[Topic, ...], p: float, rng: random.Random) -> None:
+    def __init__(self, inner: Processor, lossy: tuple[Topic, ...], p: float, rng: random.Random,
+                 guards: Guards | None = None) -> None:
         self.inner, self.lossy, self.p, self.rng = inner, lossy, p, rng
         self.name, self.inputs = inner.name, inner.inputs
         self.verdicts: VerdictSet | None = None
+        self.guards = guards  # what the verdict sets handed over say of the guards
         self.hung = False
         self.now = 0
         self.held: deque[tuple[int, Output]] = deque()  # (due, output), dues never decreasing
@@ -76,6 +115,8 @@ class Lossy(Processor):
     def handle(self, topic: Topic, msg: object) -> list[Output]:
         if isinstance(msg, VerdictSet):
             self.verdicts = msg
+            if self.guards is not None:
+                self.guards.handed(msg)
         return self._filter(self.inner.handle(topic, msg))
 
     def tick(self, now_ns: int) -> list[Output]:
@@ -89,18 +130,29 @@ class Lossy(Processor):
         return released + self._filter(self.inner.tick(now_ns))
 
 
-def session(seed: int) -> list[str]:
-    """One random faulty session; the violations of the invariant (empty: it held)."""
+@dataclass
+class Session:
+    violations: list[str]  # of the invariant (empty: it held)
+    nominal: int = 0  # steps dressing at nominal speed
+    tripped: int = 0  # steps at which a guard did not hold at nominal, once a verdict set came
+
+
+def session(seed: int, confidences: bool = False, delta: float | None = None) -> Session:
+    """One random faulty session. ``confidences``: the verifier draws posterior samples (a fast
+    set, then its confidences, for each estimate); ``delta`` instead of the preset's."""
+    cfg = CFG if delta is None else msgspec.structs.replace(
+        CFG, adapter=msgspec.structs.replace(CFG.adapter, delta=delta))
     rng = random.Random(seed)
     scenario = rng.choice([s for s in SHIPPED if s != "drifting"])
-    pipeline = Pipeline(CFG, Options(scenario=scenario, seed=seed, rate_hz=RATE_HZ, confidences=False))
+    pipeline = Pipeline(cfg, Options(scenario=scenario, seed=seed, rate_hz=RATE_HZ, confidences=confidences))
     loop = pipeline.closed_loop("r1")
     world = loop.world
     adapter = next(p for p in loop.bus.processors if p.name == "adapter")
     drop = rng.uniform(0.0, 0.5)
+    guards = Guards(cfg.adapter)
     loop.bus.processors = [
         Lossy(p, (keys.VERDICT,), drop, rng) if p.name == "verifier" else
-        Lossy(p, (keys.COMMAND,), drop, rng) if p.name == "adapter" else p
+        Lossy(p, (keys.COMMAND,), drop, rng, guards) if p.name == "adapter" else p
         for p in loop.bus.processors]
     delivered = next(p for p in loop.bus.processors if p.name == "adapter")
     assert isinstance(delivered, Lossy)
@@ -111,8 +163,7 @@ def session(seed: int) -> list[str]:
     hang = (hang_start, hang_start + rng.uniform(0.5, 10))  # the adapter hung, from, to
     tripped_since: float | None = None
     lost_since: float | None = None  # of the fault injected now (the test's record, not the adapter's)
-    nominal = 0
-    violations: list[str] = []
+    out = Session([])
     for k in range(round(180 * RATE_HZ)):  # three simulated minutes
         now = round(k * period)
         t = now / 1e9
@@ -124,22 +175,29 @@ def session(seed: int) -> list[str]:
             faults.pop(0)
         delivered.hung = hang[0] <= t < hang[1]
         loop.bus.tick(now)
-        violated = delivered.verdicts is not None and any(
-            margin_of(v) is not None and margin_of(v) < -CFG.adapter.enter_margin
-            for v in delivered.verdicts.verdicts if v.name in CFG.adapter.guard)
-        tripped_since = (tripped_since if tripped_since is not None else t) if violated else None
+        tripped_since = (tripped_since if tripped_since is not None else t) if guards.tripped else None
+        out.tripped += guards.tripped and delivered.verdicts is not None
         if world._set_point()[0] == "nominal" and world.phase == "dressing":
-            nominal += 1
+            out.nominal += 1
             if lost_since is not None and t - lost_since > BOUND_S:
-                violations.append(f"t={t:.2f}: nominal with a dependency lost {t - lost_since:.2f} s")
+                out.violations.append(f"t={t:.2f}: nominal with a dependency lost {t - lost_since:.2f} s")
             if delivered.hung and t - hang[0] > BOUND_S:
-                violations.append(f"t={t:.2f}: nominal with the adapter hung {t - hang[0]:.2f} s")
+                out.violations.append(f"t={t:.2f}: nominal with the adapter hung {t - hang[0]:.2f} s")
             if tripped_since is not None and t - tripped_since > BOUND_S:
-                violations.append(f"t={t:.2f}: nominal with a guard violated {t - tripped_since:.2f} s")
-    assert nominal > 0, "never at nominal speed: the session says nothing"
-    return violations
+                out.violations.append(f"t={t:.2f}: nominal with a guard not holding at nominal for "
+                                      f"{t - tripped_since:.2f} s")
+    assert out.nominal > 0, "never at nominal speed: the session says nothing"
+    return out
 
 
 @pytest.mark.parametrize("seed", range(12))
 def test_never_nominal_while_a_dependency_is_lost_or_a_guard_tripped(seed: int) -> None:
-    assert session(seed) == []
+    assert session(seed).violations == []
+
+
+@pytest.mark.parametrize("seed", range(100, 106))
+def test_with_confidences_never_nominal_while_a_guard_is_unlikely_to_hold(seed: int) -> None:
+    """The verifier's confidences decide, with a delta (0.07) that the escalation risk's posterior
+    probability of holding (0.92 to 1 in these sessions) falls short of at times."""
+    s = session(seed, confidences=True, delta=0.07)
+    assert s.violations == [] and s.tripped > 0

@@ -46,15 +46,18 @@ def test_beliefs_survive_a_restart(tmp_path: Path) -> None:
                     robot="r1", stamp_ns=time.time_ns(), seq=seq, src=0, dst=dst,  # service refuses
                     src_name="dressingProcess", dst_name="x", cause="test")))  # what is far from it
             deadline = time.monotonic() + 10
-            while (before := wait_state(session)["snapshot"])["beliefs"]["s0"]["count"] < 3:
+            while (before := wait_state(session)["snapshot"])["beliefs"]["nominal"]["s0"]["count"] < 3:
                 assert time.monotonic() < deadline, before
                 time.sleep(0.1)
             proc.send_signal(signal.SIGTERM)
             assert proc.wait(timeout=10) == 0
-            assert json.loads(path.read_text())["beliefs"] == before["beliefs"]
+            saved = json.loads(path.read_text())
+            assert saved["beliefs"] == before["beliefs"] and saved["shared"] == before["shared"]
+            # the nominal speed's (a transition's mode unless it says): the compliant one's untouched
+            assert before["beliefs"]["compliant"]["s0"]["count"] == 0
             proc = start(endpoint, path)
             after = wait_state(session)["snapshot"]
-            assert after["beliefs"] == before["beliefs"]
+            assert after["beliefs"] == before["beliefs"] and after["shared"] == before["shared"]
             # ... and the restored estimate is published at once, as the next in the sequence
             deadline = time.monotonic() + 10
             while (after := wait_state(session)["snapshot"])["seq"] == before["seq"]:
@@ -75,4 +78,4 @@ def test_a_broken_state_file_is_a_one_line_error(tmp_path: Path) -> None:
                            "--connect", "tcp/127.0.0.1:1"], capture_output=True, text=True, timeout=30)
     assert done.returncode == 2
     [line] = done.stderr.strip().splitlines()
-    assert line == f"radrv estimator: error: state file {bad}: cannot restore the estimator's state: no 's0'"
+    assert line == f"radrv estimator: error: state file {bad}: cannot restore the estimator's state: no 'nominal'"

@@ -191,7 +191,8 @@ class AdapterLogic(Processor):
 
     # -- decisions ---------------------------------------------------------------------------------
     def _judgements(self) -> list[ModeJudgement]:
-        return [judge(mode, self.verdicts[mode], self.config.guard, self.holding[mode]) for mode in SPEED_MODES]
+        return [judge(mode, self.verdicts[mode], self.config.guard, self.holding[mode])
+                for mode in SPEED_MODES]
 
     def _severe(self, mode: str) -> Decision | None:
         """A guard violated beyond its abort margin at ``mode``, the speed the robot would go on at."""
@@ -199,8 +200,9 @@ class AdapterLogic(Processor):
             v = self.verdicts[mode].get(name)
             margin = None if v is None else margin_of(v)
             if v is not None and margin is not None and margin < -limit:
-                return Decision("abort", f"snag, and severe at {mode} speed: {describe(v, margin)}, beyond the "
-                                f"abort margin {limit:g}: abort rather than mitigate", v.name, v.value, v.bound)
+                return Decision("abort", f"snag, and severe at {mode} speed: {describe(v, margin)}, "
+                                f"beyond the abort margin {limit:g}: abort rather than mitigate",
+                                v.name, v.value, v.bound)
         return None
 
     def _wanted(self) -> Decision:
@@ -239,7 +241,8 @@ class AdapterLogic(Processor):
             return self._decision("compliant", f"{safest}compliant ({compared})", why)
         if self.now_ns < self.discomfort_until:
             return Decision("compliant",
-                            f"user reported discomfort: compliant for {cfg.discomfort_hold_s:g} s ({compared})")
+                            f"user reported discomfort: compliant for {cfg.discomfort_hold_s:g} s "
+                            f"({compared})")
         return self._decision("continue", f"nominal ({compared})", (chosen.guards or (None,))[0])
 
     @staticmethod
@@ -304,8 +307,8 @@ class AdapterLogic(Processor):
             # The what-if counts on asking again and again; the user has already failed here.
             return Decision("autonomous", f"snag: the user could not help {self.hri_failures} times; "
                             f"autonomous ({choice.reason.removeprefix('snag: hri ')})",
-                            "mitigation_success_autonomous", self.what_if.get("mitigation_success_autonomous"),
-                            choice.value)
+                            "mitigation_success_autonomous",
+                            self.what_if.get("mitigation_success_autonomous"), choice.value)
         return Decision(choice.action, choice.reason, choice.property, choice.value, choice.bound)
 
     # -- output ------------------------------------------------------------------------------------
@@ -341,7 +344,8 @@ class AdapterLogic(Processor):
         self.last_choice = snap["last_choice"]
         self.last_issue_ns = None if snap["last_issue_ns"] is None else int(snap["last_issue_ns"])
         self.verdicts = {mode: {name: msgspec.convert(v, Verdict)
-                                for name, v in snap["verdicts"].get(mode, {}).items()} for mode in SPEED_MODES}
+                                for name, v in snap["verdicts"].get(mode, {}).items()}
+                         for mode in SPEED_MODES}
         self._verdicts_seen += 1
         self.lost = {str(k): int(v) for k, v in snap["lost"].items()}
         self.lost_why = {str(k): str(v) for k, v in snap.get("lost_why", {}).items()}

@@ -19,7 +19,15 @@ from radrv.errors import RadrvError
 from radrv.runtime import keys
 from radrv.runtime.config import EstimatorSection
 from radrv.runtime.instance import Branch, Instance, label
-from radrv.runtime.messages import SPEED_MODES, BranchPosterior, Estimate, Message, ModeBelief, SpeedMode, Transition
+from radrv.runtime.messages import (
+    SPEED_MODES,
+    BranchPosterior,
+    Estimate,
+    Message,
+    ModeBelief,
+    SpeedMode,
+    Transition,
+)
 from radrv.runtime.processor import Output, Processor, Topic
 
 
@@ -103,8 +111,9 @@ class EstimatorLogic(Processor):
         self.beliefs: dict[SpeedMode, dict[int, StateBelief]] = {}
         for mode in SPEED_MODES:
             priors = mode_priors(config, instance, mode)
-            self.beliefs[mode] = {s: shared[s] if s in shared else StateBelief(_state_priors(priors, branches))
-                                  for s, branches in instance.branches.items()}
+            self.beliefs[mode] = {
+                s: shared[s] if s in shared else StateBelief(_state_priors(priors, branches))
+                for s, branches in instance.branches.items()}
         # the prior's weight in observations, per state: [estimator] c0, or its state_c0 entry
         unknown = sorted(set(config.state_c0) - {label(s) for s in instance.branches})
         if unknown:

@@ -37,9 +37,9 @@ from radrv.runtime.config import ObserverSection
 from radrv.runtime.conformance import ConformanceMonitor
 from radrv.runtime.instance import Instance
 from radrv.runtime.messages import (
+    SPEED_MODES,
     Conformance,
     ControllerState,
-    SPEED_MODES,
     Message,
     SpeedMode,
     TaggedEvent,

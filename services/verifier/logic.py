@@ -34,7 +34,15 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import msgspec
 from radrv.runtime import keys
-from radrv.runtime.messages import SPEED_MODES, BranchPosterior, Estimate, Message, SpeedMode, Verdict, VerdictSet
+from radrv.runtime.messages import (
+    SPEED_MODES,
+    BranchPosterior,
+    Estimate,
+    Message,
+    SpeedMode,
+    Verdict,
+    VerdictSet,
+)
 from radrv.runtime.processor import Job, Output, Processor, Topic
 
 if TYPE_CHECKING:  # numpy is imported where statistics are computed (a closed loop without them needs none)
@@ -226,7 +234,8 @@ class VerifierLogic(Processor):
     def handle(self, topic: Topic, msg: Message) -> list[Output]:
         assert isinstance(msg, Estimate)
         points = self.points(msg)
-        missing = sorted({p for point in points.values() for p in self.evaluator.parameters if p not in point})
+        missing = sorted({p for point in points.values() for p in self.evaluator.parameters
+                          if p not in point})
         if missing or not points:
             self.skipped[str(msg.seq)] = f"no value for {', '.join(missing)}" if missing else "no belief"
             return []
@@ -242,10 +251,12 @@ class VerifierLogic(Processor):
     def assess(self, robot: str, stamp_ns: int, seq: int, points: Points, pending: bool) -> VerdictSet:
         """The fast set at ``points``: every property at each mode's point, the what-if (the
         mitigation's states are learnt at every speed alike: the first mode's point has them)."""
-        outside = tuple(sorted({p for point in points.values() for p, (low, high) in self.evaluator.region.items()
+        region = self.evaluator.region.items()
+        outside = tuple(sorted({p for point in points.values() for p, (low, high) in region
                                 if not low <= point[p] <= high}))
         return VerdictSet(robot=robot, stamp_ns=stamp_ns, estimate_seq=seq,
-                          verdicts=tuple(v for mode, point in points.items() for v in self._verdicts(point, mode)),
+                          verdicts=tuple(v for mode, point in points.items()
+                                         for v in self._verdicts(point, mode)),
                           what_if=self.what_if(next(iter(points.values()))), confidence_pending=pending,
                           outside_region=outside)
 

@@ -226,7 +226,8 @@ def run(args: argparse.Namespace) -> int:
     print(_row("undetected escalation rate", summary["escalation_rate"], summary["escalation_rate_ci95"],
                ".3f"))
     print(_row("mean duration (s)", summary["mean_duration_s"], summary["mean_duration_s_ci95"], ".1f"))
-    print(_row("compliant fraction", summary["compliant_fraction"], summary["compliant_fraction_ci95"], ".3f"))
+    print(_row("compliant fraction", summary["compliant_fraction"], summary["compliant_fraction_ci95"],
+               ".3f"))
     print(_row("mode agreement (oracle)", summary["mode_agreement"], summary["mode_agreement_ci95"], ".3f"))
     if "drift_lag_s" in summary:
         print(_row("drift lag (s)", summary["drift_lag_s"], summary["drift_lag_s_ci95"], ".1f"))

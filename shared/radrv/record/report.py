@@ -1,9 +1,11 @@
 """``radrv report``'s page: one self-contained HTML file per session, pictures first.
 
 Per robot: a timeline (force, abstract state, controller mode, the adapter's decisions), each
-parameter's estimate in its 95% credible band (the Dirichlet posterior's Beta marginal) with the
-simulator's hidden truth when known, each requirement's value against its bound with violations
-shaded and the posterior confidence that it holds, then the tables: decisions and their reasons,
+parameter's estimate at each speed mode in its 95% credible band (the Dirichlet posterior's Beta
+marginal; one line for a parameter learnt at every speed alike) with the simulator's hidden truth
+at each mode's speed when known, each requirement's value at each mode's estimate against its
+bound with violations shaded and the posterior confidence that it holds, then the tables: the
+final estimates per mode, decisions and their reasons,
 conformance violations, what would be refused. Images are PNGs embedded as data URIs, so the file
 opens anywhere without a network.
 """
@@ -24,6 +26,7 @@ from radrv.record.credible import central_interval
 from radrv.record.session import RobotData, Session
 from radrv.record.summary import TruthAt, decisions, mode_intervals
 from radrv.runtime.instance import Instance, label
+from radrv.runtime.messages import SPEED_MODES, BranchPosterior
 
 CREDIBLE_LEVEL = 0.95
 WIDTH_IN = 12.0
@@ -122,30 +125,48 @@ def _patch(colour: str, text: str) -> Any:
     return Patch(color=colour, label=text)
 
 
-def parameter_bands(data: RobotData, level: float = CREDIBLE_LEVEL) -> dict[str, tuple[np.ndarray, ...]]:
-    """Per parameter: (stamp ns, estimate, lower, upper) over the estimates that name it; the band is
-    the central interval of the parameter's Beta marginal (NaN where its posterior has none)."""
-    names = list(dict.fromkeys(p for e in data.estimates for p in e.params))
-    out: dict[str, tuple[np.ndarray, ...]] = {}
+def parameter_bands(data: RobotData, level: float = CREDIBLE_LEVEL) -> dict[str, dict[str, tuple[np.ndarray, ...]]]:
+    """Per parameter and speed mode (fastest first): (stamp ns, estimate, lower, upper) over the
+    estimates whose belief of that mode names it; the band is the central interval of the
+    parameter's Beta marginal in that mode's posterior (NaN where it has none)."""
+    modes = list(dict.fromkeys(b.mode for e in data.estimates for b in e.modes))
+    modes.sort(key=_mode_order)
+    names = list(dict.fromkeys(p for e in data.estimates for b in e.modes for p in b.params))
+    out: dict[str, dict[str, tuple[np.ndarray, ...]]] = {}
     for p in names:
-        rows = [(e.stamp_ns, e.params[p], *_marginal(e, p)) for e in data.estimates if p in e.params]
-        t, value, a, b = (np.array(col) for col in zip(*rows, strict=True))
-        lower, upper = np.full(len(t), np.nan), np.full(len(t), np.nan)
-        ok = (a > 0) & (b > 0)
-        if ok.any():
-            lower[ok], upper[ok] = central_interval(a[ok], b[ok], level)
-        out[p] = (t, value, lower, upper)
+        for mode in modes:
+            rows = [(e.stamp_ns, b.params[p], *_marginal(b.posteriors, p))
+                    for e in data.estimates for b in e.modes if b.mode == mode and p in b.params]
+            if not rows:
+                continue
+            t, value, a, b = (np.array(col) for col in zip(*rows, strict=True))
+            lower, upper = np.full(len(t), np.nan), np.full(len(t), np.nan)
+            ok = (a > 0) & (b > 0)
+            if ok.any():
+                lower[ok], upper[ok] = central_interval(a[ok], b[ok], level)
+            out.setdefault(p, {})[mode] = (t, value, lower, upper)
     return out
 
 
-def _marginal(estimate: Any, param: str) -> tuple[float, float]:
+def _mode_order(mode: str) -> int:
+    return SPEED_MODES.index(mode) if mode in SPEED_MODES else len(SPEED_MODES)  # type: ignore[arg-type]
+
+
+def _marginal(posteriors: Sequence[BranchPosterior], param: str) -> tuple[float, float]:
     """Beta(a, b) of one branch of the posterior that names ``param``; (0, 0) without one."""
-    for post in estimate.posteriors:
+    for post in posteriors:
         if param in post.params:
             alpha = post.alpha
             a = float(alpha[post.params.index(param)])
             return a, float(sum(alpha)) - a
     return 0.0, 0.0
+
+
+def _same_series(series: dict[str, tuple[np.ndarray, ...]]) -> bool:
+    """Every mode's series the same (a state learnt at every speed alike): drawn once."""
+    first, *rest = series.values()
+    return all(len(s[0]) == len(first[0]) and all(np.array_equal(x, y, equal_nan=True)
+                                                   for x, y in zip(s, first, strict=True)) for s in rest)
 
 
 def _episode_starts(data: RobotData) -> list[tuple[int, int]]:
@@ -156,7 +177,14 @@ def _episode_starts(data: RobotData) -> list[tuple[int, int]]:
     return sorted(starts.items())
 
 
+# each speed mode's estimate: its line, its band (the nominal's as before: the browser test finds it)
+ESTIMATE_COLOURS = {"nominal": ("#0d47a1", "#90caf9"), "compliant": ("#e65100", "#ffcc80")}
+SHARED_COLOURS = ("#37474f", "#cfd8dc")  # a parameter every mode learns alike
+
+
 def estimates_figure(data: RobotData, instance: Instance, t0: int, truth: TruthAt | None) -> Any | None:
+    """Each parameter's estimate per speed mode in its credible band (one line for a parameter
+    learnt at every speed alike), with the hidden truth at each mode's speed when known."""
     bands = parameter_bands(data)
     if not bands:
         return None
@@ -165,19 +193,28 @@ def estimates_figure(data: RobotData, instance: Instance, t0: int, truth: TruthA
     # the hidden truth per episode, once: (its first stamp, at nominal speed, at compliant speed)
     truths = [(start, *truth(e)) for e, start in _episode_starts(data)] if truth is not None else []
     ordered = sorted(bands.items(), key=lambda kv: _order(kv[0]))
-    for ax, (p, (t, value, lower, upper)) in zip(axes, ordered, strict=True):
-        x = np.append(_seconds(t, t0), end)
-        ax.fill_between(x, np.append(lower, lower[-1]), np.append(upper, upper[-1]), step="post",
-                        color="#90caf9", alpha=0.6, linewidth=0, label=f"{CREDIBLE_LEVEL:.0%} credible")
-        ax.step(x, np.append(value, value[-1]), where="post", color="#0d47a1", linewidth=1.2,
-                label="estimate")
+    legend: dict[str, Any] = {}
+    for ax, (p, per_mode) in zip(axes, ordered, strict=True):
+        shared = len(per_mode) > 1 and _same_series(per_mode)
+        drawn = {next(iter(per_mode)): next(iter(per_mode.values()))} if shared else per_mode
+        for mode, (t, value, lower, upper) in drawn.items():
+            line, band = SHARED_COLOURS if shared else ESTIMATE_COLOURS.get(mode, SHARED_COLOURS)
+            which = "every speed" if shared else mode
+            x = np.append(_seconds(t, t0), end)
+            ax.fill_between(x, np.append(lower, lower[-1]), np.append(upper, upper[-1]), step="post",
+                            color=band, alpha=0.6 if shared or mode == "nominal" else 0.45, linewidth=0,
+                            label=f"{CREDIBLE_LEVEL:.0%} credible ({which})")
+            ax.step(x, np.append(value, value[-1]), where="post", color=line, linewidth=1.2,
+                    label=f"estimate ({which})")
         if truths:
             _truth_lines(ax, p, truths, t0, end)
         ax.set_title(f"{p}  {_branch_text(instance, p)}", fontsize=8, loc="left")
         ax.set_ylim(-0.02, 1.02)
         ax.tick_params(labelsize=7)
-    handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=7, frameon=False)
+        for handle, text in zip(*ax.get_legend_handles_labels(), strict=True):
+            legend.setdefault(text, handle)
+    fig.legend(list(legend.values()), list(legend), loc="outside lower center", ncol=min(len(legend), 4),
+               fontsize=7, frameon=False)
     return fig
 
 
@@ -197,7 +234,8 @@ def _branch_text(instance: Instance, param: str) -> str:
 
 def _truth_lines(ax: Any, param: str, truths: list[tuple[int, dict[str, float], dict[str, float]]],
                  t0: int, end: float) -> None:
-    """The hidden truth per episode: at nominal speed (dashed) and, where it differs, compliant (dotted)."""
+    """The hidden truth per episode: at nominal speed (dashed) and, where it differs, at compliant
+    speed (dotted): what the nominal and the compliant estimate should each find."""
     xs = [*((start - t0) / 1e9 for start, _, _ in truths), end]
     nominal = [at_nominal.get(param) for _, at_nominal, _ in truths]
     compliant = [at_compliant.get(param) for _, _, at_compliant in truths]
@@ -206,51 +244,66 @@ def _truth_lines(ax: Any, param: str, truths: list[tuple[int, dict[str, float], 
     ax.step(xs, [*nominal, nominal[-1]], where="post", color="#c62828", linestyle="--", linewidth=1,
             label="truth (nominal speed)")
     if any(c is not None and abs(c - n) > 1e-12 for c, n in zip(compliant, nominal, strict=True)):
-        ax.step(xs, [*compliant, compliant[-1]], where="post", color="#c62828", linestyle=":", linewidth=1,
+        ax.step(xs, [*compliant, compliant[-1]], where="post", color="#c62828", linestyle=":", linewidth=1.3,
                 label="truth (compliant speed)")
 
 
-def requirement_series(data: RobotData) -> dict[str, dict[str, Any]]:
-    """Per requirement, over the verdict sets (one per estimate): stamps, values (NaN: infinite),
-    whether the bound held, the confidence that it holds (NaN until computed), its bound."""
-    out: dict[str, dict[str, Any]] = {}
+def requirement_series(data: RobotData) -> dict[str, dict[str, dict[str, Any]]]:
+    """Per speed mode (fastest first) and requirement, over the verdict sets (one per estimate):
+    stamps, values (NaN: infinite), whether the bound held, the confidence that it holds (NaN
+    until computed), its bound."""
+    out: dict[str, dict[str, dict[str, Any]]] = {}
     for vs in data.verdicts.values():
         for v in vs.verdicts:
-            s = out.setdefault(v.name, {"text": v.text, "bound_op": v.bound_op, "bound": v.bound,
-                                        "t": [], "value": [], "satisfied": [], "confidence": []})
+            s = out.setdefault(v.mode, {}).setdefault(
+                v.name, {"text": v.text, "bound_op": v.bound_op, "bound": v.bound,
+                         "t": [], "value": [], "satisfied": [], "confidence": []})
             s["t"].append(vs.stamp_ns)
             s["value"].append(np.nan if v.value is None else v.value)
             s["satisfied"].append(v.satisfied)
             s["confidence"].append(np.nan if v.confidence is None else v.confidence)
-    return out
+    return {mode: out[mode] for mode in sorted(out, key=_mode_order)}
 
 
 def requirements_figure(data: RobotData, t0: int) -> Any | None:
+    """One row per requirement, one column per speed mode: its value at that mode's estimate
+    against the bound, violations shaded, and the posterior probability that it holds."""
     series = requirement_series(data)
     if not series:
         return None
-    fig, axes = _grid(len(series), 2, 2.0)
+    modes = list(series)
+    names = list(dict.fromkeys(name for per_mode in series.values() for name in per_mode))
+    fig, grid = _figure(len(names), len(modes), height_in=2.0, sharex=True)
     end = _end_s(data, t0)
-    for ax, (name, s) in zip(axes, series.items(), strict=True):
-        x = np.append(_seconds(s["t"], t0), end)
-        values = np.asarray(s["value"], dtype=float)
-        for i, ok in enumerate(s["satisfied"]):
-            if ok is False:
-                ax.axvspan(x[i], x[i + 1], color="#ffcdd2", linewidth=0)
-        ax.step(x, np.append(values, values[-1]), where="post", color="#263238", linewidth=1.2, label="value")
-        if s["bound"] is not None:
-            ax.axhline(s["bound"], color="#c62828", linestyle="--", linewidth=1,
-                       label=f"bound {s['bound_op']}")
-        conf = np.asarray(s["confidence"], dtype=float)
-        if s["bound_op"] and np.isfinite(conf).any():
-            twin = ax.twinx()
-            twin.plot(x[:-1], conf, ".", color="#1e88e5", markersize=3, label="P(holds)")
-            twin.set_ylim(-0.05, 1.05)
-            twin.set_ylabel("P(holds)", fontsize=7, color="#1e88e5")
-            twin.tick_params(labelsize=7, colors="#1e88e5")
-        ax.set_title(f"{name}: {s['text']}", fontsize=8, loc="left")
-        ax.tick_params(labelsize=7)
+    for col, mode in enumerate(modes):
+        for row, name in enumerate(names):
+            ax = grid[row, col]
+            s = series[mode].get(name)
+            if s is None:
+                ax.set_visible(False)
+                continue
+            _requirement_panel(ax, s, t0, end, ESTIMATE_COLOURS.get(mode, SHARED_COLOURS)[0])
+            ax.set_title(f"{name} at {mode} speed: {s['text']}", fontsize=8, loc="left")
     return fig
+
+
+def _requirement_panel(ax: Any, s: dict[str, Any], t0: int, end: float, colour: str) -> None:
+    x = np.append(_seconds(s["t"], t0), end)
+    values = np.asarray(s["value"], dtype=float)
+    for i, ok in enumerate(s["satisfied"]):
+        if ok is False:
+            ax.axvspan(x[i], x[i + 1], color="#ffcdd2", linewidth=0)
+    ax.step(x, np.append(values, values[-1]), where="post", color="#263238", linewidth=1.2, label="value")
+    if s["bound"] is not None:
+        ax.axhline(s["bound"], color="#c62828", linestyle="--", linewidth=1, label=f"bound {s['bound_op']}")
+    conf = np.asarray(s["confidence"], dtype=float)
+    if s["bound_op"] and np.isfinite(conf).any():
+        twin = ax.twinx()
+        twin.plot(x[:-1], conf, ".", color=colour, markersize=3, label="P(holds)")
+        twin.set_ylim(-0.05, 1.05)
+        twin.set_ylabel("P(holds)", fontsize=7, color=colour)
+        twin.tick_params(labelsize=7, colors=colour)
+    ax.tick_params(labelsize=7)
 
 
 # -- the page ------------------------------------------------------------------------------------
@@ -296,6 +349,29 @@ def _cards(s: dict[str, Any]) -> str:
                                            for k, v in items) + "</div>"
 
 
+def _estimates_table(s: dict[str, Any]) -> str:
+    """The last estimate at each speed mode beside the hidden truth at that mode's speed."""
+    final: dict[str, dict[str, float]] = s["final_estimate"]
+    modes = sorted(final, key=_mode_order)
+    truth = {"nominal": s.get("truth"), "compliant": s.get("truth_compliant")}
+    head = ["parameter"]
+    for mode in modes:
+        head.append(f"{mode} estimate")
+        if truth.get(mode) is not None:
+            head.append(f"truth at {mode} speed")
+    names = sorted({p for at in final.values() for p in at}, key=_order)
+    rows = []
+    for p in names:
+        row = [p]
+        for mode in modes:
+            row.append("-" if p not in final[mode] else f"{final[mode][p]:.3f}")
+            at = truth.get(mode)
+            if at is not None:
+                row.append("-" if p not in at else f"{at[p]:.3f}")
+        rows.append(row)
+    return _table(head, rows, numeric=tuple(range(1, len(head))))
+
+
 def _robot_section(data: RobotData, s: dict[str, Any], instance: Instance, t0: int,
                    truth: TruthAt | None) -> str:
     m = s["mitigations"]
@@ -328,17 +404,15 @@ def _robot_section(data: RobotData, s: dict[str, Any], instance: Instance, t0: i
     parts.append("<h3>Estimates</h3>")
     if est is not None:
         parts.append(f"<img alt='estimates of {_e(data.robot)}' src='{_png(est)}'>")
-        truth_now = s.get("truth", {})
-        rows = [[p, f"{v:.3f}", "-" if p not in truth_now else f"{truth_now[p]:.3f}"]
-                for p, v in sorted(s["final_estimate"].items(), key=lambda kv: _order(kv[0]))]
-        parts.append(_table(["parameter", "last estimate", "truth (nominal speed)"], rows, numeric=(1, 2)))
+        parts.append(_estimates_table(s))
     else:
         parts.append("<p class='note'>no estimates</p>")
     req = requirements_figure(data, t0)
     parts.append("<h3>Requirements</h3>")
     if req is not None:
-        parts.append("<p class='note'>shaded: the bound is violated at the estimate; blue dots: the "
-                     "posterior probability that it holds</p>")
+        parts.append("<p class='note'>one column per speed mode, each at that mode's estimate (what the "
+                     "robot would face dressing at that speed); shaded: the bound is violated at the "
+                     "estimate; dots: the posterior probability that it holds</p>")
         parts.append(f"<img alt='requirements of {_e(data.robot)}' src='{_png(req)}'>")
     else:
         parts.append("<p class='note'>no verdicts</p>")

@@ -182,15 +182,17 @@ _SATISFIED = {True: 1, False: 0, None: -1}
 
 
 def _verdict_out(types: RosTypes, v: Verdict) -> Any:
-    return types.make("radrv_msgs/msg/Verdict", name=v.name, text=v.text, value=_opt(v.value),
+    return types.make("radrv_msgs/msg/Verdict", name=v.name, text=v.text, mode=v.mode, value=_opt(v.value),
                       bound_op=v.bound_op, bound=_opt(v.bound), satisfied=_SATISFIED[v.satisfied],
                       margin=_opt(v.margin), confidence=_opt(v.confidence), sensitive_to=v.sensitive_to)
 
 
 def _verdict_in(v: Any) -> Verdict:
     satisfied = {1: True, 0: False}.get(int(v.satisfied))
-    return Verdict(name=str(v.name), text=str(v.text), value=_num(v.value), bound_op=str(v.bound_op),
-                   bound=_num(v.bound), satisfied=satisfied, margin=_num(v.margin),
+    # a mode that is no speed mode is refused by the wire contract (the bridge checks what it converts)
+    return Verdict(name=str(v.name), text=str(v.text), value=_num(v.value),
+                   mode=str(v.mode),  # type: ignore[arg-type]
+                   bound_op=str(v.bound_op), bound=_num(v.bound), satisfied=satisfied, margin=_num(v.margin),
                    confidence=_num(v.confidence), sensitive_to=str(v.sensitive_to))
 
 

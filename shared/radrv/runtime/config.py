@@ -63,12 +63,12 @@ class EstimatorSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True,
 
     c0: float = 10.0  # weight of the prior, in observations
     # per learnt state (by label, "s1"), a weight of its own: how sure the prior is there
-    state_c0: dict[str, float] = {}
-    alpha: float = 1.02  # ageing factor >= 1: an observation weighs alpha^-(t_k - t_l)
+    state_c0: dict[str, float] = msgspec.field(default_factory=lambda: {"s0": 3.0, "s1": 100.0})
+    alpha: float = 1.4  # ageing factor >= 1: an observation weighs alpha^-(t_k - t_l)
     time_unit: Literal["observations", "seconds"] = "observations"  # unit of t_k - t_l
     priors: dict[str, float] = msgspec.field(default_factory=lambda: {
-        "P2": 0.1, "P3": 0.3, "P4": 0.6, "P5": 0.5, "P6": 0.45, "P7": 0.6, "P8": 0.3, "P9": 0.85,
-        "p10": 0.5})
+        "P2": 0.05, "P3": 0.3, "P4": 0.68, "P5": 0.5, "P6": 0.49, "P7": 0.6, "P8": 0.3, "P9": 0.945,
+        "p10": 0.3})
     # per speed mode, priors that differ from ``priors`` (only the dressing states' parameters: the
     # others are learnt at every speed alike), e.g. {compliant = {P2 = 0.03, P9 = 0.96}}
     mode_priors: dict[SpeedMode, dict[str, float]] = {}
@@ -136,7 +136,7 @@ class AdapterSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True, f
     guard: list[str] = msgspec.field(default_factory=lambda: ["H1", "H3"])
     # a mode's guards hold when each holds with posterior probability >= 1 - delta; a mitigation is
     # viable when its success reaches min_mitigation_success with that probability
-    delta: float = 0.1
+    delta: float = 0.2
     min_dwell_s: float = 5.0  # least time in compliant mode before going back to nominal
     # property -> margin below -value that aborts at the next snag (H3: expected escalation cost > C_S8)
     abort_margins: dict[str, float] = msgspec.field(default_factory=lambda: {"H3": 4.7})
@@ -299,8 +299,8 @@ def default_toml() -> str:
 
 
 # Keys an earlier radrv read, and where the value lives now (a user file naming one is refused).
-MOVED = {("simulation", "max_attempts"): "now model.retry_budget (one value for the world, the controller and "
-                                         "the verifier)",
+MOVED = {("simulation", "max_attempts"): "now model.retry_budget (one value for the world, the controller "
+                                         "and the verifier)",
          ("adapter", "enter_margin"): "gone: a guard holds by its posterior probability (adapter.delta)",
          ("adapter", "leave_margin"): "gone: a guard holds by its posterior probability (adapter.delta)"}
 

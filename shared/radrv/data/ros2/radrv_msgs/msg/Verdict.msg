@@ -1,6 +1,7 @@
-# One requirement (H1..H5 and the adapter's what-ifs) checked at the current estimate.
+# One requirement (H1..H5 and the adapter's what-ifs) checked at the current estimate of one speed mode.
 string name
 string text
+string mode               # the speed mode whose beliefs it was evaluated at: "nominal" or "compliant"
 float64 value             # NaN when infinite or undefined
 string bound_op           # "", "<", "<=", ">" or ">="
 float64 bound             # NaN: no bound
