@@ -24,7 +24,9 @@ from radrv.services.sessions import SessionSummary, simulate
 
 MAX_BYTES = 1_000_000
 SEED_TRIES = 40
-BASE: dict[str, Any] = {"simulation": {"force_rate_hz": 50.0}}
+# one complete verdict set per estimate: the adapter reads the confidences, and a deferred set's
+# arrival (a tick in-process, the child's answer live) would make its timing the driver's
+BASE: dict[str, Any] = {"simulation": {"force_rate_hz": 50.0}, "verifier": {"defer_confidence": False}}
 
 
 def _freed_by_user(s: SessionSummary) -> bool:

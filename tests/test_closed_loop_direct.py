@@ -39,7 +39,7 @@ def _outcome(loop: ClosedLoop, episodes: int, direct: bool) -> dict[str, Any]:
     records = loop.run(episodes) if direct else loop.run(episodes, lambda _now: None)
     world, observer, _estimator, verifier, adapter, _ = loop.bus.processors
     return json.loads(json.dumps({
-        "records": [asdict(r) for r in records], "steps": loop.steps, "estimates": loop.estimator.params(),
+        "records": [asdict(r) for r in records], "steps": loop.steps, "estimates": {m: loop.estimator.params(m) for m in ("nominal", "compliant")},
         "observer": observer.snapshot(), "adapter": adapter.snapshot(), "commands": adapter.seq,
         "verdicts": verifier.snapshot()["last"], "world": world.snapshot(), "samples": world.samples,
         "messages": listener.heard,

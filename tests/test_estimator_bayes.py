@@ -37,8 +37,9 @@ def feed(est: EstimatorLogic, steps: list[tuple[int, int, float]], mode: SpeedMo
 
 
 def make(alpha: float, c0: float = 2.0, unit: str = "observations", **kw: Any) -> EstimatorLogic:
-    return EstimatorLogic("r1", EstimatorSection(c0=c0, alpha=alpha, time_unit=unit, priors=PRIORS, **kw),
-                          INSTANCE)
+    """One prior weight ``c0`` for every state unless ``state_c0`` says otherwise (not the shipped ones)."""
+    section = EstimatorSection(c0=c0, alpha=alpha, time_unit=unit, priors=PRIORS, **{"state_c0": {}, **kw})
+    return EstimatorLogic("r1", section, INSTANCE)
 
 
 def nominal(est: Estimate) -> ModeBelief:

@@ -25,7 +25,9 @@ from radrv.record.credible import central_interval
 from radrv.record.metadata import recorded_config
 from radrv.record.report import estimates_figure, parameter_bands, requirement_series, requirements_figure
 from radrv.record.session import Envelope, read_session
+from radrv.record.summary import decisions as report_decisions
 from radrv.runtime.instance import instance_of
+from radrv.runtime.messages import SPEED_MODES
 
 SESSIONS_DIR = Path(__file__).parent / "data" / "sessions"
 SESSIONS = sorted(SESSIONS_DIR.glob("*.mcap"))
@@ -57,6 +59,12 @@ def independent_counts(path: Path) -> dict[str, Any]:
         compliant += max(stamps) - controller[-1]["stamp_ns"]
     autonomous_loops = sum(1 for k, _, m in msgs if k.endswith("/observer/transition")
                            and m["src_name"] == m["dst_name"] == "autonomousResolution")
+    estimates = [m for k, _, m in msgs if k.endswith("/estimator/estimate")]
+    latest = {m["estimate_seq"]: m for k, _, m in msgs if k.endswith("/verifier/verdict")}  # the complete set
+    violations: dict[str, Counter[str]] = {"nominal": Counter(), "compliant": Counter()}
+    for vs in latest.values():
+        for v in vs["verdicts"]:
+            violations[v["mode"]][v["name"]] += v["satisfied"] is False
     return {
         "attempts": max(episodes) + 1,
         "completions": into["dressingComplete"],
@@ -73,6 +81,8 @@ def independent_counts(path: Path) -> dict[str, Any]:
         "trajectories_completed": sum(1 for k, _, m in msgs
                                       if k.endswith("/sensor/trajectory") and m["complete"]),
         "time_compliant_s": compliant / 1e9,
+        "final_estimate": {b["mode"]: b["params"] for b in estimates[-1]["modes"]} if estimates else {},
+        "violations": {mode: {n: c for n, c in counts.items() if c} for mode, counts in violations.items()},
     }
 
 
@@ -89,7 +99,7 @@ def test_the_summary_counts_what_the_recording_holds(path: Path, reports: dict[s
     (robot,) = summary["robots"]
     m = robot["mitigations"]
     got = {k: robot[k] for k in ("attempts", "completions", "aborts", "escalations", "commands", "estimates",
-                                 "verdict_sets", "trajectories_completed")}
+                                 "verdict_sets", "trajectories_completed", "final_estimate", "violations")}
     got["hri"] = (m["hri"]["chosen"], m["hri"]["succeeded"])
     got["autonomous"] = (m["autonomous"]["chosen"], m["autonomous"]["attempts"], m["autonomous"]["succeeded"])
     got["time_compliant_s"] = pytest.approx(robot["time_compliant_s"], abs=1e-9)
@@ -113,25 +123,45 @@ def test_the_plots_have_every_recorded_point(name: str) -> None:
     instance = instance_of(recorded_config(session.metadata, name))
     want = independent_counts(path)
     bands = parameter_bands(data)
-    assert {len(t) for t, *_ in bands.values()} == {want["estimates"]}
+    # every parameter at every speed mode, fastest first, one point per estimate
+    assert all(list(per_mode) == list(SPEED_MODES) for per_mode in bands.values())
+    assert {len(t) for per_mode in bands.values() for t, *_ in per_mode.values()} == {want["estimates"]}
+    # the values are the recorded ones, read without radrv's decoder
+    recorded = [m for k, _, m in raw_messages(path) if k.endswith("/estimator/estimate")]
+    for i, mode in enumerate(SPEED_MODES):
+        assert [m["modes"][i]["mode"] for m in recorded] == [mode] * len(recorded)
+        for p, per_mode in bands.items():
+            assert list(per_mode[mode][1]) == [m["modes"][i]["params"][p] for m in recorded], (p, mode)
     series = requirement_series(data)
-    assert {len(s["t"]) for s in series.values()} == {want["verdict_sets"]}
-    assert set(series) >= {"H1", "H2", "H3", "H4", "H5"}
+    assert list(series) == list(SPEED_MODES)
+    assert {len(s["t"]) for per in series.values() for s in per.values()} == {want["verdict_sets"]}
+    assert all(set(per) >= {"H1", "H2", "H3", "H4", "H5"} for per in series.values())
     # the drawn lines: each step line has one point per message plus the session's end
     fig = estimates_figure(data, instance, session.start_ns, None)
     drawn = [len(line.get_xdata()) for ax in fig.axes for line in ax.lines]
     assert drawn and set(drawn) == {want["estimates"] + 1}
+    # a line per mode where the modes learn apart (the dressing states'), one where they learn alike
+    per_mode = {b.param for s in instance.dressing for b in instance.branches[s] if b.param}
+    lines = {ax.get_title(loc="left").split()[0]: sorted(str(line.get_label()) for line in ax.lines)
+             for ax in fig.axes if ax.get_visible()}
+    assert lines == {p: ["estimate (compliant)", "estimate (nominal)"] if p in per_mode
+                     else ["estimate (every speed)"] for p in bands}
     fig = requirements_figure(data, session.start_ns)
     drawn = [len(line.get_xdata()) for ax in fig.axes for line in ax.lines if line.get_label() == "value"]
-    assert len(drawn) == len(series) and set(drawn) == {want["verdict_sets"] + 1}
+    assert len(drawn) == sum(len(per) for per in series.values()) and set(drawn) == {want["verdict_sets"] + 1}
+    # one column per mode, each panel titled by its property and mode
+    titles = [ax.get_title(loc="left") for ax in fig.axes if ax.get_title(loc="left")]
+    assert sorted(t.split(":")[0] for t in titles) == sorted(f"{name} at {mode} speed" for mode, per in
+                                                            series.items() for name in per)
 
 
 def test_each_band_holds_its_estimate() -> None:
     data = read_session(SESSIONS_DIR / "snag_hri.mcap").robots["r1"]
-    for p, (_t, value, lower, upper) in parameter_bands(data).items():
-        assert np.all(lower < upper), p
-        # the estimate is the posterior mean, which a 95% band of a Beta this wide contains
-        assert np.all((lower <= value) & (value <= upper)), p
+    for p, per_mode in parameter_bands(data).items():
+        for mode, (_t, value, lower, upper) in per_mode.items():
+            assert np.all(lower < upper), (p, mode)
+            # the estimate is the posterior mean, which a 95% band of a Beta this wide contains
+            assert np.all((lower <= value) & (value <= upper)), (p, mode)
 
 
 @pytest.mark.parametrize(("a", "b"), [(0.5, 0.5), (1.0, 9.0), (8.5, 1.5), (200.0, 30.0), (0.7, 2000.0)])
@@ -173,10 +203,20 @@ def test_the_page_is_self_contained_and_holds_the_summary(reports: dict[str, Any
     import html
 
     assert json.loads(html.unescape(embedded)) == summary
+    # every decision is on the page with its reason (the adapter's words, as recorded)
+    data = read_session(SESSIONS_DIR / "snag_hri.mcap").robots["r1"]
+    chosen = [data.commands[i] for i, _ in report_decisions(data)]
+    assert {c.action for c in chosen} >= {"compliant", "hri"}
+    for command in chosen:
+        assert html.escape(command.reason) in text, command.reason
     decisions = summary["robots"][0]["decisions"]
-    for reason in ("H3 violated", "mitigation_success_hri"):
-        assert reason in text
-    assert sum(decisions.values()) == 3
+    assert sum(decisions.values()) == len(chosen)
+    # the last estimates per speed mode beside the truth at each mode's speed
+    robot = summary["robots"][0]
+    assert set(robot["final_estimate"]) == {"nominal", "compliant"}
+    for mode in ("nominal", "compliant"):
+        assert f"<th>{mode} estimate</th><th>truth at {mode} speed</th>" in text
+    assert f"<td class='n'>{robot['final_estimate']['compliant']['P2']:.3f}</td>" in text
 
 
 def test_a_payload_the_services_refuse_is_listed_not_fatal(tmp_path: Path) -> None:
@@ -254,12 +294,18 @@ def test_the_truth_lines_follow_the_episodes() -> None:
     data = session.robots["r1"]
     fig = estimates_figure(data, instance_of(cfg), session.start_ns, truth)
     episodes = sorted({s.episode for s in data.states})
-    drawn = {}
+    drawn: dict[str, dict[str, list[float]]] = {"nominal": {}, "compliant": {}}
     for ax in fig.axes:
         for line in ax.lines:
-            if line.get_label() == "truth (nominal speed)":
-                drawn[ax.get_title(loc="left").split()[0]] = list(line.get_ydata())
-    assert truth is not None and set(drawn) == set(truth(0)[0])
-    for p, ys in drawn.items():
-        assert ys[:-1] == [truth(e)[0][p] for e in episodes], p
-    assert any(len(set(ys)) > 1 for ys in drawn.values())  # the drift shows
+            for mode in SPEED_MODES:
+                if line.get_label() == f"truth ({mode} speed)":
+                    drawn[mode][ax.get_title(loc="left").split()[0]] = list(line.get_ydata())
+    assert truth is not None and set(drawn["nominal"]) == set(truth(0)[0])
+    for i, mode in enumerate(SPEED_MODES):
+        for p, ys in drawn[mode].items():
+            assert ys[:-1] == [truth(e)[i][p] for e in episodes], (p, mode)
+    assert any(len(set(ys)) > 1 for ys in drawn["nominal"].values())  # the drift shows
+    # the compliant speed's truth is drawn where it differs from the nominal speed's (the snag risks)
+    assert drawn["compliant"]
+    assert set(drawn["compliant"]) == {p for p in truth(0)[0] if any(truth(e)[1][p] != truth(e)[0][p]
+                                                                    for e in episodes)}

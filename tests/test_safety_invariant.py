@@ -1,23 +1,26 @@
 """The safety invariant, over random simulated sessions with faults injected.
 
 Each session is the closed loop of a random shipped scenario and seed, under the paper's guard
-(so the robot dresses at nominal speed much of the time), in which, at random times, the adapter
-loses one of its dependencies (and gets it back), the adapter itself hangs for a while (it says
-nothing, and the controller is not told), and verdicts and commands are dropped or delayed at
-random (delays keep the order, as one Zenoh publisher's samples do). Invariant: the controller is
-never dressing at nominal speed while
+(so the robot dresses at nominal speed much of the time, its verifier drawing no samples: point
+values decide), or under the shipped defaults with the verifier's confidences (a fast set, then its
+confidences, for every estimate), in which, at random times, the adapter loses one of its
+dependencies (and gets it back), the adapter itself hangs for a while (it says nothing, and the
+controller is not told), and verdicts and commands are dropped or delayed at random (delays keep
+the order, as one Zenoh publisher's samples do). Invariant: the controller is never dressing at
+nominal speed while
 
 - a dependency has been lost (by the test's own record of the faults it injects) for longer than
   ``BOUND_S``, or
 - the adapter has been hung for longer than ``BOUND_S``, or
 - the verdict sets delivered to the adapter have said for longer than ``BOUND_S`` that a guard does
-  not hold at nominal speed: the last complete set gave it a posterior probability below
-  ``1 - delta`` (without confidences: its point value violates its bound, or it is missing), or a
-  fast set since (``confidence_pending``) has a point value that violates it.
+  not hold at nominal speed (``Guards``): the last complete set gave it a posterior probability
+  below ``1 - delta`` (without confidences: its point value violates its bound, or it is missing),
+  or a fast set since (``confidence_pending``) has a point value that violates it.
 
 An adapter that ignores a lost dependency fails every one of these sessions; a controller that
 holds a command past its validity fails 3 of the 12 (those whose adapter hangs while continuing;
-tried).
+tried); an adapter that decides by the point values where confidences are known fails sessions
+with confidences (tried).
 
 ``BOUND_S`` is what the dropped and delayed messages cost: a lost "compliant" command is repeated
 at the next re-issue (``reissue_s``) and may come ``MAX_DELAY_S`` late, and the controller, missing
@@ -26,11 +29,11 @@ every command, is compliant when the last one expires (``valid_for_s``).
 
 from __future__ import annotations
 
+import functools
 import random
 from collections import deque
 from dataclasses import dataclass
 
-import msgspec
 import pytest
 from radrv.runtime import keys
 from radrv.runtime.config import AdapterSection, load_config
@@ -40,9 +43,10 @@ from radrv.services.adapter.rule import margin_of
 from radrv.services.controller.scenario import SHIPPED
 from radrv.services.pipeline import Options, Pipeline
 
-CFG = load_config("paper-guard")  # a guard under which the robot runs at nominal speed most of the time
+# the paper's guard, under which the robot runs at nominal speed most of the time; the defaults
+PRESETS = {"paper-guard": load_config("paper-guard"), "default": load_config()}
 MAX_DELAY_S = 0.3
-BOUND_S = CFG.adapter.valid_for_s + CFG.adapter.reissue_s + MAX_DELAY_S + 0.1
+BOUND_S = max(c.adapter.valid_for_s + c.adapter.reissue_s for c in PRESETS.values()) + MAX_DELAY_S + 0.1
 RATE_HZ = 50.0
 
 
@@ -137,11 +141,11 @@ class Session:
     tripped: int = 0  # steps at which a guard did not hold at nominal, once a verdict set came
 
 
-def session(seed: int, confidences: bool = False, delta: float | None = None) -> Session:
-    """One random faulty session. ``confidences``: the verifier draws posterior samples (a fast
-    set, then its confidences, for each estimate); ``delta`` instead of the preset's."""
-    cfg = CFG if delta is None else msgspec.structs.replace(
-        CFG, adapter=msgspec.structs.replace(CFG.adapter, delta=delta))
+@functools.cache
+def session(seed: int, preset: str = "paper-guard", confidences: bool = False) -> Session:
+    """One random faulty session under a configuration (``PRESETS``). ``confidences``: the verifier
+    draws posterior samples (a fast set, then its confidences, for each estimate)."""
+    cfg = PRESETS[preset]
     rng = random.Random(seed)
     scenario = rng.choice([s for s in SHIPPED if s != "drifting"])
     pipeline = Pipeline(cfg, Options(scenario=scenario, seed=seed, rate_hz=RATE_HZ, confidences=confidences))
@@ -186,18 +190,27 @@ def session(seed: int, confidences: bool = False, delta: float | None = None) ->
             if tripped_since is not None and t - tripped_since > BOUND_S:
                 out.violations.append(f"t={t:.2f}: nominal with a guard not holding at nominal for "
                                       f"{t - tripped_since:.2f} s")
-    assert out.nominal > 0, "never at nominal speed: the session says nothing"
     return out
 
 
 @pytest.mark.parametrize("seed", range(12))
 def test_never_nominal_while_a_dependency_is_lost_or_a_guard_tripped(seed: int) -> None:
-    assert session(seed).violations == []
+    s = session(seed)
+    assert s.nominal > 0, "never at nominal speed: the session says nothing"
+    assert s.violations == []
 
 
-@pytest.mark.parametrize("seed", range(100, 106))
+CONFIDENT = range(100, 112)
+
+
+@pytest.mark.parametrize("seed", CONFIDENT)
 def test_with_confidences_never_nominal_while_a_guard_is_unlikely_to_hold(seed: int) -> None:
-    """The verifier's confidences decide, with a delta (0.07) that the escalation risk's posterior
-    probability of holding (0.92 to 1 in these sessions) falls short of at times."""
-    s = session(seed, confidences=True, delta=0.07)
-    assert s.violations == [] and s.tripped > 0
+    """The shipped defaults (guards H1 and H3), the verifier's confidences deciding."""
+    assert session(seed, "default", confidences=True).violations == []
+
+
+def test_the_sessions_with_confidences_put_the_rule_to_the_test() -> None:
+    """Some of them dress at nominal speed a while and have a guard fail at nominal a while."""
+    both = [seed for seed in CONFIDENT if min(session(seed, "default", True).nominal,
+                                                session(seed, "default", True).tripped) > 5 * RATE_HZ]
+    assert len(both) >= 2, both

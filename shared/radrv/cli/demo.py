@@ -5,6 +5,7 @@ the wire (as any Zenoh tool could), shows the current abstract state, estimates,
 last command with its reason, stops the session after ``--episodes`` dressing attempts, and ends
 with estimates against the scenario's hidden truth, the verdict history and the commands issued.
 The session is recorded (``--record``, else in the log directory) and ``radrv report`` drawn beside it.
+Estimates and verdicts are shown per speed mode: what the robot would face dressing at that speed.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from typing import IO, Any
 
 from radrv.runtime.instance import label
 from radrv.runtime.messages import (
+    SPEED_MODES,
     Command,
     Conformance,
     ControllerState,
@@ -29,6 +31,7 @@ from radrv.runtime.messages import (
     Message,
     TrajectoryProgress,
     Transition,
+    Verdict,
     VerdictSet,
 )
 
@@ -52,8 +55,10 @@ class RobotView:
     commands: Counter[str] = field(default_factory=Counter)  # decisions: a new action or cause
     sent: int = 0  # commands on the wire, re-issues included
     reasons: dict[str, str] = field(default_factory=dict)  # action -> its latest reason
-    verdict_history: dict[str, list[bool | None]] = field(default_factory=dict)
-    values: dict[str, list[float | None]] = field(default_factory=dict)
+    # per speed mode and property, over the complete verdict sets: held, value, confidence
+    verdict_history: dict[str, dict[str, list[bool | None]]] = field(default_factory=dict)
+    values: dict[str, dict[str, list[float | None]]] = field(default_factory=dict)
+    confidences: dict[str, dict[str, list[float | None]]] = field(default_factory=dict)
     outside_region: Counter[str] = field(default_factory=Counter)  # parameters outside the checked box
     messages: list[tuple[tuple[str, str], Message]] = field(default_factory=list)
 
@@ -91,8 +96,9 @@ class Watcher:
                 return  # the same verdicts follow with their confidences: count those
             view.outside_region.update(msg.outside_region)
             for v in msg.verdicts:
-                view.verdict_history.setdefault(v.name, []).append(v.satisfied)
-                view.values.setdefault(v.name, []).append(v.value)
+                view.verdict_history.setdefault(v.mode, {}).setdefault(v.name, []).append(v.satisfied)
+                view.values.setdefault(v.mode, {}).setdefault(v.name, []).append(v.value)
+                view.confidences.setdefault(v.mode, {}).setdefault(v.name, []).append(v.confidence)
         elif isinstance(msg, Command):
             prev = view.command
             view.sent += 1
@@ -110,54 +116,87 @@ def _fmt(x: float | None, digits: int = 3) -> str:
     return "-" if x is None else f"{x:.{digits}f}"
 
 
+def _mode_key(mode: str) -> int:
+    """Speed modes in their order (fastest first), any other after them."""
+    return SPEED_MODES.index(mode) if mode in SPEED_MODES else len(SPEED_MODES)  # type: ignore[arg-type]
+
+
+def _verdict_text(v: Verdict) -> str:
+    """``H1 0.030✓ (P 0.97)``: the value at the mode's estimate, whether its bound holds there, and
+    the posterior probability that it holds (once computed)."""
+    held = "✓" if v.satisfied else "✗" if v.satisfied is False else ""
+    confidence = "" if v.confidence is None else f" (P {v.confidence:.2f})"
+    return f"{v.name} {_fmt(v.value)}{held}{confidence}"
+
+
 def live_lines(watcher: Watcher, episodes: int, elapsed_s: float) -> list[str]:
-    """The live panel: one block per robot."""
+    """The live panel: one block per robot, its estimates and verdicts a line per speed mode."""
     lines = [f"radrv demo  {elapsed_s:5.1f} s  messages {watcher.count}"]
     for robot, v in sorted(watcher.robots.items()):
         lines.append(f"[{robot}] episode {min(v.episode + 1, episodes)}/{episodes}  mode {v.mode:<10} "
                      f"state {v.state}")
         if v.estimate:
-            params = "  ".join(f"{k}={p:.2f}" for k, p in sorted(v.estimate.params.items()))
-            lines.append(f"  estimate #{v.estimate.seq}: {params}")
+            width = max(len(b.mode) for b in v.estimate.modes) if v.estimate.modes else 0
+            for belief in sorted(v.estimate.modes, key=lambda b: _mode_key(b.mode)):
+                params = "  ".join(f"{k}={p:.2f}" for k, p in sorted(belief.params.items()))
+                lines.append(f"  estimate #{v.estimate.seq} {belief.mode + ':':<{width + 1}} {params}")
         if v.verdicts:
-            parts = [f"{x.name} {_fmt(x.value)}{'✓' if x.satisfied else '✗' if x.satisfied is False else ''}"
-                     for x in v.verdicts.verdicts if x.name[:2] in ("H1", "H2", "H3", "H4", "H5")
-                     and "_" not in x.name]
-            lines.append("  verdicts: " + "  ".join(parts))
+            by_mode: dict[str, list[Verdict]] = {}
+            for x in v.verdicts.verdicts:
+                if x.name[:2] in ("H1", "H2", "H3", "H4", "H5") and "_" not in x.name:
+                    by_mode.setdefault(x.mode, []).append(x)
+            width = max((len(m) for m in by_mode), default=0)
+            for mode in sorted(by_mode, key=_mode_key):
+                shown = "  ".join(map(_verdict_text, by_mode[mode]))
+                lines.append(f"  verdicts {mode + ':':<{width + 1}} {shown}")
+            what_if = v.verdicts.what_if
+            choices = [(c, what_if[f"mitigation_success_{c}"], what_if.get(f"confidence_{c}"))
+                       for c in ("hri", "autonomous") if f"mitigation_success_{c}" in what_if]
+            if choices:
+                lines.append("  at a snag: " + "  ".join(
+                    f"{c} {_fmt(x)}" + ("" if p is None else f" (P {p:.2f})") for c, x, p in choices))
         if v.command:
             lines.append(f"  command #{v.command.seq} {v.command.action}: {v.command.reason}")
     return lines
 
 
 def summary_lines(watcher: Watcher, truth: dict[str, float], compliant_truth: dict[str, float]) -> list[str]:
-    """The closing tables: estimates against the hidden truth, verdict history, commands."""
+    """The closing tables: each speed mode's estimates against the hidden truth at that mode's speed,
+    the verdict history per mode, commands."""
     out: list[str] = []
     for robot, v in sorted(watcher.robots.items()):
         out.append(f"== robot {robot}: {v.episode + 1} dressing attempts started, "
                    f"{v.completed} trajectories completed ==")
         out.append("")
-        out.append(f"{'param':<6} {'estimate':>9} {'truth':>9} {'truth@compliant':>16}  observations")
-        obs = v.estimate.observations if v.estimate else {}
+        beliefs = {b.mode: b for b in v.estimate.modes} if v.estimate else {}
+        nominal, compliant = beliefs.get("nominal"), beliefs.get("compliant")
+        out.append(f"{'param':<6} {'nominal':>9} {'truth':>9} {'compliant':>10} {'truth@compliant':>16}  "
+                   "observations (nominal/compliant)")
         # each parameter's state, as the estimate's posteriors name them
-        posteriors = v.estimate.posteriors if v.estimate else ()
-        state_of = {p: post.state for post in posteriors for p in post.params}
-        for p in sorted((v.estimate.params if v.estimate else {}) | truth):
-            est = v.estimate.params.get(p) if v.estimate else None
-            t = truth.get(p)
-            tc = compliant_truth.get(p)
-            same = tc is None or t is None or abs(tc - t) < 1e-12
-            n = obs.get(label(state_of[p]), 0) if p in state_of else 0
-            t_text = _fmt(t) if t is not None else "(policy)"
-            out.append(f"{p:<6} {_fmt(est):>9} {t_text:>9} {'' if same else _fmt(tc):>16}  {n}")
-        out.append("")
-        out.append(f"{'verdict':<15} {'checks':>6} {'held':>5} {'violated':>8} {'first':>8} {'last':>8}")
-        for name, hist in v.verdict_history.items():
-            vals = v.values[name]
-            bounded = any(h is not None for h in hist)
-            held = str(sum(1 for h in hist if h)) if bounded else "-"
-            violated = str(sum(1 for h in hist if h is False)) if bounded else "-"
-            first, last = _fmt(vals[0]), _fmt(vals[-1])
-            out.append(f"{name:<15} {len(hist):>6} {held:>5} {violated:>8} {first:>8} {last:>8}")
+        state_of = {p: post.state for b in beliefs.values() for post in b.posteriors for p in post.params}
+        names = {p for b in beliefs.values() for p in b.params} | set(truth) | set(compliant_truth)
+        for p in sorted(names):
+            t, tc = truth.get(p), compliant_truth.get(p)
+            seen = [b.observations.get(label(state_of[p]), 0) if p in state_of else 0
+                    for b in (nominal, compliant) if b is not None]
+            n = "/".join(str(k) for k in seen) if len(set(seen)) > 1 else (str(seen[0]) if seen else "0")
+            out.append(f"{p:<6} {_fmt(nominal.params.get(p) if nominal else None):>9} "
+                       f"{_fmt(t) if t is not None else '(policy)':>9} "
+                       f"{_fmt(compliant.params.get(p) if compliant else None):>10} "
+                       f"{_fmt(tc) if tc is not None else '(policy)':>16}  {n}")
+        for mode in sorted(v.verdict_history, key=_mode_key):
+            out.append("")
+            out.append(f"verdicts at {mode} speed:")
+            out.append(f"{'verdict':<15} {'checks':>6} {'held':>5} {'violated':>8} {'first':>8} {'last':>8} "
+                       f"{'P(holds)':>8}")
+            for name, hist in v.verdict_history[mode].items():
+                vals, conf = v.values[mode][name], v.confidences[mode][name]
+                bounded = any(h is not None for h in hist)
+                held = str(sum(1 for h in hist if h)) if bounded else "-"
+                violated = str(sum(1 for h in hist if h is False)) if bounded else "-"
+                first, last = _fmt(vals[0]), _fmt(vals[-1])
+                out.append(f"{name:<15} {len(hist):>6} {held:>5} {violated:>8} {first:>8} {last:>8} "
+                           f"{_fmt(conf[-1], 2):>8}")
         if v.outside_region:
             params = ", ".join(f"{p} x{n}" for p, n in sorted(v.outside_region.items()))
             out.append(f"estimates outside the region compile checked (evaluated exactly all the same): "

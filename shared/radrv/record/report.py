@@ -125,14 +125,17 @@ def _patch(colour: str, text: str) -> Any:
     return Patch(color=colour, label=text)
 
 
-def parameter_bands(data: RobotData, level: float = CREDIBLE_LEVEL) -> dict[str, dict[str, tuple[np.ndarray, ...]]]:
+Series = tuple[np.ndarray, ...]  # (stamp ns, estimate, lower, upper)
+
+
+def parameter_bands(data: RobotData, level: float = CREDIBLE_LEVEL) -> dict[str, dict[str, Series]]:
     """Per parameter and speed mode (fastest first): (stamp ns, estimate, lower, upper) over the
     estimates whose belief of that mode names it; the band is the central interval of the
     parameter's Beta marginal in that mode's posterior (NaN where it has none)."""
     modes = list(dict.fromkeys(b.mode for e in data.estimates for b in e.modes))
     modes.sort(key=_mode_order)
     names = list(dict.fromkeys(p for e in data.estimates for b in e.modes for p in b.params))
-    out: dict[str, dict[str, tuple[np.ndarray, ...]]] = {}
+    out: dict[str, dict[str, Series]] = {}
     for p in names:
         for mode in modes:
             rows = [(e.stamp_ns, b.params[p], *_marginal(b.posteriors, p))
@@ -162,11 +165,20 @@ def _marginal(posteriors: Sequence[BranchPosterior], param: str) -> tuple[float,
     return 0.0, 0.0
 
 
-def _same_series(series: dict[str, tuple[np.ndarray, ...]]) -> bool:
+def _same_series(series: dict[str, Series]) -> bool:
     """Every mode's series the same (a state learnt at every speed alike): drawn once."""
     first, *rest = series.values()
     return all(len(s[0]) == len(first[0]) and all(np.array_equal(x, y, equal_nan=True)
                                                    for x, y in zip(s, first, strict=True)) for s in rest)
+
+
+def _learnt_per_mode(instance: Instance, param: str) -> bool:
+    """The parameter is a branch of a dressing state, learnt at each speed apart (or unknown to the
+    instance: drawn per mode, as recorded)."""
+    try:
+        return instance.state_of_param(param) in instance.dressing
+    except (KeyError, ValueError):
+        return True
 
 
 def _episode_starts(data: RobotData) -> list[tuple[int, int]]:
@@ -184,7 +196,8 @@ SHARED_COLOURS = ("#37474f", "#cfd8dc")  # a parameter every mode learns alike
 
 def estimates_figure(data: RobotData, instance: Instance, t0: int, truth: TruthAt | None) -> Any | None:
     """Each parameter's estimate per speed mode in its credible band (one line for a parameter
-    learnt at every speed alike), with the hidden truth at each mode's speed when known."""
+    learnt at every speed alike: not of a dressing state, the same in every mode), with the hidden
+    truth at each mode's speed when known."""
     bands = parameter_bands(data)
     if not bands:
         return None
@@ -195,7 +208,7 @@ def estimates_figure(data: RobotData, instance: Instance, t0: int, truth: TruthA
     ordered = sorted(bands.items(), key=lambda kv: _order(kv[0]))
     legend: dict[str, Any] = {}
     for ax, (p, per_mode) in zip(axes, ordered, strict=True):
-        shared = len(per_mode) > 1 and _same_series(per_mode)
+        shared = len(per_mode) > 1 and not _learnt_per_mode(instance, p) and _same_series(per_mode)
         drawn = {next(iter(per_mode)): next(iter(per_mode.values()))} if shared else per_mode
         for mode, (t, value, lower, upper) in drawn.items():
             line, band = SHARED_COLOURS if shared else ESTIMATE_COLOURS.get(mode, SHARED_COLOURS)

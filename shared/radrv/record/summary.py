@@ -13,6 +13,7 @@ from typing import Any
 
 from radrv.record.session import RobotData, Session
 from radrv.runtime.instance import Instance
+from radrv.runtime.messages import SPEED_MODES
 
 # the hidden truth of a simulated session in one episode: (at nominal speed, at compliant speed)
 TruthAt = Callable[[int], tuple[dict[str, float], dict[str, float]]]
@@ -63,10 +64,13 @@ def robot_summary(data: RobotData, instance: Instance, truth: TruthAt | None) ->
     compliant_ns = sum(b - a for a, b, mode in spans if mode == "compliant")
     decided = Counter(data.commands[i].action for i, _ in decisions(data))
     verdict_sets = list(data.verdicts.values())
-    violated: Counter[str] = Counter()
+    # per speed mode, the sets in which each property's bound is violated at that mode's estimate
+    violated: dict[str, Counter[str]] = {mode: Counter() for mode in SPEED_MODES}
     for vs in verdict_sets:
-        violated.update(v.name for v in vs.verdicts if v.satisfied is False)
-    final = data.estimates[-1].params if data.estimates else {}
+        for v in vs.verdicts:
+            if v.satisfied is False:
+                violated.setdefault(v.mode, Counter())[v.name] += 1
+    final = {b.mode: dict(b.params) for b in data.estimates[-1].modes} if data.estimates else {}
     out: dict[str, Any] = {
         "robot": data.robot,
         "duration_s": duration_ns / 1e9,
@@ -88,11 +92,11 @@ def robot_summary(data: RobotData, instance: Instance, truth: TruthAt | None) ->
         "transitions": len(data.transitions),
         "estimates": len(data.estimates),
         "verdict_sets": len(verdict_sets),
-        "violations": dict(violated),
+        "violations": {mode: dict(counts) for mode, counts in violated.items()},
         "conformance_violations": len(data.conformance),
-        "final_estimate": dict(final),
+        "final_estimate": final,  # per speed mode, every parameter's last estimate
     }
-    if truth is not None:
+    if truth is not None:  # in the last episode, at each speed mode's speed
         nominal, compliant = truth(max(0, data.episodes - 1))
         out["truth"] = nominal
         out["truth_compliant"] = compliant

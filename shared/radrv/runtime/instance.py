@@ -86,7 +86,7 @@ class Instance:
 
 
 def label(state: int) -> str:
-    """``s3`` for 3: the short label used in Estimate.observations and in reasons."""
+    """``s3`` for 3: the short label used in ModeBelief.observations and in reasons."""
     return f"s{state}"
 
 
