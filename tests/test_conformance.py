@@ -128,7 +128,9 @@ def test_pain_without_an_abort_is_an_event_and_the_task_goes_on() -> None:
     assert not [m for t, m in s.outputs if t == keys.CONFORMANCE]
     estimator = EstimatorLogic("r1", load_config().estimator, instance_of(load_config()))
     estimates = [out for t, m in s.outputs if t == keys.TRANSITION for _, out in estimator.handle(t, m)]
-    assert estimates[-1].observations["s0"] == 5 and estimator.nonconforming == 0
+    # every segment learnt from, each in the speed mode it began in
+    seen = {b.mode: b.observations["s0"] for b in estimates[-1].modes}
+    assert sum(seen.values()) == 5 and estimator.nonconforming == 0
 
 
 def test_pain_followed_by_stop_or_repeated_reports_is_an_escalation() -> None:

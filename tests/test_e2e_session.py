@@ -33,6 +33,7 @@ from radrv.cli.demo import DemoOptions, DemoResult, run_session
 from radrv.runtime.config import load_config
 from radrv.runtime.instance import instance_of
 from radrv.runtime.messages import (
+    SPEED_MODES,
     Command,
     ControllerState,
     Estimate,
@@ -51,7 +52,9 @@ def session(tmp_path_factory: pytest.TempPathFactory,
             request: pytest.FixtureRequest) -> tuple[DemoResult, Path]:
     tmp = tmp_path_factory.mktemp("e2e")
     config = tmp / "radrv.toml"
-    config.write_text(f'[estimator]\nc0 = {C0}\nalpha = 1.0\n\n[verifier]\ncache_dir = "{tmp / "cache"}"\n')
+    # every state's prior weighs C0 (the shipped per-state weights replaced: a table merges key by key)
+    config.write_text(f'[estimator]\nc0 = {C0}\nalpha = 1.0\nstate_c0 = {{ s0 = {C0}, s1 = {C0} }}\n\n'
+                      f'[verifier]\ncache_dir = "{tmp / "cache"}"\n')
     opts = DemoOptions(episodes=12, speedup=15.0, scenario=str(SCENARIO), seed=7, config=str(config),
                        timeout_s=50.0, keep_messages=True, ros=request.param)
     result = run_session(opts)
@@ -63,12 +66,13 @@ def messages(result: DemoResult, cls: type) -> list[Any]:
     return [m for _, m in result.watcher.robots["r1"].messages if isinstance(m, cls)]
 
 
-def segment_truths(result: DemoResult) -> list[dict[str, float]]:
-    """The hidden probabilities of each observed s0 branch, at the speed its segment started with.
+def segment_truths(result: DemoResult) -> list[tuple[str, dict[str, float]]]:
+    """The speed mode each observed s0 branch is credited to, and its hidden probabilities at the
+    speed its segment started with.
 
     A segment starts at the previous transition; the world draws its snag with the speed then in
-    force (the last ControllerState of a moving robot), so the truth differs between nominal and
-    compliant segments and the estimate's target is their average.
+    force (the last ControllerState of a moving robot), so the truth may differ between nominal and
+    compliant segments; each mode's estimate learns from the segments credited to it.
     """
     truth = load_scenario(str(SCENARIO)).truth
     exponent = load_scenario(str(SCENARIO)).speed_exponent
@@ -82,7 +86,7 @@ def segment_truths(result: DemoResult) -> list[dict[str, float]]:
         start = transitions[i - 1].stamp_ns if i else moving[0][0]
         speed = [s for stamp, s in moving if stamp <= start][-1]
         snag = snag_rate(truth, speed, exponent)
-        out.append({"P9": 1 - snag, "P2": snag * truth.detectable})
+        out.append((t.mode, {"P9": 1 - snag, "P2": snag * truth.detectable}))
     return out
 
 
@@ -103,24 +107,32 @@ def test_estimates_converge_to_the_hidden_probabilities(session: tuple[DemoResul
     priors = load_config().estimator.priors
     per_segment = segment_truths(result)
     transitions = messages(result, Transition)
-    # the estimator counted every observed branch the observer published: nothing lost on the way
-    branches = instance_of(load_config()).branches
+    # the estimator counted every observed branch the observer published: nothing lost on the way,
+    # a dressing state's in the mode the step began in, the others' in every mode alike
+    instance = instance_of(load_config())
+    branches = instance.branches
     for state in branches:
-        seen = sum(1 for t in transitions if t.src == state and any(b.dst == t.dst for b in branches[state]))
-        assert final.observations[f"s{state}"] == seen, state
-    assert len(per_segment) == final.observations["s0"] >= 20
-    for p in ("P9", "P2"):
-        check(p, final.params[p], [t[p] for t in per_segment], priors[p])
+        for belief in final.modes:
+            seen = sum(1 for t in transitions if t.src == state and t.dst in {b.dst for b in branches[state]}
+                       and (t.mode == belief.mode or state not in instance.dressing))
+            assert belief.observations[f"s{state}"] == seen, (state, belief.mode)
+    assert len(per_segment) == sum(b.observations["s0"] for b in final.modes) >= 20
+    for belief in final.modes:
+        segments = [t for mode, t in per_segment if mode == belief.mode]
+        if segments:
+            for p in ("P9", "P2"):
+                check(f"{p} {belief.mode}", belief.params[p], [t[p] for t in segments], priors[p])
     truth = load_scenario(str(SCENARIO)).truth
     fixed = {"P3": (1, truth.monitor_stay), "P4": (1, truth.confirm), "P8": (5, 1 - truth.hri_success),
              "P7": (6, truth.autonomous_success), "p10": (9, truth.stay_home)}
     checked = 0
     for p, (state, value) in fixed.items():
-        k = final.observations[f"s{state}"]
-        if k >= 4:
-            check(p, final.params[p], [value] * k, priors[p])
-            checked += 1
-    assert checked >= 2, f"too few snags to check the snag branches: {final.observations}"
+        for belief in final.modes:  # speed_exponent = 0: the same truth at every speed
+            k = belief.observations[f"s{state}"]
+            if k >= 4:
+                check(f"{p} {belief.mode}", belief.params[p], [value] * k, priors[p])
+                checked += 1
+    assert checked >= 2, f"too few snags to check the snag branches: {final.modes}"
 
 
 def test_verifier_values_are_radrv_evals(session: tuple[DemoResult, Path]) -> None:
@@ -132,17 +144,21 @@ def test_verifier_values_are_radrv_evals(session: tuple[DemoResult, Path]) -> No
     verdict_sets = messages(result, VerdictSet)
     assert len(verdict_sets) >= 10
     for vs in verdict_sets:
-        expected = artifact.evaluate(estimates[vs.estimate_seq].params)
-        for v in vs.verdicts:
-            assert v.value == (expected[v.name] if math.isfinite(expected[v.name]) else None)
+        assert {v.mode for v in vs.verdicts} == set(SPEED_MODES)
+        for mode in SPEED_MODES:  # each mode's verdicts at that mode's estimate
+            expected = artifact.evaluate(estimates[vs.estimate_seq].belief(mode).params)
+            for v in vs.at(mode).values():
+                assert v.value == (expected[v.name] if math.isfinite(expected[v.name]) else None)
     last = verdict_sets[-1]
-    point = ",".join(f"{k}={v!r}" for k, v in estimates[last.estimate_seq].params.items())
-    done = subprocess.run([sys.executable, "-m", "radrv.cli", "eval", str(path), "--set", point, "--json"],
-                          capture_output=True, text=True, timeout=60, check=True)
-    cli = {r["name"]: r for r in json.loads(done.stdout)["properties"]}
-    for v in last.verdicts:
-        assert v.value == pytest.approx(cli[v.name]["value"], rel=1e-12, abs=1e-15)
-        assert v.satisfied == cli[v.name]["satisfied"]
+    for mode in SPEED_MODES:
+        params = estimates[last.estimate_seq].belief(mode).params
+        point = ",".join(f"{k}={v!r}" for k, v in params.items())
+        done = subprocess.run([sys.executable, "-m", "radrv.cli", "eval", str(path), "--set", point,
+                               "--json"], capture_output=True, text=True, timeout=60, check=True)
+        cli = {r["name"]: r for r in json.loads(done.stdout)["properties"]}
+        for v in last.at(mode).values():
+            assert v.value == pytest.approx(cli[v.name]["value"], rel=1e-12, abs=1e-15)
+            assert v.satisfied == cli[v.name]["satisfied"]
 
 
 def test_adapter_goes_compliant_on_violated_bounds_and_mitigates(session: tuple[DemoResult, Path]) -> None:
@@ -152,8 +168,8 @@ def test_adapter_goes_compliant_on_violated_bounds_and_mitigates(session: tuple[
     violated: dict[str, Any] = {}
     compliant_checked = False
     for _, msg in robot.messages:
-        if isinstance(msg, VerdictSet):
-            violated = {v.name: v for v in msg.verdicts if v.satisfied is False}
+        if isinstance(msg, VerdictSet):  # compliant: the nominal speed's guards do not hold
+            violated = {v.name: v for v in msg.at("nominal").values() if v.satisfied is False}
         elif isinstance(msg, Command) and msg.action == "compliant" and msg.property in violated:
             v = violated[msg.property]
             assert msg.property in msg.reason and f"{v.bound:.4g}" in msg.reason
@@ -163,4 +179,6 @@ def test_adapter_goes_compliant_on_violated_bounds_and_mitigates(session: tuple[
     assert any(c.speed_scale < 1 for c in commands if c.action == "compliant")
     mitigations = [c for c in commands if c.action in ("hri", "autonomous")]
     assert mitigations, "no mitigation command at a snag"
-    assert all("mitigation_success" in c.reason for c in mitigations)
+    # each names the what-if it was chosen by (the default before any: no property)
+    assert all(c.property.startswith("mitigation_success") for c in mitigations if c.property)
+    assert any(c.property for c in mitigations)

@@ -158,6 +158,18 @@ def test_the_loop_survives_a_router_restart_safe_in_between(tmp_path: Path,
             session.close()
 
 
+def observed(estimate: Any) -> int:
+    """Observations the estimate holds, each once: a dressing state's per speed mode, the others'
+    (learnt at every speed alike, so in every mode the same) once."""
+    from radrv.runtime.config import load_config
+    from radrv.runtime.instance import instance_of, label
+
+    dressing = {label(s) for s in instance_of(load_config()).dressing}
+    first, *rest = estimate.modes
+    return sum(first.observations.values()) + sum(n for b in rest for s, n in b.observations.items()
+                                                   if s in dressing)
+
+
 def test_a_killed_estimator_is_restarted_and_continues_from_its_beliefs(tmp_path: Path,
                                                                      monkeypatch: pytest.MonkeyPatch) -> None:
     """Under ``radrv up`` the estimator keeps its beliefs in its state file (written before each
@@ -188,8 +200,9 @@ def test_a_killed_estimator_is_restarted_and_continues_from_its_beliefs(tmp_path
         # that estimate's (one observation more, one sequence number skipped, never repeated)
         skipped = first.seq - last.seq - 1
         assert skipped in (0, 1), (last, first)
-        assert sum(first.observations.values()) == sum(last.observations.values()) + skipped
-        assert all(first.observations[s] >= n for s, n in last.observations.items())
-        assert sum(last.observations.values()) > 0
+        assert observed(first) == observed(last) + skipped
+        assert all(first.belief(b.mode).observations[s] >= n
+                   for b in last.modes for s, n in b.observations.items())
+        assert observed(last) > 0
         events = [(r["event"], r.get("child")) for r in records(up.stderr)]
         assert ("child_restarting", "estimator[all]") in events

@@ -17,10 +17,11 @@ nominal speed while
   below ``1 - delta`` (without confidences: its point value violates its bound, or it is missing),
   or a fast set since (``confidence_pending``) has a point value that violates it.
 
-An adapter that ignores a lost dependency fails every one of these sessions; a controller that
-holds a command past its validity fails 3 of the 12 (those whose adapter hangs while continuing;
-tried); an adapter that decides by the point values where confidences are known fails sessions
-with confidences (tried).
+An adapter that ignores a lost dependency fails 11 of the 12 sessions under the paper's guard and 9
+of the 12 with confidences; an adapter that decides by the point values where confidences are known,
+or lets a fast set grant nominal speed, fails 3 of the 12 with confidences (tried, with the defaults
+of this writing); a controller that holds a command past its validity failed 3 of the 12 under the
+paper's guard (those whose adapter hangs while continuing; tried before the delta rule).
 
 ``BOUND_S`` is what the dropped and delayed messages cost: a lost "compliant" command is repeated
 at the next re-issue (``reissue_s``) and may come ``MAX_DELAY_S`` late, and the controller, missing

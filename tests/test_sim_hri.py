@@ -14,7 +14,7 @@ import msgspec
 import pytest
 from radrv.runtime import keys
 from radrv.runtime.config import load_config
-from radrv.runtime.messages import Message, Transition, Utterance
+from radrv.runtime.messages import SPEED_MODES, Message, Transition, Utterance
 from radrv.runtime.processor import LocalBus, Output, Processor, Topic
 from radrv.services.controller.scenario import load_scenario
 from radrv.services.controller.world import HriAnswer
@@ -63,7 +63,7 @@ def run() -> tuple[float, list[HriAnswer], list[Transition], EstimatorLogic]:
     scenario = msgspec.structs.replace(base, truth=truth, speed_exponent=0.0, drift=[])
     cfg = load_config()
     cfg = msgspec.structs.replace(
-        cfg, estimator=msgspec.structs.replace(cfg.estimator, alpha=1.0, c0=C0),
+        cfg, estimator=msgspec.structs.replace(cfg.estimator, alpha=1.0, c0=C0, state_c0={}),
         # Without a verifier the adapter asks the user at every stop, and again at once after a failure.
         adapter=msgspec.structs.replace(cfg.adapter, default_mitigation="hri"))
     pipeline = Pipeline(cfg, Options(scenario=scenario, seed=5, rate_hz=RATE_HZ))
@@ -97,10 +97,12 @@ def test_each_request_has_the_outcome_the_world_drew(run) -> None:
 
 def test_p8_estimate_within_binomial_tolerance_of_the_truth(run) -> None:
     p, _, outcomes, est = run
-    k = est.beliefs[5].count
+    k = est.beliefs["nominal"][5].count  # s5 is learnt at every speed alike: one belief
     assert k == len(outcomes)
     # estimate = c0/(c0+k) p0 + k/(c0+k) f, with f the observed share of failures: the prior's pull
     # plus Z standard errors of f around p bound its distance to p.
     p0 = load_config().estimator.priors["P8"]
     tolerance = C0 / (C0 + k) * abs(p0 - p) + k / (C0 + k) * Z * math.sqrt(p * (1 - p) / k)
-    assert abs(est.params()["P8"] - p) <= tolerance, (est.params()["P8"], p, tolerance, k)
+    for mode in SPEED_MODES:
+        got = est.params(mode)["P8"]
+        assert abs(got - p) <= tolerance, (mode, got, p, tolerance, k)

@@ -52,8 +52,10 @@ class Alternating(Processor):
 
 
 def with_estimator(**fields: Any) -> Config:
-    """The shipped configuration with other estimator settings."""
+    """The shipped configuration with other estimator settings (one prior weight ``c0`` for every
+    state unless ``state_c0`` is given)."""
     cfg = load_config()
+    fields = {"state_c0": {}, **fields}
     return msgspec.structs.replace(cfg, estimator=msgspec.structs.replace(cfg.estimator, **fields))
 
 
@@ -98,13 +100,13 @@ def test_the_observer_sees_what_happened(session) -> None:
 def test_estimates_converge_to_the_hidden_truth(session) -> None:
     ctl, est, _ = session
     truth = ctl.truth()
-    params = est.params()
+    params = est.params("nominal")  # the stand-in adapter keeps the robot at nominal speed
     from radrv.runtime.instance import instance_of
 
     state_of_param = instance_of(load_config()).state_of_param
 
     for name in ("P2", "P3", "P4", "P7", "P8", "P9", "p10"):
-        n = est.beliefs[state_of_param(name)].count
+        n = est.beliefs["nominal"][state_of_param(name)].count
         p = truth[name]
         # Four binomial standard errors, plus the prior's pull c0/(c0+n) (c0 = 1, |p0 - p| <= 1).
         tolerance = 4 * math.sqrt(p * (1 - p) / n) + 1 / (1 + n)
@@ -124,14 +126,14 @@ def test_ageing_follows_a_drift_that_plain_counting_averages_away() -> None:
     while ctl.episode < 55:
         bus.tick(k * 20_000_000)
         k += 1
-        n = aged.beliefs[0].count
+        n = aged.beliefs["nominal"][0].count
         if drift_at is None and ctl.episode >= 30:
             drift_at = n
         # After the drift, once ageing has had ~40 observations (its memory at a = 1.05) to forget:
         if n != seen and drift_at is not None and n >= drift_at + 40:
             after = ctl.truth()["P2"]
-            errors["aged"].append(abs(aged.params()["P2"] - after))
-            errors["plain"].append(abs(plain.params()["P2"] - after))
+            errors["aged"].append(abs(aged.params("nominal")["P2"] - after))
+            errors["plain"].append(abs(plain.params("nominal")["P2"] - after))
         seen = n
     mean_error = {name: sum(e) / len(e) for name, e in errors.items()}
     assert len(errors["aged"]) >= 30

@@ -118,7 +118,7 @@ def _fmt(x: float | None, digits: int = 3) -> str:
 
 def _mode_key(mode: str) -> int:
     """Speed modes in their order (fastest first), any other after them."""
-    return SPEED_MODES.index(mode) if mode in SPEED_MODES else len(SPEED_MODES)  # type: ignore[arg-type]
+    return SPEED_MODES.index(mode) if mode in SPEED_MODES else len(SPEED_MODES)
 
 
 def _verdict_text(v: Verdict) -> str:

@@ -152,7 +152,7 @@ def parameter_bands(data: RobotData, level: float = CREDIBLE_LEVEL) -> dict[str,
 
 
 def _mode_order(mode: str) -> int:
-    return SPEED_MODES.index(mode) if mode in SPEED_MODES else len(SPEED_MODES)  # type: ignore[arg-type]
+    return SPEED_MODES.index(mode) if mode in SPEED_MODES else len(SPEED_MODES)
 
 
 def _marginal(posteriors: Sequence[BranchPosterior], param: str) -> tuple[float, float]:
