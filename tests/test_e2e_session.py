@@ -11,8 +11,9 @@ message passes through CDR, attachments and the bridge); then:
 - the estimates converge to the hidden probabilities, within a tolerance derived from the
   observation counts (binomial standard error plus the prior's known pull);
 - the verifier's values are ``radrv eval``'s on the same estimates (the CLI, on the same artifact);
-- the adapter goes compliant when a guard's bound is violated and picks a mitigation at snags, each
-  command naming the property, its value and bound.
+- the adapter goes compliant when a nominal guard does not hold (its bound violated, or held with
+  too low a posterior probability) and picks a mitigation at snags, each command naming the
+  property, its value and bound.
 """
 
 from __future__ import annotations
@@ -165,17 +166,21 @@ def test_adapter_goes_compliant_on_violated_bounds_and_mitigates(session: tuple[
     result, _ = session
     robot = result.watcher.robots["r1"]
     commands = messages(result, Command)
-    violated: dict[str, Any] = {}
+    delta = load_config().adapter.delta
+    failing: dict[str, Any] = {}
     compliant_checked = False
     for _, msg in robot.messages:
-        if isinstance(msg, VerdictSet):  # compliant: the nominal speed's guards do not hold
-            violated = {v.name: v for v in msg.at("nominal").values() if v.satisfied is False}
-        elif isinstance(msg, Command) and msg.action == "compliant" and msg.property in violated:
-            v = violated[msg.property]
-            assert msg.property in msg.reason and f"{v.bound:.4g}" in msg.reason
+        if isinstance(msg, VerdictSet):
+            # the nominal speed's guards that do not hold: violated at the estimate, or held with a
+            # posterior probability below 1 - delta
+            failing = {v.name: v for v in msg.at("nominal").values() if v.bound is not None and (
+                v.satisfied is False or (v.confidence is not None and v.confidence < 1 - delta))}
+        elif isinstance(msg, Command) and msg.action == "compliant" and msg.property in failing:
+            v = failing[msg.property]
+            assert msg.property in msg.reason and f"{v.bound:.3g}" in msg.reason
             assert msg.value is not None and msg.bound == v.bound
             compliant_checked = True
-    assert compliant_checked, "no compliant command caused by a violated bound"
+    assert compliant_checked, "no compliant command caused by a nominal guard that does not hold"
     assert any(c.speed_scale < 1 for c in commands if c.action == "compliant")
     mitigations = [c for c in commands if c.action in ("hri", "autonomous")]
     assert mitigations, "no mitigation command at a snag"

@@ -21,7 +21,8 @@ PRIORS = {"P2": 0.3, "P3": 0.3, "P4": 0.6, "P5": 0.5, "P6": 0.45, "P7": 0.6, "P8
 INSTANCE = instance_of(load_config())
 
 
-def transition(src: int, dst: int, stamp_s: float = 0.0, seq: int = 0, mode: SpeedMode = "nominal") -> Transition:
+def transition(src: int, dst: int, stamp_s: float = 0.0, seq: int = 0,
+               mode: SpeedMode = "nominal") -> Transition:
     return Transition(robot="r1", stamp_ns=round(stamp_s * 1e9), seq=seq, src=src, dst=dst,
                       src_name="", dst_name="", cause="test", mode=mode)
 
@@ -297,8 +298,9 @@ def test_state_c0_of_a_state_not_learnt_is_refused(tmp_path) -> None:
 
 def test_snapshot_restore_round_trips_both_modes() -> None:
     config = {"mode_priors": {"compliant": {"P2": 0.03, "P9": 0.96}}, "state_c0": {"s0": 5.0}}
-    steps = [(0, 0, 1.0, "nominal"), (0, 1, 2.0, "nominal"), (0, 0, 3.0, "compliant"), (1, 4, 3.5, "compliant"),
-             (4, 6, 4.0, "compliant"), (6, 6, 5.0, "nominal"), (6, 7, 6.0, "compliant"), (1, 1, 7.0, "nominal")]
+    steps = [(0, 0, 1.0, "nominal"), (0, 1, 2.0, "nominal"), (0, 0, 3.0, "compliant"),
+             (1, 4, 3.5, "compliant"), (4, 6, 4.0, "compliant"), (6, 6, 5.0, "nominal"),
+             (6, 7, 6.0, "compliant"), (1, 1, 7.0, "nominal")]
     a = make(1.1, unit="seconds", **config)
     for src, dst, t, mode in steps:
         last = a.handle(keys.TRANSITION, transition(src, dst, t, mode=mode))
@@ -316,7 +318,8 @@ def test_snapshot_restore_round_trips_both_modes() -> None:
     assert b.snapshot() == snap
     # the shared beliefs are one again after the restore: a step in one mode shows in both
     assert b.beliefs["nominal"][6] is b.beliefs["compliant"][6]
-    more = [(0, 0, 8.0, "compliant"), (0, 2, 9.0, "nominal"), (6, 7, 11.0, "nominal"), (1, 4, 12.0, "compliant")]
+    more = [(0, 0, 8.0, "compliant"), (0, 2, 9.0, "nominal"), (6, 7, 11.0, "nominal"),
+            (1, 4, 12.0, "compliant")]
     for src, dst, t, mode in more:
         assert a.handle(keys.TRANSITION, transition(src, dst, t, mode=mode)) == \
             b.handle(keys.TRANSITION, transition(src, dst, t, mode=mode))

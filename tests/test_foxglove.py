@@ -231,21 +231,24 @@ def test_up_foxglove_serves_the_sessions_messages_as_they_are_on_zenoh(tmp_path:
     assert up_said["url"] == f"ws://127.0.0.1:{port}"
 
 
-# The layout's message paths (Foxglove's syntax): a topic, then .field, [slice], {field==value}.
+# The layout's message paths (Foxglove's syntax): a topic, then .field, [slice], {field==value}...
+# (several filters: all must hold).
 _PATH = re.compile(r"(?P<topic>[A-Za-z0-9_]+(?:/[A-Za-z0-9_]+)*)(?P<rest>.*)")
-_ELEMENT = re.compile(r"\.(?P<name>[A-Za-z0-9_]+)(?P<slice>\[:?\])?"
-                      r"(?:\{(?P<field>[A-Za-z0-9_]+)==\"(?P<value>[^\"]*)\"\})?")
+_FILTER = r"\{(?P<field>[A-Za-z0-9_]+)==\"(?P<value>[^\"]*)\"\}"
+_ELEMENT = re.compile(rf"\.(?P<name>[A-Za-z0-9_]+)(?P<slice>\[:?\])?(?P<filters>(?:{_FILTER})*)")
+Element = tuple[str, bool, tuple[tuple[str, str], ...]]  # (field, sliced, filters)
 
 
-def parse_path(path: str) -> tuple[str, list[tuple[str, bool, tuple[str, str] | None]]]:
-    """(topic, [(field, sliced, filter)]) of a message path, or an assertion naming it."""
+def parse_path(path: str) -> tuple[str, list[Element]]:
+    """(topic, [(field, sliced, filters)]) of a message path, or an assertion naming it."""
     m = _PATH.fullmatch(path)
     assert m, path
     rest, elements = m["rest"], []
     while rest:
         e = _ELEMENT.match(rest)
         assert e, f"{path}: cannot read {rest!r}"
-        elements.append((e["name"], bool(e["slice"]), (e["field"], e["value"]) if e["field"] else None))
+        filters = tuple((f["field"], f["value"]) for f in re.finditer(_FILTER, e["filters"]))
+        elements.append((e["name"], bool(e["slice"]), filters))
         rest = rest[e.end():]
     return m["topic"], elements
 
@@ -257,10 +260,10 @@ def _struct_fields(t: Any) -> dict[str, Any]:
     return {f.name: f.type for f in t.fields} if isinstance(t, msgspec.inspect.StructType) else {}
 
 
-def walk_type(cls: type, elements: list[tuple[str, bool, tuple[str, str] | None]]) -> None:
+def walk_type(cls: type, elements: list[Element]) -> None:
     """Every element names a field of the Struct it is applied to (a map takes any key)."""
     t: Any = msgspec.inspect.type_info(cls)
-    for name, sliced, flt in elements:
+    for name, sliced, filters in elements:
         if isinstance(t, msgspec.inspect.DictType):
             t = t.value_type
         else:
@@ -270,19 +273,18 @@ def walk_type(cls: type, elements: list[tuple[str, bool, tuple[str, str] | None]
         if sliced:
             assert isinstance(t, msgspec.inspect.VarTupleType | msgspec.inspect.ListType), name
             t = t.item_type
-        if flt is not None:
-            assert flt[0] in _struct_fields(t), f"{name}: filter on a field that is not there: {flt[0]}"
+        for field, _value in filters:
+            assert field in _struct_fields(t), f"{name}: filter on a field that is not there: {field}"
 
 
-def evaluate(message: Any, elements: list[tuple[str, bool, tuple[str, str] | None]]) -> list[Any]:
+def evaluate(message: Any, elements: list[Element]) -> list[Any]:
     """The values a path takes in one decoded JSON message, as Foxglove reads them."""
     values = [message]
-    for name, sliced, flt in elements:
+    for name, sliced, filters in elements:
         values = [v[name] for v in values if isinstance(v, dict) and name in v]
         if sliced:
             values = [item for v in values for item in v]
-        if flt is not None:
-            values = [v for v in values if v.get(flt[0]) == flt[1]]
+        values = [v for v in values if all(v.get(field) == value for field, value in filters)]
     return values
 
 

@@ -69,6 +69,11 @@ def send(session: Any, seq: dict[str, int], rounds: int) -> None:
         time.sleep(0.05)
 
 
+def counted(estimate: Estimate) -> int:
+    """The segments (s0 -> s0, sent without a mode: nominal) the estimate has learnt from."""
+    return estimate.belief("nominal").observations["s0"]
+
+
 def test_three_estimator_replicas_share_ten_robots_and_take_over_a_killed_ones(tmp_path: Path) -> None:
     endpoint = free_tcp_endpoint()
     logs = io.StringIO()
@@ -96,7 +101,7 @@ def test_three_estimator_replicas_share_ten_robots_and_take_over_a_killed_ones(t
 
             seq = dict.fromkeys(ROBOTS, 0)
             send(session, seq, 5)
-            assert wait(lambda: all(e and e[-1].belief("nominal").observations["s0"] == 5 for e in estimates.values()), 10)
+            assert wait(lambda: all(e and counted(e[-1]) == 5 for e in estimates.values()), 10)
             victim = max(REPLICAS, key=lambda n: sum(o == [n] for o in before.values()))
             moved = [r for r, o in before.items() if o == [victim]]
             last_seq = {r: estimates[r][-1].seq for r in ROBOTS}
@@ -111,11 +116,11 @@ def test_three_estimator_replicas_share_ten_robots_and_take_over_a_killed_ones(t
             # the new owner's first estimate continues the dead one's (its seq, its five
             # observations), not the priors
             def continued() -> bool:
-                return all([e.belief("nominal").observations["s0"] for e in estimates[r] if e.seq > last_seq[r]][:1] == [5]
+                return all([counted(e) for e in estimates[r] if e.seq > last_seq[r]][:1] == [5]
                            for r in moved)
             assert wait(continued, 5), {r: estimates[r][-3:] for r in moved}
             send(session, seq, 3)
-            assert wait(lambda: all(e[-1].belief("nominal").observations["s0"] == 8 for e in estimates.values()), 10)
+            assert wait(lambda: all(counted(e[-1]) == 8 for e in estimates.values()), 10)
         finally:
             sup.stop()
             session.close()
@@ -123,5 +128,5 @@ def test_three_estimator_replicas_share_ten_robots_and_take_over_a_killed_ones(t
         seqs = [e.seq for e in got]
         # one estimate per seq: no transition was learnt twice, by two owners
         assert len(seqs) == len(set(seqs)), (robot, seqs)
-        counts = [e.belief("nominal").observations["s0"] for e in sorted(got, key=lambda e: e.seq)]
+        counts = [counted(e) for e in sorted(got, key=lambda e: e.seq)]
         assert counts == sorted(counts) and counts[-1] == 8, (robot, counts)

@@ -155,7 +155,8 @@ def test_a_verdict_s_speed_mode_travels_both_ways(types: RosTypes) -> None:
     back = conv.to_radrv(types.deserialize(types.serialize(ros, conv.ros_type), conv.ros_type), "r1",
                          msg.stamp_ns)
     assert isinstance(back, VerdictSet) and encode(back) == encode(msg)
-    assert {m: set(back.at(m)) for m in SPEED_MODES} == {m: {v.name for v in sent.verdicts} for m in SPEED_MODES}
+    names = {v.name for v in sent.verdicts}
+    assert {m: set(back.at(m)) for m in SPEED_MODES} == dict.fromkeys(SPEED_MODES, names)
     ros.verdicts[0].mode = "ludicrous"
     bad = conv.to_radrv(ros, "r1", msg.stamp_ns)
     assert isinstance(bad, VerdictSet) and isinstance(bad.verdicts[0], Verdict)

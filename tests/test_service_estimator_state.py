@@ -78,4 +78,5 @@ def test_a_broken_state_file_is_a_one_line_error(tmp_path: Path) -> None:
                            "--connect", "tcp/127.0.0.1:1"], capture_output=True, text=True, timeout=30)
     assert done.returncode == 2
     [line] = done.stderr.strip().splitlines()
-    assert line == f"radrv estimator: error: state file {bad}: cannot restore the estimator's state: no 'nominal'"
+    assert line == (f"radrv estimator: error: state file {bad}: cannot restore the estimator's state: "
+                    "no 'nominal'")

@@ -71,7 +71,7 @@ def test_verdict_values_are_the_artifact_values(artifacts: tuple[Any, Any, Path]
 
 def test_each_mode_s_verdict_is_the_artifact_at_that_mode_s_point(artifacts: tuple[Any, Any, Path]) -> None:
     """One value by hand: H1 (abort risk per attempt) at the compliant point, evaluated directly."""
-    main, what_if, _ = artifacts
+    main, _, _ = artifacts
     logic = VerifierLogic(ArtifactEvaluator(main), VerifierSettings(samples=0))
     vs = logic.handle(keys.ESTIMATE, estimate(2, POINT, COMPLIANT))[0][1]
     direct = main.evaluate(COMPLIANT)["H1"]
@@ -214,7 +214,8 @@ def test_statistics_of_several_estimates_together_are_each_exactly_as_alone(
     logic = VerifierLogic(ArtifactEvaluator(main), VerifierSettings(samples=700))
     posts = (BranchPosterior(state=0, targets=(1, 2, 3), params=("P2", "P3", ""), alpha=(3.0, 2.0, 9.0)),
              BranchPosterior(state=4, targets=(5, 6, 9), params=("P5", "P6", ""), alpha=(5.0, 4.0, 1.5)))
-    ests = [estimate(s, POINT, COMPLIANT, posteriors=() if s == 2 else posts, stamp_ns=s) for s in (1, 2, 3, 4)]
+    ests = [estimate(s, POINT, COMPLIANT, posteriors=() if s == 2 else posts, stamp_ns=s)
+            for s in (1, 2, 3, 4)]
     items = [(e, logic.points(e)) for e in ests]
     together = logic.statistics_many(items)
     alone = [logic.statistics(e, p) for e, p in items]

@@ -48,11 +48,13 @@ COMPLIANT = {**NOMINAL, "P2": 0.1, "P9": 0.85}  # fewer snags at the slower spee
 def estimate(seq: int = 3, posteriors: tuple[BranchPosterior, ...] = (),
              compliant_posteriors: tuple[BranchPosterior, ...] | None = None,
              nominal: Mapping[str, float] = NOMINAL, compliant: Mapping[str, float] = COMPLIANT) -> Estimate:
-    """An estimate with a belief per speed mode (the compliant one's posteriors: the nominal's unless given)."""
+    """An estimate with a belief per speed mode (the compliant one's posteriors: the nominal's
+    unless given)."""
     at_compliant = posteriors if compliant_posteriors is None else compliant_posteriors
     return Estimate(robot="r1", stamp_ns=42, seq=seq, modes=(
         ModeBelief(mode="nominal", params=dict(nominal), observations={"s0": 20}, posteriors=posteriors),
-        ModeBelief(mode="compliant", params=dict(compliant), observations={"s0": 5}, posteriors=at_compliant)))
+        ModeBelief(mode="compliant", params=dict(compliant), observations={"s0": 5},
+                   posteriors=at_compliant)))
 
 
 def one_mode(seq: int, params: Mapping[str, float]) -> Estimate:
@@ -214,7 +216,8 @@ def test_what_if_confidences_are_the_posterior_probability_of_reaching_the_abort
     assert {"confidence_hri", "confidence_autonomous"} <= set(conf)
     assert all(0.0 <= conf[k] <= 1.0 for k in ("confidence_hri", "confidence_autonomous"))
     # HRI succeeds with 1 - e >= 0.7 iff e <= 0.3; autonomous with 2 (1 - e) >= 0.7 iff e <= 0.65
-    for key, truth in (("confidence_hri", beta_cdf(0.3, 4, 16)), ("confidence_autonomous", beta_cdf(0.65, 4, 16))):
+    expected = {"confidence_hri": beta_cdf(0.3, 4, 16), "confidence_autonomous": beta_cdf(0.65, 4, 16)}
+    for key, truth in expected.items():
         sigma = math.sqrt(max(truth * (1 - truth), 1 / n) / n)
         assert abs(conf[key] - truth) < 4 * sigma, key
     assert 0 < conf["confidence_hri"] < conf["confidence_autonomous"]
@@ -237,7 +240,8 @@ def test_what_if_confidences_are_certain_when_the_decision_is_not_drawn() -> Non
     fast = deferring.handle(keys.ESTIMATE, msg)[0][1]
     assert fast.confidence_pending and "confidence_hri" not in fast.what_if
     [(_, complete)] = deferring.tick(0)
-    assert complete.what_if["confidence_hri"] == 1.0 and complete.what_if["abort_share"] == fast.what_if["abort_share"]
+    assert complete.what_if["confidence_hri"] == 1.0
+    assert complete.what_if["abort_share"] == fast.what_if["abort_share"]
 
 
 def test_warm_up_publishes_nothing_and_changes_no_state() -> None:

@@ -535,7 +535,8 @@ class Checker:
 
 
 def field_differences(recorded: Any, reproduced: Any, limit: int = 8) -> list[tuple[str, Any, Any]]:
-    """Paths (``modes[0].params.P2``, ``verdicts[1].margin``) where two messages (or JSON) differ, bit for bit."""
+    """Paths (``modes[0].params.P2``, ``verdicts[1].margin``) where two messages (or JSON) differ,
+    bit for bit."""
     out: list[tuple[str, Any, Any]] = []
     _diff(msgspec.to_builtins(recorded), msgspec.to_builtins(reproduced), "", out, limit)
     return out
