@@ -11,7 +11,7 @@ import msgspec
 import pytest
 from radrv.runtime import keys
 from radrv.runtime.config import load_config
-from radrv.runtime.messages import Message
+from radrv.runtime.messages import SPEED_MODES, Message
 from radrv.runtime.processor import Output, Processor, Topic
 from radrv.services.pipeline import ClosedLoop, Options, Pipeline
 
@@ -39,7 +39,8 @@ def _outcome(loop: ClosedLoop, episodes: int, direct: bool) -> dict[str, Any]:
     records = loop.run(episodes) if direct else loop.run(episodes, lambda _now: None)
     world, observer, _estimator, verifier, adapter, _ = loop.bus.processors
     return json.loads(json.dumps({
-        "records": [asdict(r) for r in records], "steps": loop.steps, "estimates": {m: loop.estimator.params(m) for m in ("nominal", "compliant")},
+        "records": [asdict(r) for r in records], "steps": loop.steps,
+        "estimates": {m: loop.estimator.params(m) for m in SPEED_MODES},
         "observer": observer.snapshot(), "adapter": adapter.snapshot(), "commands": adapter.seq,
         "verdicts": verifier.snapshot()["last"], "world": world.snapshot(), "samples": world.samples,
         "messages": listener.heard,
