@@ -307,7 +307,8 @@ def test_abort_when_no_mitigation_is_viable(what_if: dict[str, float]) -> None:
     a = adapter()
     a.handle(keys.VERDICT, verdicts(0.0, h1=0.5, what_if=what_if))
     [c] = commands(a.handle(keys.CONTROLLER_STATE, state(1.0, "mitigation")))
-    assert c.action == "abort" and c.reason.startswith("snag: no mitigation reaches 0.2 with P >= 0.9")
+    certainty = " with P >= 0.9" if any(k.startswith("confidence_") for k in what_if) else ""
+    assert c.action == "abort" and c.reason.startswith(f"snag: no mitigation reaches 0.2{certainty} (")
     assert c.bound == 0.2
 
 
@@ -350,6 +351,27 @@ def test_after_the_user_failed_too_often_it_recovers_autonomously() -> None:
     # A new snag starts afresh.
     a.handle(keys.CONTROLLER_STATE, state(10.0, "nominal"))
     assert actions(a.handle(keys.CONTROLLER_STATE, state(11.0, "mitigation"))) == ["hri"]
+
+
+def test_a_fast_set_keeps_the_last_known_mitigation_confidences() -> None:
+    """A fast set's what-if has values only: HRI, not viable by the last confidences, stays so."""
+    a = adapter()
+    a.handle(keys.VERDICT, verdicts(0.0, p1=0.95, p3=0.95, seq=0, what_if={
+        **HRI_BETTER, "confidence_hri": 0.5, "confidence_autonomous": 0.95}))
+    a.handle(keys.VERDICT, verdicts(1.0, pending=True, seq=1, what_if=HRI_BETTER))
+    assert a.what_if["confidence_hri"] == 0.5
+    assert actions(a.handle(keys.CONTROLLER_STATE, state(2.0, "mitigation"))) == ["autonomous"]
+
+
+def test_a_user_who_failed_too_often_is_not_asked_and_an_unviable_recovery_aborts() -> None:
+    a = adapter(hri_retries=0)
+    a.handle(keys.VERDICT, verdicts(0.0, what_if={"mitigation_success_hri": 0.9,
+                                                  "mitigation_success_autonomous": 0.05}))
+    assert actions(a.handle(keys.CONTROLLER_STATE, state(0.0, "mitigation"))) == ["hri"]
+    a.handle(keys.CONTROLLER_STATE, state(1.0, "hri"))
+    [c] = commands(a.handle(keys.CONTROLLER_STATE, state(2.0, "mitigation")))
+    assert c.action == "abort"  # autonomous recovery alone is left, and it does not reach the floor
+    assert c.reason.startswith("snag: the user could not help 1 times; no mitigation left reaches 0.2")
 
 
 # -- policies, determinism, configuration -----------------------------------------------------------
@@ -674,9 +696,6 @@ def test_the_random_runs_catch_a_broken_rule(broken, monkeypatch) -> None:
     assert random_runs(40).unsafe
 
 
-@pytest.mark.xfail(strict=True, reason="the adapter does not compare estimate_seq: a complete set that "
-                   "comes after a newer estimate's fast set grants nominal again, though the newer point "
-                   "value violates")
 def test_a_late_complete_set_does_not_give_back_what_a_newer_fast_set_took_away() -> None:
     """The verifier's confidences for an estimate may come after the next estimate's fast set (its
     service publishes a fast set at once, the confidences when its helper has them; in process,

@@ -264,7 +264,8 @@ def test_an_abort_names_the_best_mitigation_and_the_floor() -> None:
     assert none is not None
     assert (none.action, none.property, none.value, none.bound) == (
         "abort", "mitigation_success_autonomous", 0.15, FLOOR)
-    assert none.reason.startswith("snag: no mitigation reaches 0.2 with P >= 0.9 (hri 0.1, autonomous 0.15)")
+    # without confidences the values alone decided: the reason claims no posterior probability
+    assert none.reason.startswith("snag: no mitigation reaches 0.2 (hri 0.1, autonomous 0.15)")
     unlikely = choose_mitigation(what_if(0.9, 0.95, 0.6, 0.7), 0.2, FLOOR, "hri", MARGIN)
     assert unlikely is not None and unlikely.action == "abort" and unlikely.value == 0.95
     assert "P >= 0.8" in unlikely.reason and "(P >= 0.2: 0.70)" in unlikely.reason

@@ -37,6 +37,7 @@ from radrv.runtime.messages import (
 )
 from radrv.runtime.processor import Output, Processor, Topic
 from radrv.services.adapter.rule import (
+    MITIGATIONS,
     ModeJudgement,
     choose_mitigation,
     choose_mode,
@@ -94,6 +95,7 @@ class AdapterLogic(Processor):
         self.controller_mode = ""
         self.last_choice: CommandAction = config.default_mitigation
         self.hri_failures = 0  # requests the user could not answer, in the current snag
+        self.fast_seq = -1  # the estimate of the latest fast (pending) verdict set
         self.history: list[Decision] = []  # every distinct decision, for the service's state query
         self.lost: dict[str, int] = {}  # watched services lost, since when
         self.lost_why: dict[str, str] = {}  # and how: their liveliness, or stale
@@ -160,10 +162,19 @@ class AdapterLogic(Processor):
         return self._update_standing()
 
     def _verdicts(self, vs: VerdictSet) -> list[Output]:
-        self.what_if = dict(vs.what_if)
+        # Fast sets come in estimate order; a complete set can come after the next estimate's fast
+        # set, and is then stale: like a fast set, it may take a mode away, never grant one.
+        stale = not vs.confidence_pending and vs.estimate_seq < self.fast_seq
+        if vs.confidence_pending:
+            self.fast_seq = vs.estimate_seq
+        if not stale:
+            confidences = {k: v for k, v in self.what_if.items() if k.startswith("confidence_")}
+            # a fast set's what-if has values only: the last known confidences stand until its own come
+            self.what_if = {**confidences, **vs.what_if} if vs.confidence_pending else dict(vs.what_if)
         if self.config.policy != "adaptive":
             return []
         self._verdicts_seen += 1
+        pending = vs.confidence_pending or stale
         for mode in SPEED_MODES:
             at, holding = vs.at(mode), self.holding[mode]
             for name in self._guards(at):
@@ -172,8 +183,11 @@ class AdapterLogic(Processor):
                     holding.pop(name, None)
                     self.verdicts[mode].pop(name, None)
                     continue
-                holding[name] = holds_now(v, self.config.delta, holding.get(name), vs.confidence_pending)
-                self.verdicts[mode][name] = v
+                if stale:  # its confidence is no news; only a violation of its point value counts
+                    v = msgspec.structs.replace(v, confidence=None)
+                holding[name] = holds_now(v, self.config.delta, holding.get(name), pending)
+                if not stale:
+                    self.verdicts[mode][name] = v
         return self._update_standing()
 
     def _guards(self, at: dict[str, Verdict]) -> list[str]:
@@ -295,21 +309,19 @@ class AdapterLogic(Processor):
         severe = self._severe(self._run_mode())
         if severe is not None:
             return severe
+        # The what-if counts on asking again and again; a user who already failed here is not asked again.
+        exhausted = self.hri_failures > cfg.hri_retries
         choice = choose_mitigation(self.what_if, cfg.delta, cfg.min_mitigation_success, self.last_choice,
-                                   cfg.choice_margin)
+                                   cfg.choice_margin, ("autonomous",) if exhausted else MITIGATIONS)
         if choice is None:
             return Decision(cfg.default_mitigation,
                             f"snag: no what-if values yet, default {cfg.default_mitigation}")
-        if choice.action == "abort":
-            return Decision("abort", choice.reason, choice.property, choice.value, choice.bound)
-        self.last_choice = choice.action
-        if choice.action == "hri" and self.hri_failures > cfg.hri_retries:
-            # The what-if counts on asking again and again; the user has already failed here.
-            return Decision("autonomous", f"snag: the user could not help {self.hri_failures} times; "
-                            f"autonomous ({choice.reason.removeprefix('snag: hri ')})",
-                            "mitigation_success_autonomous",
-                            self.what_if.get("mitigation_success_autonomous"), choice.value)
-        return Decision(choice.action, choice.reason, choice.property, choice.value, choice.bound)
+        if choice.action != "abort" and not exhausted:
+            self.last_choice = choice.action
+        reason = choice.reason
+        if exhausted:
+            reason = reason.replace("snag: ", f"snag: the user could not help {self.hri_failures} times; ", 1)
+        return Decision(choice.action, reason, choice.property, choice.value, choice.bound)
 
     # -- output ------------------------------------------------------------------------------------
     def _set_point(self) -> tuple[float, float]:
@@ -342,6 +354,7 @@ class AdapterLogic(Processor):
         self.compliant_since = None if snap["compliant_since"] is None else int(snap["compliant_since"])
         self.discomfort_until, self.hri_failures = int(snap["discomfort_until"]), int(snap["hri_failures"])
         self.last_choice = snap["last_choice"]
+        self.fast_seq = int(snap.get("fast_seq", -1))
         self.last_issue_ns = None if snap["last_issue_ns"] is None else int(snap["last_issue_ns"])
         self.verdicts = {mode: {name: msgspec.convert(v, Verdict)
                                 for name, v in snap["verdicts"].get(mode, {}).items()}
@@ -355,7 +368,7 @@ class AdapterLogic(Processor):
         return {"policy": self.config.policy, "seq": self.seq, "now_ns": self.now_ns,
                 "compliant_since": self.compliant_since, "discomfort_until": self.discomfort_until,
                 "hri_failures": self.hri_failures, "last_choice": self.last_choice,
-                "last_issue_ns": self.last_issue_ns,
+                "last_issue_ns": self.last_issue_ns, "fast_seq": self.fast_seq,
                 "verdicts": {mode: {name: msgspec.to_builtins(v) for name, v in at.items()}
                              for mode, at in self.verdicts.items()},
                 "standing": None if self.standing is None else self.standing._asdict(),

@@ -104,9 +104,10 @@ class MitigationChoice:
 
 
 def choose_mitigation(what_if: Mapping[str, float], delta: float, floor: float, keep: CommandAction,
-                      choice_margin: float) -> MitigationChoice | None:
-    """The viable mitigation with the higher success (switching from ``keep`` only for more than
-    ``choice_margin``), or abort when none is viable; ``None`` without what-if values."""
+                      choice_margin: float,
+                      allowed: Sequence[CommandAction] = MITIGATIONS) -> MitigationChoice | None:
+    """The viable mitigation of ``allowed`` with the higher success (switching from ``keep`` only for
+    more than ``choice_margin``), or abort when none is viable; ``None`` without what-if values."""
     values = {o: what_if.get(f"mitigation_success_{o}") for o in MITIGATIONS}
     if any(v is None for v in values.values()):
         return None
@@ -121,11 +122,13 @@ def choose_mitigation(what_if: Mapping[str, float], delta: float, floor: float, 
         return f"{o} {values[o]:.3g}" + ("" if c is None else f" (P >= {floor:g}: {c:.2f})")
 
     compared = ", ".join(reading(o) for o in MITIGATIONS)
-    candidates = [o for o in MITIGATIONS if viable(o)]
-    best = max(MITIGATIONS, key=lambda o: (values[o], o == keep))
+    candidates = [o for o in allowed if viable(o)]
     if not candidates:
-        return MitigationChoice("abort", f"snag: no mitigation reaches {floor:g} with P >= {1 - delta:g} "
-                                f"({compared}): abort", f"mitigation_success_{best}", values[best], floor)
+        best = max(allowed, key=lambda o: (values[o], o == keep))
+        certainty = "" if all(confidence[o] is None for o in allowed) else f" with P >= {1 - delta:g}"
+        return MitigationChoice("abort", f"snag: no mitigation{' left' if len(allowed) < len(MITIGATIONS) else ''} "
+                                f"reaches {floor:g}{certainty} ({compared}): abort",
+                                f"mitigation_success_{best}", values[best], floor)
     chosen = keep if keep in candidates else candidates[0]
     for other in candidates:
         if (values[other] or 0.0) > (values[chosen] or 0.0) + choice_margin:
