@@ -126,8 +126,8 @@ def choose_mitigation(what_if: Mapping[str, float], delta: float, floor: float, 
     if not candidates:
         best = max(allowed, key=lambda o: (values[o], o == keep))
         certainty = "" if all(confidence[o] is None for o in allowed) else f" with P >= {1 - delta:g}"
-        return MitigationChoice("abort", f"snag: no mitigation{' left' if len(allowed) < len(MITIGATIONS) else ''} "
-                                f"reaches {floor:g}{certainty} ({compared}): abort",
+        left = " left" if len(allowed) < len(MITIGATIONS) else ""
+        return MitigationChoice("abort", f"snag: no mitigation{left} reaches {floor:g}{certainty} ({compared}): abort",
                                 f"mitigation_success_{best}", values[best], floor)
     chosen = keep if keep in candidates else candidates[0]
     for other in candidates:
