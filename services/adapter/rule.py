@@ -127,8 +127,8 @@ def choose_mitigation(what_if: Mapping[str, float], delta: float, floor: float, 
         best = max(allowed, key=lambda o: (values[o], o == keep))
         certainty = "" if all(confidence[o] is None for o in allowed) else f" with P >= {1 - delta:g}"
         left = " left" if len(allowed) < len(MITIGATIONS) else ""
-        return MitigationChoice("abort", f"snag: no mitigation{left} reaches {floor:g}{certainty} ({compared}): abort",
-                                f"mitigation_success_{best}", values[best], floor)
+        reason = f"snag: no mitigation{left} reaches {floor:g}{certainty} ({compared}): abort"
+        return MitigationChoice("abort", reason, f"mitigation_success_{best}", values[best], floor)
     chosen = keep if keep in candidates else candidates[0]
     for other in candidates:
         if (values[other] or 0.0) > (values[chosen] or 0.0) + choice_margin:
