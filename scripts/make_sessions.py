@@ -48,7 +48,7 @@ def _uneventful(s: SessionSummary) -> bool:
 
 
 def _drifted(s: SessionSummary) -> bool:
-    return len(s.outcomes) >= 4  # the drifting scenario changes its truth from the fourth attempt
+    return len(s.outcomes) >= 6  # the drifting scenario changes its truth from the fifth attempt
 
 
 @dataclass(frozen=True)
@@ -71,8 +71,8 @@ SESSIONS = (
          {"verifier": {"min_abort": 0.3}}),
     Spec("escalation_abort", "snag_prone", 0, 2,
          "an unnoticed escalation and the abort it causes (s2 -> s8)", _escalated_and_aborted),
-    Spec("drift", "drifting", 0, 4,
-         "nominal attempts, then frequent snags from the fourth attempt", _drifted),
+    Spec("drift", "drifting", 0, 6,
+         "nominal attempts, then frequent snags from the fifth attempt", _drifted),
 )
 
 

@@ -269,7 +269,8 @@ def test_mode_priors_refuse_an_unknown_parameter_and_a_mode_whose_branches_excee
     with pytest.raises(RadrvError, match=r"estimator\.mode_priors\.nominal\.P1: P1 is no parameter"):
         make(1.0, mode_priors={"nominal": {"P1": 0.1}})
     # P9 = 0.8 with the shared P2 = 0.3: s0's branches sum to more than one
-    with pytest.raises(RadrvError, match=r"estimator.priors: the branches of dressingProcess \(s0\)"):
+    with pytest.raises(RadrvError,
+                       match=r"estimator\.mode_priors\.compliant: the branches of dressingProcess \(s0\)"):
         make(1.0, mode_priors={"compliant": {"P9": 0.8}})
 
 
@@ -371,3 +372,13 @@ def test_a_deep_copy_of_a_belief_holds_the_same_state_and_goes_its_own_way() -> 
     assert vars(twin) == vars(belief) and twin.sums is not belief.sums
     twin.observe(1, 5.0, 1.01)
     assert belief.count == 3 and belief.sums[1] == 0.0 and twin.count == 4
+
+
+def test_a_users_state_c0_replaces_the_shipped_table_whole(tmp_path) -> None:
+    """``state_c0 = {}`` means one weight everywhere, not the shipped weights and nothing more."""
+    assert load_config().estimator.state_c0 == {"s0": 3.0, "s1": 100.0}
+    mine = tmp_path / "mine.toml"
+    mine.write_text("[estimator]\nstate_c0 = {}\n")
+    assert load_config(mine).estimator.state_c0 == {}
+    mine.write_text("[estimator]\nstate_c0 = { s4 = 7.0 }\n")
+    assert load_config(mine).estimator.state_c0 == {"s4": 7.0}

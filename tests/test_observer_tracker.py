@@ -137,3 +137,18 @@ def test_discomfort_is_tagged_but_moves_nothing() -> None:
     out = s.obs.handle(keys.UTTERANCE, Utterance(robot="r1", stamp_ns=1, text="it's a bit too tight"))
     assert [(t, m.kind) for t, m in out] == [(keys.EVENT, "discomfort")]
     assert s.obs.tracker.state == 0
+
+
+def modes(s: Script) -> list[tuple[int, int, str]]:
+    return [(m.src, m.dst, m.mode) for top, m in s.outputs if top == keys.TRANSITION]
+
+
+def test_each_step_is_credited_to_the_speed_its_source_state_was_entered_at() -> None:
+    """The first controller state sets the speed the first segment began at; a later change of
+    speed in the middle of a segment counts from the next step on (a segment's snag risk is the
+    speed's it started at)."""
+    s = Script().mode("nominal")
+    s.force(0.0, 0.5).segment_done()  # s0 -> s0, begun at nominal
+    s.mode("compliant").force(0.0, 0.5).segment_done()  # begun at nominal, compliant from mid-segment
+    s.force(0.0, 0.5).segment_done()  # begun at compliant
+    assert modes(s) == [(0, 0, "nominal"), (0, 0, "nominal"), (0, 0, "compliant")]

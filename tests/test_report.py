@@ -285,7 +285,7 @@ def test_a_browser_draws_the_page(reports: dict[str, Any], tmp_path: Path) -> No
 
 def test_the_truth_lines_follow_the_episodes() -> None:
     """Each parameter the world has a truth for gets a dashed line holding, per episode, the
-    scenario's value in that episode (the drift session's changes from its fourth attempt)."""
+    scenario's value in that episode (the drift session's changes from its fifth attempt)."""
     from radrv.cli.report import _truth
 
     session = read_session(SESSIONS_DIR / "drift.mcap")

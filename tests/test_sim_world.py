@@ -214,8 +214,9 @@ def test_shipped_scenarios_load_and_drift() -> None:
         assert load_scenario(name).name == name
         assert load_scenario(name.replace("_", "-")).name == name  # as a CLI user types it
     drifting = load_scenario("drifting")
-    assert drifting.truth_at(2).snag < drifting.truth_at(3).snag
-    assert drifting.truth_at(3).autonomous_success < drifting.truth_at(0).autonomous_success
+    at = drifting.drift[0].at_episode
+    assert drifting.truth_at(at - 1).snag < drifting.truth_at(at).snag
+    assert drifting.truth_at(at).autonomous_success < drifting.truth_at(0).autonomous_success
 
 
 def test_bad_scenarios_are_reported_with_their_place(tmp_path) -> None:

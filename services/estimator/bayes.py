@@ -240,5 +240,5 @@ def mode_priors(config: EstimatorSection, instance: Instance, mode: SpeedMode) -
             f"is learnt at every speed alike ({label(instance.state_of_param(param))} is no dressing state)"
         raise RadrvError(f"estimator.mode_priors.{mode}.{param}: {param} {where}")
     priors = {**config.priors, **override}
-    instance.check_priors(priors)
+    instance.check_priors(priors, f"estimator.mode_priors.{mode}" if override else "estimator.priors")
     return priors

@@ -210,6 +210,7 @@ class ObserverLogic(Processor):
             out.append(self._event(msg.stamp_ns, f"mode_{msg.mode}", "controller", msg.speed_scale,
                                    msg.reactive))
         new_episode = tr.episode is not None and msg.episode > tr.episode
+        first = tr.episode is None and tr.seq == 0
         tr.episode = msg.episode
         tr.mode = msg.mode
         t, mode = msg.stamp_ns, msg.mode
@@ -227,6 +228,8 @@ class ObserverLogic(Processor):
                 tr.attempt = msg.attempt
                 out.extend(self._apply("attempt_failed", t))
         elif mode in ("nominal", "compliant"):
+            if first:  # the first word of the controller: the speed the robot started at
+                tr.step_mode = mode
             tr.dressing_mode = mode
             out.extend(self._apply("resumed", t))
             if new_episode:

@@ -281,7 +281,7 @@ class Config(msgspec.Struct, kw_only=True, forbid_unknown_fields=True, frozen=Tr
 
 # Tables whose keys are a choice, not values of fixed keys: a user's table replaces the default whole
 # (``abort_margins = {}`` means no aborts, not "the defaults and nothing more").
-WHOLE = {("adapter", "abort_margins")}
+WHOLE = {("adapter", "abort_margins"), ("estimator", "state_c0")}
 
 
 def merge_tables(base: dict[str, Any], over: dict[str, Any], where: tuple[str, ...] = ()) -> dict[str, Any]:

@@ -69,19 +69,20 @@ class Instance:
                 return state
         raise KeyError(param)
 
-    def check_priors(self, priors: Mapping[str, float]) -> None:
-        """The estimator's priors name exactly this instance's parameters, and each state's sum <= 1."""
+    def check_priors(self, priors: Mapping[str, float], where: str = "estimator.priors") -> None:
+        """The estimator's priors name exactly this instance's parameters, and each state's sum <= 1
+        (``where``: the configuration key an error names)."""
         unknown = sorted(set(priors) - set(self.params))
         if unknown:
-            raise RadrvError(f"estimator.priors: unknown parameter {unknown[0]!r} "
+            raise RadrvError(f"{where}: unknown parameter {unknown[0]!r} "
                              f"(the model's branches have: {', '.join(self.params)})")
         missing = [p for p in self.params if p not in priors]
         if missing:
-            raise RadrvError(f"estimator.priors: missing parameter {missing[0]!r}")
+            raise RadrvError(f"{where}: missing parameter {missing[0]!r}")
         for state, branches in self.branches.items():
             given = [priors[b.param] for b in branches if b.param]
             if any(not 0 <= p <= 1 for p in given) or sum(given) > 1 + 1e-12:
-                raise RadrvError(f"estimator.priors: the branches of {self.name(state)} ({label(state)}) "
+                raise RadrvError(f"{where}: the branches of {self.name(state)} ({label(state)}) "
                                  "must be in [0, 1] and sum to at most 1")
 
 
