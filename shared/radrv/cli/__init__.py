@@ -32,6 +32,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "up": ("up", "start a router and every service as its own process"),
     "demo": ("demo", "run a whole simulated dressing session with live progress and a summary"),
     "evaluate": ("evaluate_policy", "run the closed loop in-process and compare policies"),
+    "priors": ("priors", "learn the estimator's population priors from recorded sessions (empirical Bayes)"),
     "record": ("record", "record every message of a session to MCAP"),
     "foxglove": ("foxglove", "serve every message of a session live to Foxglove (WebSocket)"),
     "replay": ("replay", "replay a recorded session (MCAP or ROS 2 bag) to Zenoh, or --check it"),

@@ -31,7 +31,11 @@ class Recording:
             self._file: IO[bytes] = self.path.open("rb")
         except OSError as err:
             raise RadrvError(f"cannot open {path}: {err.strerror}") from err
-        self._reader = SeekingReader(self._file)
+        try:
+            self._reader = SeekingReader(self._file)
+        except Exception as err:  # the mcap library's own errors: the file is not MCAP at all
+            self._file.close()
+            raise RadrvError(f"{path}: not an MCAP recording ({err})") from err
         if not _ends_with_magic(self._file):
             self.close()
             raise RadrvError(
