@@ -22,7 +22,7 @@ from typing import Any
 import msgspec
 from radrv.runtime import keys
 from radrv.runtime.config import AdapterSection
-from radrv.runtime.messages import SPEED_MODES, ControllerState, Message, SpeedMode, VerdictSet
+from radrv.runtime.messages import MITIGATIONS, SPEED_MODES, ControllerState, Message, SpeedMode, VerdictSet
 from radrv.runtime.processor import Output, Processor, Topic
 from radrv.services.adapter.policy import AdapterLogic
 from radrv.services.adapter.rule import choose_mitigation, choose_mode, holds_now, judge
@@ -85,7 +85,7 @@ class TruthVerifier(Processor):
                    for m in points}
         floor = self.logic.settings.mitigation_floor
         what_if = {f"confidence_{o}": float(fast.what_if.get(f"mitigation_success_{o}", 0.0) >= floor)
-                   for o in ("hri", "autonomous")}
+                   for o in MITIGATIONS}
         return self.logic.with_confidence(fast, Statistics(certain, {}, what_if))
 
     def _favoured(self, point: dict[str, float]) -> str:
@@ -95,7 +95,7 @@ class TruthVerifier(Processor):
         floor = self.logic.settings.mitigation_floor
         certain = {**what_if, **{
             f"confidence_{o}": float(what_if.get(f"mitigation_success_{o}", 0.0) >= floor)
-            for o in ("hri", "autonomous")}}
+            for o in MITIGATIONS}}
         choice = choose_mitigation(certain, self.adapter.delta, floor, self.adapter.default_mitigation, 0.0)
         return self.adapter.default_mitigation if choice is None else choice.action
 

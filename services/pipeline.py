@@ -128,12 +128,17 @@ class Pipeline:
         self.closed_loop("prepare").bus.close()
 
     def closed_loop(self, robot: str, seed: int | None = None, record: bool = False,
-                    scored: bool = False) -> ClosedLoop:
+                    scored: bool = False, beliefs: Mapping[str, Any] | None = None) -> ClosedLoop:
         """The whole loop of one robot in-process; ``seed`` overrides the world's. ``scored``: an
-        oracle rides along and scores the dressing time against its modes (``ClosedLoop.score``)."""
+        oracle rides along and scores the dressing time against its modes (``ClosedLoop.score``).
+        ``beliefs``: a person's, from the end of an earlier session (an estimator's ``snapshot()``):
+        the estimator goes on from them (``EstimatorLogic.carry_over``)."""
         from radrv.services.oracle import OracleTimeline, TruthVerifier
 
-        world, observer, estimator = self.controller(robot, seed), self.observer(robot), self.estimator(robot)
+        world, observer = self.controller(robot, seed), self.observer(robot)
+        estimator = self.estimator(robot, carry_over=beliefs is not None)
+        if beliefs is not None:
+            estimator.restore(dict(beliefs))
         oracle = self.options.policy == "oracle"
         truth = TruthVerifier(world, self._verifier_logic(), self.cfg.adapter) if oracle or scored else None
         verifier = truth if oracle and truth is not None else self.verifier(robot)
@@ -207,10 +212,22 @@ class Pipeline:
         monitor = ConformanceMonitor(self.instance.shape) if self.options.conformance else None
         return ObserverLogic(robot, self.cfg.observer, self.instance, monitor)
 
-    def estimator(self, robot: str) -> EstimatorLogic:
+    def estimator(self, robot: str, carry_over: bool = False) -> EstimatorLogic:
+        """``carry_over``: its state is a person's beliefs from session to session (``--user``)."""
         from radrv.services.estimator.bayes import EstimatorLogic
 
-        return EstimatorLogic(robot, self.cfg.estimator, self.instance)
+        return EstimatorLogic(robot, self.cfg.estimator, self.instance, carry_over)
+
+    def user_beliefs(self, user: str) -> tuple[Path, dict[str, Any] | None]:
+        """Where ``user``'s beliefs are kept (``[estimator] users_dir``) and what they are there
+        (``None``: nothing yet), as an estimator's ``snapshot()``; only read. A bad user id or a file
+        that does not restore is a one-line ``RadrvError``."""
+        from radrv.runtime.service import restore_file
+        from radrv.runtime.users import user_file
+
+        path = user_file(self.cfg.estimator, user)
+        estimator = self.estimator(user, carry_over=True)
+        return path, estimator.snapshot() if restore_file(estimator, path) else None
 
     def adapter(self, robot: str) -> AdapterLogic:
         from radrv.services.adapter.policy import AdapterLogic

@@ -26,6 +26,7 @@ import msgspec
 from radrv.runtime import keys
 from radrv.runtime.config import AdapterSection
 from radrv.runtime.messages import (
+    MITIGATIONS,
     SPEED_MODES,
     Command,
     CommandAction,
@@ -37,7 +38,6 @@ from radrv.runtime.messages import (
 )
 from radrv.runtime.processor import Output, Processor, Topic
 from radrv.services.adapter.rule import (
-    MITIGATIONS,
     ModeJudgement,
     choose_mitigation,
     choose_mode,

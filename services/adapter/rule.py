@@ -18,11 +18,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from radrv.runtime.messages import SPEED_MODES, CommandAction, SpeedMode, Verdict
-
-WHAT_IF_HRI = "mitigation_success_hri"
-WHAT_IF_AUTONOMOUS = "mitigation_success_autonomous"
-MITIGATIONS: tuple[CommandAction, ...] = ("hri", "autonomous")
+from radrv.runtime.messages import MITIGATIONS, SPEED_MODES, CommandAction, SpeedMode, Verdict
 
 
 def margin_of(v: Verdict) -> float | None:

@@ -102,8 +102,12 @@ class EstimatorLogic(Processor):
     inputs: tuple[Topic, ...] = (keys.TRANSITION,)
     tick_period_s = 1.0
 
-    def __init__(self, robot: str, config: EstimatorSection, instance: Instance) -> None:
+    def __init__(self, robot: str, config: EstimatorSection, instance: Instance,
+                 carry_over: bool = False) -> None:
         self.robot = keys.check_robot_id(robot)
+        # its state is a person's beliefs, carried from session to session (``--user``): a restore
+        # begins a new session
+        self.carry_over = carry_over
         self.config = config
         self.instance = instance
         shared = {s: StateBelief(_state_priors(config.priors, branches))
@@ -203,7 +207,9 @@ class EstimatorLogic(Processor):
         }
 
     def restore(self, snap: dict[str, Any]) -> None:
-        """Resume from ``snapshot()``; the priors stay those of the current configuration."""
+        """Resume from ``snapshot()``; the priors stay those of the current configuration. Carrying
+        a person's beliefs over (``carry_over``), the snapshot is the end of their last session and
+        this is a new one: the sequence goes on from it all the same."""
         self._views.clear()
         dressing = self.instance.dressing
         for mode in SPEED_MODES:
@@ -215,16 +221,25 @@ class EstimatorLogic(Processor):
         self.published = False  # resumed (a restart, a replica taking over): it says where it is
         self.ignored = int(snap.get("ignored", 0))
         self.nonconforming = int(snap.get("nonconforming", 0))
+        if self.carry_over and self.config.time_unit == "seconds":
+            # a person's next session: its clock is its own, and the time between the sessions
+            # ages nothing (each state's next observation follows its last one at once)
+            for beliefs in self.beliefs.values():
+                for belief in beliefs.values():
+                    belief.last_t = None
 
 
 def _restore_belief(belief: StateBelief, saved: dict[str, Any], where: str) -> None:
     sums = [float(x) for x in saved["sums"]]
     if len(sums) != len(belief.sums) or not all(math.isfinite(x) and x >= 0 for x in sums):
         raise ValueError(f"snapshot {where}.sums: need {len(belief.sums)} finite non-negative numbers")
-    belief.sums = sums
-    belief.weight = float(saved["weight"])
-    belief.count = int(saved["count"])
-    belief.last_t = None if saved["last_t"] is None else float(saved["last_t"])
+    weight, count = float(saved["weight"]), int(saved["count"])
+    last_t = None if saved["last_t"] is None else float(saved["last_t"])
+    if not (math.isfinite(weight) and count >= 0 and (weight > 0 or weight == count == 0)
+            and math.isfinite(last_t or 0.0)):
+        raise ValueError(f"snapshot {where}: need a count >= 0, a finite weight > 0 once it counts "
+                         "observations, a finite last_t")
+    belief.sums, belief.weight, belief.count, belief.last_t = sums, weight, count, last_t
 
 
 def mode_priors(config: EstimatorSection, instance: Instance, mode: SpeedMode) -> dict[str, float]:

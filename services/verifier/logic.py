@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import msgspec
 from radrv.runtime import keys
 from radrv.runtime.messages import (
+    MITIGATIONS,
     SPEED_MODES,
     BranchPosterior,
     Estimate,
@@ -49,7 +50,6 @@ if TYPE_CHECKING:  # numpy is imported where statistics are computed (a closed l
     import numpy as np
 
 WHAT_IF_PROPERTIES = {"mitigation", "snag"}
-WHAT_IF_CHOICES = ("hri", "autonomous")  # "HRI now" and "autonomous now", in the decision's order
 Points = dict[str, dict[str, float]]  # speed mode -> the parameters' values the verdicts are at
 
 
@@ -457,7 +457,7 @@ class VerifierLogic(Processor):
         assert ev is not None
         hri, autonomous = self.settings.decision
         out = {}
-        for choice in WHAT_IF_CHOICES:
+        for choice in MITIGATIONS:
             chosen, other = (hri, autonomous) if choice == "hri" else (autonomous, hri)
             at = {**point, chosen: 1.0 - e, other: 0.0 * e}  # 0 shaped as e (a number, or the draws')
             values = ev.evaluate_many(at) if many else ev.evaluate(at)

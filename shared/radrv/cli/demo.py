@@ -234,6 +234,7 @@ class DemoOptions:
     secure: bool = False  # as radrv up --secure; the watcher is the read-only viewer
     ros: bool = False  # as radrv up --ros: the robot speaks ROS 2, through the bridge
     replicas: int = 1  # as radrv up --replicas
+    user: str | None = None  # as radrv up --user: the estimator keeps this person's beliefs
 
 
 @dataclass
@@ -279,7 +280,7 @@ def run_session(opts: DemoOptions, out: IO[str] | None = None, live: bool = Fals
         endpoint = tls_endpoint(endpoint)
     launch = Launch(connect=endpoint, config=opts.config, scenario=opts.scenario, speedup=opts.speedup,
                     seed=opts.seed, credentials_dir=None if secrets is None else str(secrets), ros=opts.ros,
-                    replicas=opts.replicas)
+                    replicas=opts.replicas, user=opts.user)
     watcher = Watcher(opts.keep_messages)
     inbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
     start = time.monotonic()
@@ -379,6 +380,9 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
                         help="as radrv up --ros: the simulated robot speaks ROS 2 and a bridge translates")
     parser.add_argument("--replicas", type=int, default=1, metavar="K",
                         help="as radrv up --replicas: K processes of each pipeline service share the robots")
+    from radrv.cli.up import user_argument
+
+    user_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -388,10 +392,14 @@ def run(args: argparse.Namespace) -> int:
     if args.episodes < 1 or args.speedup <= 0 or args.robots < 1 or args.replicas < 1:
         raise RadrvError("--episodes, --robots and --replicas must be at least 1, --speedup positive")
     scenario = load_scenario(args.scenario)
+    from radrv.cli.up import check_user
+    from radrv.runtime.config import load_config
+
+    check_user(load_config(args.config), args.user, args.robots, args.replicas)
     opts = DemoOptions(episodes=args.episodes, speedup=args.speedup, scenario=args.scenario,
                        robots=args.robots, seed=args.seed, config=args.config, listen=args.listen,
                        timeout_s=args.timeout, record=args.record, secure=args.secure,
-                       ros=args.ros, replicas=args.replicas)
+                       ros=args.ros, replicas=args.replicas, user=args.user)
     out = sys.stdout
     print(f"radrv demo: scenario {scenario.name} ({scenario.description}), {opts.episodes} episodes, "
           f"speed-up {opts.speedup:g}; starting router and services ...", file=out, flush=True)
@@ -399,8 +407,6 @@ def run(args: argparse.Namespace) -> int:
     if not out.isatty():
         print("\n".join(live_lines(result.watcher, opts.episodes, result.duration_s)), file=out)
     print("", file=out)
-    from radrv.runtime.config import load_config
-
     compliant = load_config(args.config).adapter.compliant_speed
     # the truth in force at the end: a drifting scenario's estimates should follow the drift
     last_episode = max((v.episode for v in result.watcher.robots.values()), default=0)

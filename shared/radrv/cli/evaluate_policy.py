@@ -9,7 +9,9 @@ it. The verifier draws no Monte Carlo samples here (the policy does not use conf
 A session is ``--episodes`` dressing attempts (default: the scenario's) with one learner that starts
 from the priors; the rates are shares of attempts, their intervals taken over sessions (each
 session's share is one sample: attempts within a session are not independent), normal
-approximation, clipped to [0, 1].
+approximation, clipped to [0, 1]. With ``--user ID`` the sessions are all one person's, in order:
+each learner starts from the previous session's final beliefs (the first from the person's file,
+``[estimator] users_dir``, if there is one: only read), so they run one after the other.
 """
 
 from __future__ import annotations
@@ -58,6 +60,10 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     parser.add_argument("--workers", type=int, default=None, metavar="N",
                         help="sessions run on N processes at once (default: every available core); the "
                         "results are the same for any N")
+    parser.add_argument("--user", metavar="ID",
+                        help="the sessions are this person's, in order: each starts from the last one's "
+                        "final beliefs, the first from [estimator] users_dir/ID.json if it exists (read, "
+                        "never written); one worker")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
 
 
@@ -74,21 +80,33 @@ def mean_ci(samples: Sequence[float], clip: bool) -> tuple[float, list[float] | 
     return mean, [lo, hi]
 
 
-def evaluate(pipeline: Pipeline, sessions: int, seed: int, episodes: int, workers: int = 1) -> dict[str, Any]:
+def evaluate(pipeline: Pipeline, sessions: int, seed: int, episodes: int, workers: int = 1,
+             person: bool = False, beliefs: dict[str, Any] | None = None) -> dict[str, Any]:
     """The summary ``--json`` prints: ``sessions`` closed loops of ``pipeline``, world seeds
-    ``seed``, ``seed + 1``, ..., on ``workers`` processes, each scored against the oracle."""
+    ``seed``, ``seed + 1``, ..., on ``workers`` processes, each scored against the oracle.
+    ``person``: the sessions are one person's, run in order in this process, each learner going on
+    from the previous one's final beliefs (the first from ``beliefs``, else the priors)."""
     from radrv.services.parallel import map_sessions
 
     def one(s: int) -> tuple[list[Any], Any]:
         loop = pipeline.closed_loop("eval", s, scored=True)
         return loop.run(episodes), loop.score()
 
+    def chained() -> list[tuple[list[Any], Any]]:
+        out, carried = [], beliefs
+        for s in range(seed, seed + sessions):
+            loop = pipeline.closed_loop("eval", s, scored=True, beliefs=carried)
+            out.append((loop.run(episodes), loop.score()))
+            carried = loop.estimator.snapshot()
+        return out
+
     per_session: dict[str, list[float]] = {"completion": [], "abort": [], "escalation": [], "duration": [],
                                            "compliant": [], "agreement": [], "lag": []}
     unfinished = switched = 0
-    if workers > 1:
+    if workers > 1 and not person:
         pipeline.prepare()
-    for records, score in map_sessions(one, range(seed, seed + sessions), workers):
+    results = chained() if person else map_sessions(one, range(seed, seed + sessions), workers)
+    for records, score in results:
         unfinished += episodes - len(records)
         if score.dressing_s > 0:
             per_session["compliant"].append(score.compliant_s / score.dressing_s)
@@ -162,15 +180,19 @@ def _interval(summary: dict[str, Any], key: str, fmt: str) -> str:
 
 
 def _compare(pipeline_of: Any, args: argparse.Namespace, episodes: int) -> int:
-    rows = [(label, evaluate(pipeline_of(policy, True, preset), args.sessions, args.seed, episodes,
-                             args.workers))
-            for label, policy, preset in COMPARED]
+    rows = []
+    for label, policy, preset in COMPARED:
+        pipeline = pipeline_of(policy, True, preset)
+        rows.append((label, evaluate(pipeline, args.sessions, args.seed, episodes, args.workers,
+                                     *_person(pipeline, args))))
     if args.json:
-        print(json.dumps({"scenario": rows[0][1]["scenario"], "comparison": [
+        whose = {} if args.user is None else {"user": args.user}
+        print(json.dumps({"scenario": rows[0][1]["scenario"], **whose, "comparison": [
             {"label": label, **summary} for label, summary in rows]}))
         return 0
     drift = "drift_lag_s" in rows[0][1]
-    print(f"radrv evaluate --compare: scenario {rows[0][1]['scenario']}, {args.sessions} sessions x "
+    whose = "" if args.user is None else f" of user {args.user}, in order,"
+    print(f"radrv evaluate --compare: scenario {rows[0][1]['scenario']}, {args.sessions} sessions{whose} x "
           f"{episodes} attempts per policy, seeds {args.seed}..{args.seed + args.sessions - 1}; "
           "mean [95% CI over sessions]")
     keys = ("abort_rate", "escalation_rate", "completion_rate", "compliant_fraction", "mode_agreement")
@@ -181,6 +203,13 @@ def _compare(pipeline_of: Any, args: argparse.Namespace, episodes: int) -> int:
         lag = _interval(s, "drift_lag_s", ".1f") if drift else ""
         print(f"{label:<13}{rates}{_interval(s, 'mean_duration_s', '.1f'):<20}{lag}")
     return 0
+
+
+def _person(pipeline: Pipeline, args: argparse.Namespace) -> tuple[bool, dict[str, Any] | None]:
+    """``evaluate``'s ``person`` and ``beliefs`` for ``--user`` (the person's file read, if any)."""
+    if args.user is None:
+        return False, None
+    return True, pipeline.user_beliefs(args.user)[1]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -208,17 +237,22 @@ def run(args: argparse.Namespace) -> int:
 
     pipeline = pipeline_of(args.policy, not args.no_abort)
     if args.calibration:
+        if args.user is not None:
+            raise RadrvError("--calibration runs sessions of its own: not with --user")
         return _calibration(pipeline, args)
     episodes = args.episodes or pipeline.scenario.episodes
     if args.compare:
         return _compare(pipeline_of, args, episodes)
-    summary = evaluate(pipeline, args.sessions, args.seed, episodes, args.workers)
+    summary = evaluate(pipeline, args.sessions, args.seed, episodes, args.workers, *_person(pipeline, args))
+    if args.user is not None:
+        summary["user"] = args.user
     if args.json:
         print(json.dumps(summary))
         return 0
     last_seed = args.seed + args.sessions - 1
     policy = f"{args.policy}{' without aborts' if args.policy == 'adaptive' and args.no_abort else ''}"
-    print(f"radrv evaluate: scenario {summary['scenario']}, policy {policy}, {args.sessions} sessions "
+    whose = "" if args.user is None else f" of user {args.user}, in order,"
+    print(f"radrv evaluate: scenario {summary['scenario']}, policy {policy}, {args.sessions} sessions{whose} "
           f"x {episodes} attempts, {args.rate:g} Hz force samples, seeds {args.seed}..{last_seed}")
     print(f"{'':<28}{'mean':>9}   95% CI (over sessions)")
     print(_row("completion rate", summary["completion_rate"], summary["completion_rate_ci95"], ".3f"))

@@ -66,7 +66,8 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     # every service's namespace has every option; each service adds the flags that set its own
     parser.set_defaults(policy=None, scenario=None, seed=None, rate=None, state=None, state_dir=None,
                         artifact=None, ros=None, robots=None, domain=None, ros_distro=None, namespace=None,
-                        topic_map=None, node=None, rasa=None, replica=None, retire_after=RETIRE_AFTER_S)
+                        topic_map=None, node=None, rasa=None, replica=None, retire_after=RETIRE_AFTER_S,
+                        user=None)
     from radrv.cli.up import STATEFUL
 
     if name in STATEFUL:
@@ -77,6 +78,11 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
         state.add_argument("--state-dir", metavar="DIR",
                            help="keep each robot's state in DIR/<service>-<robot>.json across restarts "
                            "(radrv up passes one)")
+    if name == "estimator":
+        parser.add_argument("--user", metavar="ID",
+                            help="the robot dresses this person: their beliefs are kept in [estimator] "
+                            "users_dir/ID.json from session to session (restored at start when it "
+                            "exists, written as --state is; one robot)")
     if name == "adapter":
         parser.add_argument("--policy", choices=("adaptive", "fixed", "none"),
                             help="adaptation policy (default: [adapter] policy)")
@@ -187,6 +193,7 @@ def run(args: argparse.Namespace) -> int:
         raise RadrvError("--retire-after must be positive")
     if args.state and (len(robots) != 1 or discover):
         raise RadrvError("--state keeps one robot's state: with --robots, give --state-dir")
+    user_state = _user_state(cfg, args, robots, discover) if args.user is not None else None
     log = Log(args.command, robots[0] if len(robots) == 1 and not discover else "*")
     cfg = ros_section(cfg, args)
     speaks_ros = args.command == "controller" and args.ros is not None
@@ -198,10 +205,13 @@ def run(args: argparse.Namespace) -> int:
         served: Discovery | dict[str, Processor] = Discovery(
             lambda robot: pipeline.processor(args.command, robot), keys.ANNOUNCERS, state_dir,
             args.retire_after, tuple(robots))
+    elif user_state is not None:  # the person's estimator: their beliefs are its state
+        served = {robots[0]: pipeline.estimator(robots[0], carry_over=True)}
     else:
         served = {robot: pipeline.processor(args.command, robot, index=i) for i, robot in enumerate(robots)}
     state_files = {robot: state_dir / f"{args.command}-{robot}.json" for robot in robots} \
-        if state_dir else {robots[0]: Path(args.state)} if args.state else {}
+        if state_dir else {robots[0]: Path(args.state)} if args.state else \
+        {robots[0]: user_state} if user_state else {}
     runner = ServiceRunner(served, connect=connect, listen=listen, clock=clock, log=log,
                            state_files=state_files, skew_s=(cfg.zenoh.max_ahead_s, cfg.zenoh.max_behind_s),
                            identity=read_identity(args.credentials), replica=args.replica)
@@ -209,6 +219,26 @@ def run(args: argparse.Namespace) -> int:
         return runner.run_until_signal()
     except ConnectionError as err:
         raise RadrvError(str(err)) from err
+
+
+def _user_state(cfg: Config, args: argparse.Namespace, robots: list[str], discover: bool) -> Path:
+    """``--user``'s state file, its directory made; the options it cannot go with refused."""
+    from radrv.errors import RadrvError
+    from radrv.runtime.users import user_file
+
+    path = user_file(cfg.estimator, args.user)
+    if args.state or args.state_dir:
+        raise RadrvError(f"--user keeps the estimator's state in {path}: not with --state or --state-dir")
+    if len(robots) != 1 or discover:
+        raise RadrvError("--user is the beliefs of the one person a robot dresses: one robot, not --robots "
+                         f"{args.robots}")
+    if args.replica is not None:
+        raise RadrvError("--user is the beliefs of one estimator: not with --replica")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise RadrvError(f"--user: cannot make {path.parent}: {err.strerror or err}") from None
+    return path
 
 
 def _run_router(listen: list[str], connect: list[str], secure: str | None, ros: RosCodec | None) -> int:

@@ -44,6 +44,7 @@ class Launch:
     credentials_dir: str | None = None  # secured: each service's <user>.credentials is there
     ros: bool = False  # the simulated robot speaks ROS 2, and each robot has a bridge
     replicas: int = 1  # processes of each pipeline service, sharing the robots
+    user: str | None = None  # the person the robot dresses: the estimator keeps their beliefs (--user)
 
     def services(self) -> tuple[str, ...]:
         """Every robot's services, in data-flow order (the bridge between the world and the rest)."""
@@ -69,7 +70,9 @@ def service_command(service: str, robots: Sequence[str] | None, launch: Launch,
         one = len(robots) == 1
         cmd += ["--robot" if one else "--robots", ",".join(robots), "--speedup", repr(launch.speedup),
                 "--epoch-ns", str(launch.epoch_ns)]
-        if service in STATEFUL and launch.state_dir is not None:
+        if service == "estimator" and launch.user is not None:  # its state: the person's beliefs
+            cmd += ["--user", launch.user]
+        elif service in STATEFUL and launch.state_dir is not None:
             cmd += ["--state", str(Path(launch.state_dir) / f"{service}-{robots[0]}.json")] if one else \
                 ["--state-dir", launch.state_dir]
     if launch.config:
@@ -103,10 +106,11 @@ def service_commands(robots: Sequence[str], launch: Launch,
     service for all the robots (a bridge speaks for one robot: one each)."""
     out = [(name, service_command(name, None, launch, extra)) for name, extra in session_services]
     for svc in launch.services():
-        groups = [[r] for r in robots] if svc == BRIDGE else [[*robots, ANY_OTHER]] if svc in PIPELINE \
-            else [list(robots)]
+        person = svc == "estimator" and launch.user is not None  # one process, the person's robot only
+        groups = [[r] for r in robots] if svc == BRIDGE else [list(robots)] if person or svc not in PIPELINE \
+            else [[*robots, ANY_OTHER]]
         for group in groups:
-            if svc in PIPELINE and launch.replicas > 1:  # the replicas share the group's robots
+            if svc in PIPELINE and launch.replicas > 1 and not person:  # they share the group's robots
                 out += [(label(f"{svc}#{k}", group),
                          service_command(svc, group, launch, ("--replica", str(k))))
                         for k in range(1, launch.replicas + 1)]
@@ -216,7 +220,8 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     parser.add_argument("--log-dir", metavar="DIR", help="write each child's log there instead of stderr")
     parser.add_argument("--state-dir", metavar="DIR",
                         help="where a restarted observer, estimator or adapter finds its state (default: "
-                        "a new temporary directory, removed at the end: each session starts afresh)")
+                        "a new temporary directory, removed at the end: each session starts afresh; with "
+                        "--user the estimator's is the person's file)")
     parser.add_argument("--record", metavar="FILE.mcap", help="also run the recorder, writing every message")
     parser.add_argument("--foxglove", nargs="?", type=int, const=DEFAULT_PORT, metavar="PORT",
                         help="also serve every message live to Foxglove on ws://127.0.0.1:PORT (default "
@@ -230,6 +235,30 @@ def add_arguments(parser: argparse.ArgumentParser, name: str) -> None:
     parser.add_argument("--replicas", type=int, default=1, metavar="K",
                         help="K processes of each of observer, estimator, verifier and adapter, sharing the "
                         "robots (each robot served by one; a dead one's robots go on on the others)")
+    user_argument(parser)
+
+
+def user_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--user", metavar="ID",
+                        help="the robot dresses this person: the estimator starts from their beliefs "
+                        "([estimator] users_dir/ID.json) and keeps them there for the next session "
+                        "(one robot)")
+
+
+def check_user(config: Any, user: str | None, robots: int, replicas: int) -> None:
+    """``--user``: a good id, beliefs that restore (if any yet), one robot and one estimator; a
+    one-line ``RadrvError`` otherwise, before anything starts."""
+    from radrv.errors import RadrvError
+    from radrv.services.pipeline import Pipeline
+
+    if user is None:
+        return
+    Pipeline(config).user_beliefs(user)
+    if robots != 1:
+        raise RadrvError(f"--user is the beliefs of the one person a robot dresses: not with --robots "
+                         f"{robots}")
+    if replicas != 1:
+        raise RadrvError(f"--user is kept by one estimator: not with --replicas {replicas}")
 
 
 def open_router(listen: Sequence[str], credentials: Path | None, launch: Launch, config: Any) -> Any:
@@ -265,6 +294,7 @@ def run(args: argparse.Namespace) -> int:
     if args.robots < 1 or args.replicas < 1:
         raise RadrvError("--robots and --replicas must be at least 1")
     cfg = load_config(args.config)
+    check_user(cfg, args.user, args.robots, args.replicas)
     listen = args.listen or cfg.zenoh.router_listen
     log = Log("up", "-")
     state_dir = args.state_dir or tempfile.mkdtemp(prefix="radrv-up-state-")
@@ -277,7 +307,7 @@ def run(args: argparse.Namespace) -> int:
     launch = Launch(connect=client_endpoint(listen[0]), config=args.config, scenario=args.scenario,
                     speedup=args.speedup, seed=args.seed, state_dir=state_dir,
                     credentials_dir=None if credentials is None else str(credentials), ros=args.ros,
-                    replicas=args.replicas)
+                    replicas=args.replicas, user=args.user)
     robots = robot_ids(args.robots)
     log_dir = Path(args.log_dir) if args.log_dir else None
     if log_dir:

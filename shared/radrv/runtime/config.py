@@ -72,6 +72,9 @@ class EstimatorSection(msgspec.Struct, kw_only=True, forbid_unknown_fields=True,
     # per speed mode, priors that differ from ``priors`` (only the dressing states' parameters: the
     # others are learnt at every speed alike), e.g. {compliant = {P2 = 0.03, P9 = 0.96}}
     mode_priors: dict[SpeedMode, dict[str, float]] = {}
+    # where each person's beliefs are kept across sessions (``--user ID``: <users_dir>/<ID>.json);
+    # "": $XDG_DATA_HOME/radrv/users, else ~/.local/share/radrv/users
+    users_dir: str = ""
 
     def __post_init__(self) -> None:
         if self.c0 <= 0 or any(not c > 0 for c in self.state_c0.values()):

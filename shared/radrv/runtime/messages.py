@@ -232,6 +232,8 @@ class VerdictSet(Message, kw_only=True, frozen=True):
 
 
 CommandAction = Literal["continue", "compliant", "hri", "autonomous", "abort"]
+# the mitigations at a snag, as the what-if values name them ("mitigation_success_hri", ...)
+MITIGATIONS: tuple[CommandAction, ...] = ("hri", "autonomous")
 
 
 class Command(Message, kw_only=True, frozen=True):

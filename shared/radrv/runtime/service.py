@@ -250,18 +250,23 @@ class Lane:
 
     def restore(self) -> None:
         """Continue from the state file, if there is one."""
-        if self.state_file is None or not self.state_file.exists():
-            return
-        name = self.processor.name
-        try:
-            self.processor.restore(json.loads(self.state_file.read_text()))
-            self.restored = True
-        except KeyError as err:
-            raise RadrvError(f"state file {self.state_file}: cannot restore the {name}'s state: "
-                             f"no {err}") from err
-        except (OSError, ValueError, TypeError) as err:
-            raise RadrvError(f"state file {self.state_file}: cannot restore the {name}'s state: "
-                             f"{err}") from err
+        if self.state_file is not None:
+            self.restored = restore_file(self.processor, self.state_file)
+
+
+def restore_file(processor: Processor, path: Path) -> bool:
+    """Restore ``processor`` from the snapshot in ``path``, if it exists (``False`` if not); a file
+    that does not restore is a one-line ``RadrvError`` naming it."""
+    if not path.exists():
+        return False
+    name = processor.name
+    try:
+        processor.restore(json.loads(path.read_text()))
+    except KeyError as err:
+        raise RadrvError(f"state file {path}: cannot restore the {name}'s state: no {err}") from err
+    except (OSError, ValueError, TypeError, AttributeError) as err:
+        raise RadrvError(f"state file {path}: cannot restore the {name}'s state: {err}") from err
+    return True
 
 
 @dataclass(frozen=True)
