@@ -65,6 +65,7 @@ class Options:
     artifact: str | None = None  # the verifier's requirements artifact instead of [verifier] artifact
     pinned: Mapping[str, Path] | None = None  # artifacts by role the verifier evaluates as they are
     confidences: bool = True  # False: the verifier computes no confidences nor gradients (nobody reads them)
+    gradients: bool = True  # False: confidences without gradients (decisions read no gradient)
     live: bool = False  # the verifier's statistics go to a forked child (the service runner; replay --check)
     steal: bool = False  # a verifier waiting on its child computes the child's last queued work itself
     # a verifier's evaluators are compiled when it is made, not in its first verdict's latency
@@ -283,8 +284,8 @@ class Pipeline:
         main, what_if, info = self._evaluators
         settings = settings_from(self.cfg.verifier, self.instance.decision,
                                  self.cfg.adapter.min_mitigation_success)
-        if not self.options.confidences:
-            settings = dataclasses.replace(settings, statistics=False)
+        settings = dataclasses.replace(settings, statistics=self.options.confidences,
+                                       gradients=self.options.gradients)
         return VerifierLogic(main, settings, what_if=what_if, artifact_info=info, offloaded=self.options.live)
 
     @functools.cached_property

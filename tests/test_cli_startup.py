@@ -62,8 +62,9 @@ def test_help_wraps_to_the_columns_asked_for() -> None:
 
 
 def test_evaluate_imports_neither_numpy_nor_the_bus() -> None:
-    """The closed loop draws no Monte Carlo samples (the policy reads no confidences): nothing in it
+    """A closed loop whose policy reads no confidences draws no Monte Carlo samples: nothing in it
     needs numpy, and a process of a few sessions was a third import."""
-    loaded, out = loaded_after(["evaluate", "--sessions", "1", "--episodes", "1", "--workers", "1", "--json"])
+    loaded, out = loaded_after(["evaluate", "--policy", "fixed", "--sessions", "1", "--episodes", "1",
+                                "--workers", "1", "--json"])
     assert json.loads(out)["sessions"] == 1
     assert loaded == set()

@@ -176,8 +176,9 @@ def test_unwritable_cache_still_gives_an_artifact(tmp_path: Path) -> None:
 
 
 def test_the_shipped_verifier_is_checked_on_the_shipped_region_and_exact_outside_it(tmp_path: Path) -> None:
-    """rad_snag.toml's box is where compile proved the chain well defined; the nominal world's P9
-    (0.92) and P4 (0.65) lie outside it, and the closed forms still equal the numeric checker there."""
+    """rad_snag.toml's box is where compile proved the chain well defined; a world with snags in
+    8 % of its segments (P2 0.072) lies outside it, and the closed forms still equal the numeric
+    checker there."""
     from fractions import Fraction
 
     from radrv.check.engine import Checker
@@ -194,8 +195,8 @@ def test_the_shipped_verifier_is_checked_on_the_shipped_region_and_exact_outside
              "P9": "0.92", "p10": "0.3"}
     logic = VerifierLogic(ArtifactEvaluator(main), VerifierSettings(samples=0))
     vs = logic.handle(keys.ESTIMATE, estimate(1, {k: float(v) for k, v in point.items()}, stamp_ns=1))[0][1]
-    # the world's P9 and P4, and the policy's P5 = 0 and P6 = 0.99
-    assert set(vs.outside_region) == {"P9", "P4", "P5", "P6"}
+    # the world's P2, and the policy's P5 = 0 and P6 = 0.99
+    assert set(vs.outside_region) == {"P2", "P5", "P6"}
     model = load_model(str(shipped(MODEL)))
     exact = {k: Fraction(v) for k, v in point.items()}
     checker = Checker(build_dtmc(model, {**cfg.compile_constants(), **exact}), Exact())

@@ -166,9 +166,12 @@ class VerifierSettings:
     # the abort margin a mitigation's success must reach ([adapter] min_mitigation_success): each
     # choice's confidence is the posterior probability that it does
     mitigation_floor: float = 0.2
-    # False: neither confidences nor gradients, only the verdicts at the point (``radrv evaluate``:
-    # decisions read neither, and the gradient costs five times the verdicts)
+    # False: neither confidences nor gradients, only the verdicts at the point (a policy that reads
+    # no confidences)
     statistics: bool = True
+    # False: confidences without gradients (``radrv evaluate``: decisions read the confidences only,
+    # and the gradient costs five times the verdicts)
+    gradients: bool = True
 
 
 class VerifierLogic(Processor):
@@ -358,10 +361,11 @@ class VerifierLogic(Processor):
             confidences, gradients, what_if = {}, {}, {}
             for belief in msg.modes:
                 point = points[belief.mode]
-                grads = self.evaluator.gradient(point)
-                gradients[belief.mode] = {
-                    prop.name: {p: g for p, g in grads.get(prop.name, {}).items() if math.isfinite(g)}
-                    for prop in self.evaluator.properties}
+                if self.settings.gradients:
+                    grads = self.evaluator.gradient(point)
+                    gradients[belief.mode] = {
+                        prop.name: {p: g for p, g in grads.get(prop.name, {}).items() if math.isfinite(g)}
+                        for prop in self.evaluator.properties}
                 draws = self.posterior_draws(belief.posteriors, point, msg.seq)
                 confidences[belief.mode] = self.confidences(draws)
                 if belief is msg.modes[0]:  # the mitigation's states are learnt at every speed alike

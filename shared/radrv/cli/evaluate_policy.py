@@ -4,7 +4,8 @@ The same logic as the running services (controller + world, observer, estimator,
 built by ``radrv.services.pipeline`` and driven by its ``ClosedLoop`` in virtual time: no network, no clock,
 deterministic for a seed. Force samples default to 50 Hz here (100 Hz live) because the loop's cost
 is per sample and the thresholds' dwell times are several samples long at 50 Hz; ``--rate`` changes
-it. The verifier draws no Monte Carlo samples here (the policy does not use confidences).
+it. The verifier draws its Monte Carlo confidences only for the adaptive policy (the one that reads
+them), and computes no gradients (no decision reads them).
 
 A session is ``--episodes`` dressing attempts (default: the scenario's) with one learner that starts
 from the priors; the rates are shares of attempts, their intervals taken over sessions (each
@@ -232,7 +233,7 @@ def run(args: argparse.Namespace) -> int:
     def pipeline_of(policy: str, abort: bool, preset: str | None = None) -> Pipeline:
         # only the adaptive policy reads the verifier's confidences (the oracle's are certain)
         return Pipeline(load_config(args.config, preset) if preset else cfg,
-                        Options(policy=policy, abort=abort, confidences=policy == "adaptive",
+                        Options(policy=policy, abort=abort, confidences=policy == "adaptive", gradients=False,
                                 scenario=args.scenario, rate_hz=args.rate))
 
     pipeline = pipeline_of(args.policy, not args.no_abort)
