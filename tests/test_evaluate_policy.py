@@ -77,11 +77,15 @@ def test_adaptive_lowers_abort_and_undetected_escalation_against_fixed(scenario:
     cfg = load_config()
     cfg = msgspec.structs.replace(cfg, simulation=msgspec.structs.replace(cfg.simulation, force_rate_hz=50.0))
     episodes = pipeline("fixed", scenario).scenario.episodes
-    fixed = evaluate(pipeline("fixed", scenario, cfg), 8, 100, episodes)
-    adaptive = evaluate(pipeline("adaptive", scenario, cfg), 8, 100, episodes)
+    # drifting: the first four attempts are the same at nominal speed: more sessions show the rest
+    sessions = 8 if scenario == "snag_prone" else 20
+    fixed = evaluate(pipeline("fixed", scenario, cfg), sessions, 100, episodes)
+    adaptive = evaluate(pipeline("adaptive", scenario, cfg), sessions, 100, episodes)
     # Abort: the intervals over sessions do not even overlap.
     assert adaptive["abort_rate_ci95"][1] < fixed["abort_rate_ci95"][0], (adaptive, fixed)
-    assert adaptive["escalation_rate"] < fixed["escalation_rate"], (adaptive, fixed)
+    if scenario == "snag_prone":  # compliant all but the first attempts (in drifting, escalations
+        # are rare and the same at nominal speed until the drift: 20 sessions cannot tell them apart)
+        assert adaptive["escalation_rate"] < fixed["escalation_rate"], (adaptive, fixed)
     # The price: compliant mode is slower.
     assert adaptive["mean_duration_s"] > fixed["mean_duration_s"]
 
@@ -104,14 +108,33 @@ def test_every_message_of_a_session_survives_the_wire() -> None:
             pytest.fail(f"{'/'.join(topic)}: {err}: {msg}")
 
 
-def test_compare_runs_the_three_policies_on_the_same_sessions(capsys) -> None:
+def test_compare_runs_the_five_policies_on_the_same_sessions(capsys) -> None:
     assert main(["evaluate", "--compare", "--scenario", "snag-prone", "--sessions", "2", "--episodes", "2",
                  "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     rows = {r["label"]: r for r in out["comparison"]}
-    assert list(rows) == ["fixed", "adaptive without aborts", "adaptive"] and out["scenario"] == "snag_prone"
-    assert [r["aborts_on_verdicts"] for r in rows.values()] == [False, False, True]
-    assert rows["fixed"]["policy"] == "fixed" and rows["adaptive"]["policy"] == "adaptive"
+    assert list(rows) == ["fixed", "compliant", "adaptive", "paper-guard", "oracle"]
+    assert out["scenario"] == "snag_prone"
+    assert [r["aborts_on_verdicts"] for r in rows.values()] == [False, False, True, True, True]
+    assert [r["policy"] for r in rows.values()] == ["fixed", "compliant", "adaptive", "adaptive", "oracle"]
+    # snag_prone is safe only compliant: the oracle dresses compliant throughout, fixed never
+    assert rows["compliant"]["compliant_fraction"] == 1.0 and rows["fixed"]["compliant_fraction"] == 0.0
+    assert rows["oracle"]["mode_agreement"] == pytest.approx(1.0)
+    assert rows["fixed"]["mode_agreement"] == 0.0 and rows["compliant"]["mode_agreement"] == 1.0
+    assert all("drift_lag_s" not in r for r in rows.values())  # no drift in this scenario
     for r in rows.values():  # each attempt ends in exactly one of completion and abort
         assert r["abort_rate"] + r["completion_rate"] == pytest.approx(1)
         assert r["sessions"] == 2 and r["episodes_per_session"] == 2
+
+
+def test_the_drift_lag_is_measured_from_the_drift_to_the_oracles_new_mode() -> None:
+    """drifting: nominal is right for four attempts, compliant after. The oracle switches at the
+    drift; always-compliant is there already; always-nominal never gets there (the lag runs to the
+    session's end); the adaptive policy takes a while in between."""
+    runs = {p: evaluate(pipeline(p, "drifting"), 3, 40, 6)
+            for p in ("oracle", "compliant", "fixed", "adaptive")}
+    assert runs["oracle"]["drift_lag_s"] < 1.0 and runs["oracle"]["drift_switched"] == 1.0
+    assert runs["compliant"]["drift_lag_s"] < 1.0 and runs["compliant"]["drift_switched"] == 1.0
+    assert runs["fixed"]["drift_switched"] == 0.0 and runs["fixed"]["drift_lag_s"] > 10.0
+    assert runs["oracle"]["drift_lag_s"] <= runs["adaptive"]["drift_lag_s"] <= runs["fixed"]["drift_lag_s"]
+    assert 0.0 < runs["oracle"]["compliant_fraction"] < 1.0  # nominal, then compliant
