@@ -18,6 +18,8 @@ from radrv.prism import build_dtmc, parse_model, parse_properties
 from radrv.record.reader import Recording
 
 SESSION = Path(__file__).parent / "data" / "sessions" / "escalation_abort.mcap"
+# recover salvages whole chunks: a recording of several, so some survive the damage
+CHUNKED = Path(__file__).parent / "data" / "sessions" / "drift.mcap"
 VARIANTS = 12  # damaged copies: flipped bytes, cut (footer kept), zeroed ranges
 
 
@@ -39,7 +41,7 @@ def damaged(src: bytes, rng: random.Random, kind: int) -> bytes:
 @pytest.mark.parametrize("command", ["info", "check", "recover"])
 def test_damaged_recordings_end_in_one_line_never_a_traceback(tmp_path: Path, command: str) -> None:
     rng = random.Random(11)
-    src = SESSION.read_bytes()
+    src = (CHUNKED if command == "recover" else SESSION).read_bytes()
     outcomes, salvaged = [], []
     for i in range(VARIANTS):
         path = tmp_path / f"d{i}.mcap"

@@ -22,7 +22,9 @@ STEPS = 50 * 240  # four simulated minutes at 50 Hz
 def run(swap: str | None) -> list[Output]:
     """The session; with ``swap``, that processor is replaced by a restored one at the first step of
     the second half in which the observer is at a snag (the state a restart must not lose)."""
-    options = Options(scenario="snag_prone", seed=3, rate_hz=50.0, confidences=False)
+    # a world seed whose second half has a snag (compliant dressing, the default from the first
+    # attempts on, snags four times less often than nominal speed)
+    options = Options(scenario="snag_prone", seed=8, rate_hz=50.0, confidences=False)
     pipeline = Pipeline(load_config(), options)
     bus = pipeline.closed_loop("r1", record=True).bus
     observer = next(p for p in bus.processors if p.name == "observer")
