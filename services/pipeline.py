@@ -330,6 +330,12 @@ class ClosedLoop:
         self.estimator = estimator  # the session's learner (its final estimates, for calibration)
         self.timeline = timeline
         self.bus = LocalBus(processors, record=record)
+        # the services start before the robot, downstream first (as `radrv up` starts them): each
+        # one's first tick (the adapter's "compliant until the first verification", the estimator's
+        # priors) comes before the world's first sample, as it does live
+        for proc in reversed(processors):
+            if proc is not world:
+                self.bus.publish(proc.tick(0))
         self.period_ns = world.period_ns  # one step per force sample, on the world's own grid
         self.steps = 0
 

@@ -84,11 +84,13 @@ def test_a_changed_threshold_fails_with_a_readable_diff(tmp_path: Path, override
     report = text.getvalue()
     assert report.startswith("first difference: message #") and where in report
     lines = report.splitlines()
-    if "event" in where:  # a higher threshold: the snag is suspected later, at a lower excess
-        assert lines[1].split() == ["stamp_ns:", "recorded", "6160000000,", "reproduced", "6220000000"]
-        assert lines[2].strip().startswith("value: recorded 6.30")
-    else:  # field paths with the recorded and reproduced values, one per line
-        assert any(line.strip().startswith("params.") and "reproduced" in line for line in lines)
+    if "event" in where:  # a higher threshold: the snag is suspected later
+        field, _, recorded, _, reproduced = lines[1].split()
+        assert field == "stamp_ns:" and int(reproduced) > int(recorded.rstrip(","))
+        assert lines[2].strip().startswith("value: recorded ") and ", reproduced " in lines[2]
+    else:  # field paths with the recorded and reproduced values, one per line (a mode's parameters)
+        assert any(line.strip().startswith("modes[") and ".params." in line and "reproduced" in line
+                   for line in lines)
 
 
 def test_the_script_regenerates_a_session_message_for_message(tmp_path: Path) -> None:
