@@ -139,9 +139,9 @@ def test_describe_names_values_and_confidences_failing_first() -> None:
     verdicts = at("nominal", H1=(0.031, 0.99), H3=(0.41, 0.62))
     j = judge("nominal", verdicts, GUARD, holding(verdicts))
     assert j.describe(DELTA) == "nominal fails: H3 0.41 <= 0.3 (P 0.62), H1 0.031 <= 0.1 (P 0.99)"
-    ok = at("compliant", H1=(0.02, None), H3=(0.1, None))
+    ok = at("compliant", H1=(0.02, None), H3=(0.1, None))  # no posterior drawn: it claims no probability
     assert judge("compliant", ok, GUARD, holding(ok)).describe(0.2) == \
-        "compliant meets P >= 0.8: H1 0.02 <= 0.1, H3 0.1 <= 0.3"
+        "compliant meets its bounds: H1 0.02 <= 0.1, H3 0.1 <= 0.3"
     missing = at("nominal", H1=(None, 0.95))
     assert judge("nominal", missing, GUARD, holding(missing)).describe(DELTA) == \
         "nominal fails: H1 inf <= 0.1 (P 0.95), H3 not verified"

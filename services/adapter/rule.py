@@ -55,7 +55,9 @@ class ModeJudgement:
         """``nominal: H1 0.031 <= 0.1 (P 0.99), H3 0.41 <= 0.3 (P 0.62)``, failing ones first."""
         parts = [_reading(v) for v in (*self.failing, *(v for v in self.guards if v not in self.failing))]
         parts += [f"{name} not verified" for name in self.missing]
-        verdict = f"meets P >= {1 - delta:g}" if self.holds else "fails"
+        certain = any(v.confidence is not None for v in self.guards)
+        verdict = ("fails" if not self.holds else f"meets P >= {1 - delta:g}" if certain
+                   else "meets its bounds")  # no posterior was drawn: the point values decided
         return f"{self.mode} {verdict}: {', '.join(parts) or 'no guard'}"
 
 
