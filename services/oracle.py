@@ -153,8 +153,8 @@ class OracleTimeline(Processor):
 
     def tick(self, now_ns: int) -> list[Output]:
         self._advance(now_ns)
+        self.oracle.tick(now_ns)  # first: at the start it is up before any verdict, as the real adapter
         self._feed_truth(now_ns)
-        self.oracle.tick(now_ns)
         return []
 
     def _feed_truth(self, now_ns: int) -> None:

@@ -138,3 +138,12 @@ def test_the_drift_lag_is_measured_from_the_drift_to_the_oracles_new_mode() -> N
     assert runs["fixed"]["drift_switched"] == 0.0 and runs["fixed"]["drift_lag_s"] > 10.0
     assert runs["oracle"]["drift_lag_s"] <= runs["adaptive"]["drift_lag_s"] <= runs["fixed"]["drift_lag_s"]
     assert 0.0 < runs["oracle"]["compliant_fraction"] < 1.0  # nominal, then compliant
+
+
+@pytest.mark.parametrize("scenario", ["nominal", "drifting", "unhelpful_user"])
+def test_the_oracle_agrees_with_itself(scenario: str) -> None:
+    """The silent oracle that scores a session sees what the real one sees (its start before the first
+    verdict, the discomfort reports), so the oracle policy's agreement is exactly 1."""
+    oracle = evaluate(pipeline("oracle", scenario), 3, 60, 4)
+    assert oracle["mode_agreement"] == pytest.approx(1.0, abs=1e-9)
+    assert 0.0 < oracle["compliant_fraction"] < 1.0  # the start, a discomfort hold or the drift
