@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import msgspec
 from radrv.errors import RadrvError
 from radrv.runtime import keys
-from radrv.runtime.config import Config
+from radrv.runtime.config import AdapterSection, Config
 from radrv.runtime.processor import LocalBus, Processor, Topic
 
 if TYPE_CHECKING:
@@ -77,6 +77,9 @@ class Options:
     rate_hz: float | None = None  # force samples per simulated second instead of [simulation]'s
     ros: bool = False  # the simulated robot speaks ROS 2 ([ros]), through the bridge
     speedup: float = 1.0  # simulated time per wall time (the bridge's skew bounds are in wall time)
+    # the adapter configuration of the oracle that scores a closed loop (None: this configuration's),
+    # so policies compared under different presets are scored against one oracle
+    scored_by: AdapterSection | None = None
 
 
 class Pipeline:
@@ -140,14 +143,17 @@ class Pipeline:
         estimator = self.estimator(robot, carry_over=beliefs is not None)
         if beliefs is not None:
             estimator.restore(dict(beliefs))
-        oracle = self.options.policy == "oracle"
-        truth = TruthVerifier(world, self._verifier_logic(), self.cfg.adapter) if oracle or scored else None
-        verifier = truth if oracle and truth is not None else self.verifier(robot)
+        if self.options.policy == "oracle":
+            verifier: Processor = TruthVerifier(world, self._verifier_logic(), self.cfg.adapter)
+        else:
+            verifier = self.verifier(robot)
         processors = [world, observer, estimator, verifier, self.adapter(robot)]
         timeline = None
-        if scored and truth is not None:
+        if scored:
+            reference = self.options.scored_by or self.cfg.adapter
             drift = world.scenario.drift
-            timeline = OracleTimeline(truth, self.cfg.adapter, drift[0].at_episode if drift else None)
+            timeline = OracleTimeline(TruthVerifier(world, self._verifier_logic(), reference), reference,
+                                      drift[0].at_episode if drift else None)
             processors.append(timeline)
         return ClosedLoop(world, observer, estimator, processors, record, timeline)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from typing import Any
 
 import pytest
 from radrv.cli import main
@@ -16,9 +17,10 @@ KEYS = {"policy", "scenario", "sessions", "completion_rate", "abort_rate", "esca
         "mean_duration_s"}
 
 
-def pipeline(policy: str, scenario: str, cfg: Config | None = None) -> Pipeline:
-    """What ``radrv evaluate`` runs: no Monte Carlo confidences (nobody reads them)."""
-    return Pipeline(cfg or load_config(), Options(policy=policy, scenario=scenario, confidences=False))
+def pipeline(policy: str, scenario: str, cfg: Config | None = None, **options: Any) -> Pipeline:
+    """What ``radrv evaluate`` runs, without Monte Carlo confidences (faster; the point values decide)."""
+    return Pipeline(cfg or load_config(),
+                    Options(policy=policy, scenario=scenario, confidences=False, **options))
 
 
 def test_mean_ci_hand_computed() -> None:
@@ -147,3 +149,14 @@ def test_the_oracle_agrees_with_itself(scenario: str) -> None:
     oracle = evaluate(pipeline("oracle", scenario), 3, 60, 4)
     assert oracle["mode_agreement"] == pytest.approx(1.0, abs=1e-9)
     assert 0.0 < oracle["compliant_fraction"] < 1.0  # the start, a discomfort hold or the drift
+
+
+def test_every_row_of_a_comparison_is_scored_against_one_oracle() -> None:
+    """Under the paper's guard (escalation risk <= 0.5) nominal speed stays right after the drift,
+    so against its own oracle the paper guard never lags; against the default guards' oracle, the
+    one the comparison scores every row with, it does."""
+    guard = load_config(None, "paper-guard")
+    own = evaluate(pipeline("adaptive", "drifting", guard), 3, 70, 6)
+    shared = evaluate(pipeline("adaptive", "drifting", guard, scored_by=load_config().adapter), 3, 70, 6)
+    assert own["drift_lag_s"] == 0.0 and own["drift_switched"] == 1.0
+    assert shared["drift_lag_s"] > 0.0 and shared["mode_agreement"] < own["mode_agreement"]

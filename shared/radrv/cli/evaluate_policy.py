@@ -232,9 +232,10 @@ def run(args: argparse.Namespace) -> int:
 
     def pipeline_of(policy: str, abort: bool, preset: str | None = None) -> Pipeline:
         # only the adaptive policy reads the verifier's confidences (the oracle's are certain)
+        # every row is scored against the same oracle: this configuration's, whatever its preset
         return Pipeline(load_config(args.config, preset) if preset else cfg,
                         Options(policy=policy, abort=abort, confidences=policy == "adaptive", gradients=False,
-                                scenario=args.scenario, rate_hz=args.rate))
+                                scenario=args.scenario, rate_hz=args.rate, scored_by=cfg.adapter))
 
     pipeline = pipeline_of(args.policy, not args.no_abort)
     if args.calibration:
