@@ -336,12 +336,6 @@ class ClosedLoop:
         self.estimator = estimator  # the session's learner (its final estimates, for calibration)
         self.timeline = timeline
         self.bus = LocalBus(processors, record=record)
-        # the services start before the robot, downstream first (as `radrv up` starts them): each
-        # one's first tick (the adapter's "compliant until the first verification", the estimator's
-        # priors) comes before the world's first sample, as it does live
-        for proc in reversed(processors):
-            if proc is not world:
-                self.bus.publish(proc.tick(0))
         self.period_ns = world.period_ns  # one step per force sample, on the world's own grid
         self.steps = 0
 
@@ -360,6 +354,13 @@ class ClosedLoop:
         records = world.records  # attempts end in order: the ``episodes``-th is the last to end
         done = lambda: len(records) >= episodes and records[episodes - 1].end_s is not None  # noqa: E731
         bus = self.bus
+        if self.steps == 0:
+            # the services start before the robot, downstream first (as `radrv up` starts them):
+            # each one's first tick (the adapter's "compliant until the first verification", the
+            # estimator's priors) comes before the world's first sample, as it does live
+            for proc in reversed(bus.processors):
+                if proc is not world:
+                    bus.publish(proc.tick(0))
         if on_step is None and not bus.recording and bus.subscribers(keys.WRENCH) == [self.observer]:
             self.steps = self._run_direct(done, max_steps)
         else:

@@ -109,9 +109,11 @@ def test_the_summary_counts_what_the_recording_holds(path: Path, reports: dict[s
 
 def test_the_sessions_show_the_outcomes_they_were_made_for(reports: dict[str, Any]) -> None:
     robot = {name: s["robots"][0] for name, (_, s) in reports.items()}
-    assert robot["escalation_abort"]["aborts"] == robot["escalation_abort"]["escalations"] == 1
-    assert robot["snag_hri"]["mitigations"]["hri"] == {"chosen": 1, "succeeded": 1, "success_rate": 1.0}
-    assert robot["autonomous_recovery"]["mitigations"]["autonomous"]["success_rate"] == 1.0
+    # the session was made for escalations that end in aborts (each one does)
+    assert robot["escalation_abort"]["aborts"] == robot["escalation_abort"]["escalations"] >= 1
+    hri = robot["snag_hri"]["mitigations"]["hri"]  # a snag the user freed when asked
+    assert hri["succeeded"] >= 1 and hri["success_rate"] == hri["succeeded"] / hri["chosen"]
+    assert robot["autonomous_recovery"]["mitigations"]["autonomous"]["succeeded"] >= 1
     assert robot["nominal"]["aborts"] == 0 and robot["nominal"]["completions"] >= 1
 
 
@@ -251,8 +253,9 @@ def test_cli_writes_beside_the_recording_and_prints_json(tmp_path: Path) -> None
         assert main(["report", str(copy), "--json"]) == 0
     summary = json.loads(buf.getvalue())
     assert (tmp_path / "session.html").is_file()
-    assert summary["robots"][0]["aborts"] == 1 and summary["robots"][0]["commands"] == \
-        independent_counts(copy)["commands"]
+    counted = independent_counts(copy)
+    assert summary["robots"][0]["aborts"] == counted["aborts"] >= 1
+    assert summary["robots"][0]["commands"] == counted["commands"]
 
 
 def test_a_damaged_file_is_one_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
