@@ -54,8 +54,10 @@ def session(tmp_path_factory: pytest.TempPathFactory,
     tmp = tmp_path_factory.mktemp("e2e")
     config = tmp / "radrv.toml"
     # every state's prior weighs C0 (the shipped per-state weights replaced: a table merges key by key)
+    # no aborts on severe verdicts: with so weak a prior the snag-prone world's escalation cost soon
+    # exceeds the abort's, and every snag would be aborted rather than mitigated
     config.write_text(f'[estimator]\nc0 = {C0}\nalpha = 1.0\nstate_c0 = {{ s0 = {C0}, s1 = {C0} }}\n\n'
-                      f'[verifier]\ncache_dir = "{tmp / "cache"}"\n')
+                      f'[verifier]\ncache_dir = "{tmp / "cache"}"\n\n[adapter]\nabort_margins = {{}}\n')
     opts = DemoOptions(episodes=12, speedup=15.0, scenario=str(SCENARIO), seed=7, config=str(config),
                        timeout_s=50.0, keep_messages=True, ros=request.param)
     result = run_session(opts)
