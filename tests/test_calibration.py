@@ -10,6 +10,7 @@ from radrv.cli import main
 from radrv.errors import RadrvError
 from radrv.runtime.config import load_config
 from radrv.services.calibration import QUANTITIES, calibrate, predictions, wilson
+from radrv.services.controller.scenario import SHIPPED, load_scenario
 from radrv.services.pipeline import Options, Pipeline
 
 
@@ -69,17 +70,21 @@ def test_calibration_refuses_what_has_no_single_truth(capsys) -> None:
     assert {r["mode"] for r in out["calibration"]} == {"compliant"}
 
 
+STEADY = [s for s in SHIPPED if not load_scenario(s).drift]  # a single truth to predict at
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario", ["nominal", "snag_prone", "unhelpful_user"])
+@pytest.mark.parametrize("scenario", STEADY)
 @pytest.mark.parametrize("policy", ["fixed", "none"])
 def test_the_model_at_the_hidden_truth_predicts_what_the_world_does(scenario: str, policy: str) -> None:
-    """Over 2,000 attempts the prediction at the truth lies in the observed interval. These are 24
-    checks (6 runs, 4 quantities): at 99% each, one in five runs of the whole set would fail by
-    chance alone, so each check is held at the family's 99% (Bonferroni, 1 - 0.01/24 each); the
+    """Over 2,000 attempts the prediction at the truth lies in the observed interval. These are 32
+    checks (8 runs, 4 quantities): at 99% each, one in four runs of the whole set would fail by
+    chance alone, so each check is held at the family's 99% (Bonferroni, 1 - 0.01/32 each); the
     report (``radrv evaluate --calibration``) shows the plain 99% intervals."""
     from statistics import NormalDist
 
-    z = NormalDist().inv_cdf(1 - 0.01 / 24 / 2)
+    checks = len(STEADY) * 2 * 4
+    z = NormalDist().inv_cdf(1 - 0.01 / checks / 2)
     pipeline = Pipeline(load_config(), Options(policy=policy, scenario=scenario, confidences=False,
                                                rate_hz=50.0))
     for row in calibrate(pipeline, attempts=2000, seed=0)["calibration"]:
