@@ -19,6 +19,8 @@ import tempfile
 import tomllib
 from pathlib import Path
 
+from radrv.runtime.config import load_config
+
 
 def run(scenario: str, config: Path, sessions: int, seed: int) -> dict[str, float]:
     cmd = [sys.executable, "-m", "radrv.cli", "evaluate", "--scenario", scenario, "--policy", "adaptive",
@@ -38,6 +40,7 @@ def main() -> None:
     parser.add_argument("--config", help="a configuration to vary (default: the shipped one)")
     args = parser.parse_args()
     base = tomllib.loads(Path(args.config).read_text()) if args.config else {}
+    shipped_c0 = dict(load_config(args.config).estimator.state_c0)
     print(f"| s0 c0 | alpha | drifting: agreement | compliant | drift lag (s) | {args.stationary}: agreement "
           "| compliant |")
     print("|---|---|---|---|---|---|---|")
@@ -45,7 +48,8 @@ def main() -> None:
         for c0 in (float(x) for x in args.c0.split(",")):
             for alpha in (float(x) for x in args.alpha.split(",")):
                 estimator = {**base.get("estimator", {}), "alpha": alpha}
-                estimator["state_c0"] = {**estimator.get("state_c0", {}), "s0": c0}
+                # the table replaces the configured one whole: the other states keep their weights
+                estimator["state_c0"] = {**shipped_c0, **estimator.get("state_c0", {}), "s0": c0}
                 config = Path(tmp) / "c.toml"
                 config.write_text(_toml({**base, "estimator": estimator}))
                 d = run("drifting", config, args.sessions, args.seed)
