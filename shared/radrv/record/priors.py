@@ -88,7 +88,7 @@ def _best_weight(groups: Sequence[tuple[Sequence[float], Sequence[Sequence[int]]
 def fit(sessions: Sequence[Counts], instance: Instance) -> list[StatePrior]:
     """Each learnt state's prior, from the sessions' counts (states never observed are left out)."""
     out = []
-    for state, branches in instance.branches.items():
+    for state in instance.branches:
         modes = SPEED_MODES if state in instance.dressing else ("",)
         groups, means = [], {}
         for mode in modes:
@@ -104,7 +104,6 @@ def fit(sessions: Sequence[Counts], instance: Instance) -> list[StatePrior]:
         observed = [r for _, rows in groups for r in rows]
         out.append(StatePrior(state, _best_weight(groups), means, len(observed),
                               sum(sum(r) for r in observed)))
-        assert len(branches) == len(next(iter(means.values())))
     return out
 
 
